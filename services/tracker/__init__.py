@@ -1,0 +1,1 @@
+"""crowdtrack tracker service (see SPEC section 2); built in a later issue."""

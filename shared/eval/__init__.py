@@ -1,0 +1,1 @@
+"""Accuracy and MOT metrics of tracks against ground truth."""

@@ -1,0 +1,144 @@
+"""Scene directories: a rendered video with its ground truth and seeds.
+
+A scene directory holds ``video.mp4`` (or ``video.avi``), ``gt.csv``
+(``frame,id,x,y,w,h``: every person in every frame their centre is inside the
+image, people entering later included), ``seeds.csv`` (``id,x,y,w,h``: the
+people visible in frame 0) and ``scene.json`` (what generated it, and its
+measured size: people, density, frames, generation time).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from crowdtrack.errors import InputError
+from crowdtrack.io.tables import GroundTruth, Seeds, write_ground_truth, write_seeds
+from crowdtrack.scenes.motion import Motion
+from crowdtrack.scenes.render import Renderer, RenderStyle
+
+__all__ = ["SceneFiles", "find_scene", "write_scene"]
+
+VIDEO_FOURCC = "mp4v"  # MPEG-4 Part 2: lossy, in every OpenCV wheel, byte-deterministic
+
+
+@dataclass(frozen=True)
+class SceneFiles:
+    """Paths of a scene directory's files."""
+
+    video: Path
+    gt: Path
+    seeds: Path
+    meta: Path
+
+
+def find_scene(directory: str | Path) -> SceneFiles:
+    """The files of an existing scene directory, or :class:`InputError` naming what is missing."""
+    d = Path(directory)
+    if not d.is_dir():
+        raise InputError(f"{d}: not a scene directory (make one with `crowdtrack synth`)")
+    videos = sorted(p for p in d.glob("video.*") if p.suffix in (".mp4", ".avi"))
+    missing = [n for n in ("gt.csv", "seeds.csv") if not (d / n).is_file()]
+    if not videos:
+        missing.insert(0, "video.mp4|video.avi")
+    if missing:
+        raise InputError(f"{d}: scene directory lacks {', '.join(missing)}")
+    return SceneFiles(videos[0], d / "gt.csv", d / "seeds.csv", d / "scene.json")
+
+
+def write_scene(
+    motion: Motion,
+    out: str | Path,
+    *,
+    width: int,
+    height: int,
+    seed: int,
+    meta: dict,
+    background: np.ndarray | None = None,
+    style: RenderStyle | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict:
+    """Render ``motion`` and write a scene directory at ``out``.
+
+    Args:
+        motion: people's positions; the renderer's camera jitter is added to them
+            for the ground truth, so GT points are where people appear.
+        out: directory to create or overwrite files in.
+        width, height: video size, pixels.
+        seed: the scene seed (rendering randomness).
+        meta: what generated the scene (scene name, parameters); stored in scene.json.
+        background: a real ``(height, width, 3)`` BGR background, or None.
+        style: rendering difficulty; None for the standard one.
+        progress: called as ``progress(done, total)`` after each frame.
+
+    Returns:
+        The scene.json content: ``meta`` plus measured ``people`` (ids ever in the
+        image), ``seeded``, ``present_mean``/``present_max`` (people in a frame),
+        ``density_per_mpx`` (people per megapixel, mean), ``frames``; and ``seconds``
+        taken (not stored, so the files stay byte-identical for a seed).
+    """
+    t0 = time.perf_counter()
+    out = Path(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{out}: cannot create the scene directory ({exc.strerror})") from None
+    renderer = Renderer(motion, width, height, seed=seed, background=background, style=style)
+    video = out / "video.mp4"
+    part = out / "video.part.mp4"
+    writer = cv2.VideoWriter(str(part), cv2.VideoWriter_fourcc(*VIDEO_FOURCC), motion.fps,
+                             (width, height))
+    if not writer.isOpened():
+        raise InputError(f"{part}: OpenCV cannot open a {VIDEO_FOURCC} video writer here")
+    frames, ids, xy, wh = [], [], [], []
+    try:
+        for f in range(motion.frames):
+            writer.write(renderer.render(f))
+            p = motion.pos[f] + renderer.jitter[f]
+            inside = np.flatnonzero(
+                np.isfinite(p[:, 0]) & (p[:, 0] >= 0) & (p[:, 0] < width)
+                & (p[:, 1] >= 0) & (p[:, 1] < height)
+            )
+            frames.append(np.full(inside.size, f, np.int64))
+            ids.append(motion.ids[inside])
+            xy.append(p[inside])
+            wh.append(np.repeat(motion.size[inside, None], 2, axis=1))
+            if progress is not None:
+                progress(f + 1, motion.frames)
+    finally:
+        writer.release()
+    part.replace(video)
+    gt = GroundTruth(
+        frame=np.concatenate(frames), ids=np.concatenate(ids),
+        xy=np.concatenate(xy).reshape(-1, 2), wh=np.concatenate(wh).reshape(-1, 2),
+    )
+    first = gt.frame == 0
+    seeds = Seeds(ids=gt.ids[first], xy=gt.xy[first], wh=gt.wh[first])
+    write_ground_truth(out / "gt.csv", gt)
+    write_seeds(out / "seeds.csv", seeds)
+    counts = np.bincount(gt.frame, minlength=motion.frames)
+    summary = dict(meta)
+    summary.update(
+        width=width,
+        height=height,
+        fps=motion.fps,
+        frames=motion.frames,
+        seed=seed,
+        video=video.name,
+        people=int(np.unique(gt.ids).size),
+        seeded=len(seeds),
+        present_mean=round(float(counts.mean()), 1),
+        present_max=int(counts.max()) if counts.size else 0,
+        density_per_mpx=round(float(counts.mean()) / (width * height / 1e6), 1),
+        target_size_px=round(float(np.median(motion.size)), 2) if motion.people else 0.0,
+    )
+    # scene.json stays byte-identical for a seed: the timing is returned, not stored
+    (out / "scene.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
+    summary["seconds"] = round(time.perf_counter() - t0, 2)
+    return summary
