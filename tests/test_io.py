@@ -86,3 +86,16 @@ def test_missing_and_binary_files(tmp_path):
     p.write_bytes(b"\xff\xfe\x00\x81garbage")
     with pytest.raises(InputError, match="not a text CSV"):
         read_tracks(p)
+
+
+def test_ground_truth_with_missing_boxes_round_trips(tmp_path):
+    wh = np.array([[12.0, 12.0], [np.nan, np.nan]])
+    gt = GroundTruth(frame=np.array([0, 0]), ids=np.array([1, 2]), xy=np.ones((2, 2)), wh=wh)
+    write_ground_truth(tmp_path / "a.csv", gt)
+    back = read_ground_truth(tmp_path / "a.csv")
+    np.testing.assert_array_equal(np.isnan(back.wh), np.isnan(wh))
+    none = GroundTruth(frame=np.array([0]), ids=np.array([1]), xy=np.ones((1, 2)),
+                       wh=np.full((1, 2), np.nan))
+    write_ground_truth(tmp_path / "b.csv", none)
+    assert (tmp_path / "b.csv").read_text().splitlines()[0] == "frame,id,x,y"
+    assert np.isnan(read_ground_truth(tmp_path / "b.csv").wh).all()

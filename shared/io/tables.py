@@ -158,7 +158,10 @@ def _as_int(path: Path, name: str, values: list[str], lines: list[int]) -> np.nd
         raise
 
 
-def _as_float(path: Path, name: str, values: list[str], lines: list[int]) -> np.ndarray:
+def _as_float(
+    path: Path, name: str, values: list[str], lines: list[int], empty_ok: bool = False
+) -> np.ndarray:
+    """Parse a float column; with ``empty_ok`` the placeholder "inf" (an empty field) is NaN."""
     try:
         arr = np.asarray(values, dtype=str).astype(np.float64) if values else np.zeros(0)
     except ValueError:
@@ -170,7 +173,11 @@ def _as_float(path: Path, name: str, values: list[str], lines: list[int]) -> np.
                     f"{path}: line {line}: column '{name}': {value!r} is not a number"
                 ) from None
         raise
-    bad = np.flatnonzero(~np.isfinite(arr))
+    if empty_ok:
+        arr[np.asarray(values) == "inf"] = np.nan
+        bad = np.flatnonzero(~np.isfinite(arr) & (np.asarray(values) != "inf"))
+    else:
+        bad = np.flatnonzero(~np.isfinite(arr))
     if bad.size:
         i = int(bad[0])
         raise InputError(
@@ -229,8 +236,12 @@ def read_ground_truth(path: str | Path) -> GroundTruth:
     _check_nonnegative_frames(path, frame, lines)
     ids = _as_int(path, "id", cols["id"], lines)
     xy = np.stack([_as_float(path, c, cols[c], lines) for c in ("x", "y")], axis=1)
-    if "w" in cols and "h" in cols:
-        wh = np.stack([_as_float(path, c, cols[c], lines) for c in ("w", "h")], axis=1)
+    if "w" in cols and "h" in cols:  # optional box: an empty field means "no box"
+        wh = np.stack(
+            [_as_float(path, c, [v or "inf" for v in cols[c]], lines, empty_ok=True)
+             for c in ("w", "h")],
+            axis=1,
+        )
     else:
         wh = np.full_like(xy, np.nan)
     _check_unique(path, np.stack([frame, ids], axis=1), lines, "(frame, id)")
@@ -294,10 +305,24 @@ def write_seeds(path: str | Path, seeds: Seeds) -> None:
 
 
 def write_ground_truth(path: str | Path, gt: GroundTruth) -> None:
-    """Write ``gt`` as ``frame,id,x,y,w,h`` sorted by frame then id."""
+    """Write ``gt`` as ``frame,id,x,y,w,h`` sorted by frame then id.
+
+    Without any box (``wh`` all NaN) the file is ``frame,id,x,y``; a missing box
+    among others is an empty ``w,h``.
+    """
     order = np.lexsort((gt.ids, gt.frame))
-    rows = np.column_stack([gt.frame, gt.ids, gt.xy, gt.wh])[order].astype(np.float64)
-    _write(Path(path), "frame,id,x,y,w,h", rows, "%d,%d,%.3f,%.3f,%.2f,%.2f")
+    boxed = ~np.isnan(gt.wh[order]).any(axis=1)
+    if not boxed.any():
+        rows = np.column_stack([gt.frame, gt.ids, gt.xy])[order].astype(np.float64)
+        _write(Path(path), "frame,id,x,y", rows, "%d,%d,%.3f,%.3f")
+    elif boxed.all():
+        rows = np.column_stack([gt.frame, gt.ids, gt.xy, gt.wh])[order].astype(np.float64)
+        _write(Path(path), "frame,id,x,y,w,h", rows, "%d,%d,%.3f,%.3f,%.2f,%.2f")
+    else:
+        rows = np.column_stack([gt.frame, gt.ids, gt.xy])[order].astype(np.float64)
+        boxes = [f"{w:.2f},{h:.2f}" if ok else "," for (w, h), ok in zip(gt.wh[order], boxed,
+                                                                           strict=True)]
+        _write(Path(path), "frame,id,x,y,w,h", rows, "%d,%d,%.3f,%.3f", boxes)
 
 
 def write_tracks(path: str | Path, tracks: Tracks) -> None:

@@ -1,0 +1,78 @@
+"""``crowdtrack demo``: the quick-start job — generate a dense scene, track it, score it.
+
+Until the BQP tracker exists, the tracks come from the *static baseline*: every
+seeded target held at its seed position, which is what a tracker that does
+nothing scores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from crowdtrack.eval import evaluate, format_summary
+from crowdtrack.io.tables import Seeds, Tracks, read_ground_truth, read_seeds, write_tracks
+
+__all__ = ["add_parser", "static_baseline"]
+
+
+def static_baseline(seeds: Seeds, frames: int) -> Tracks:
+    """Tracks that hold every seed at its frame-0 position for ``frames`` frames."""
+    n = len(seeds)
+    f = np.repeat(np.arange(frames, dtype=np.int64), n)
+    return Tracks(
+        frame=f,
+        ids=np.tile(seeds.ids, frames),
+        xy=np.tile(seeds.xy, (frames, 1)),
+        wh=np.tile(seeds.wh, (frames, 1)),
+        score=np.zeros(f.size),
+    )
+
+
+def _run(args: argparse.Namespace) -> int:
+    from crowdtrack.scenes.command import synthesize
+
+    out: Path = args.out
+    scene_dir = out / args.scene
+    synth_args = argparse.Namespace(
+        scene=args.scene, out=scene_dir, people=None, frames=args.frames, size=None,
+        target_size=None, fps=None, seed=args.seed,
+    )
+    s = synthesize(synth_args)
+    print(
+        f"scene: {args.scene}, {s['width']}x{s['height']}, {s['frames']} frames, "
+        f"{s['people']} people ({s['seeded']} seeded), {s['present_mean']:g} per frame; "
+        f"generated in {s['seconds']:.1f} s -> {scene_dir}"
+    )
+    t0 = time.perf_counter()
+    seeds = read_seeds(scene_dir / "seeds.csv")
+    tracks = static_baseline(seeds, s["frames"])
+    tracks_path = out / "tracks.csv"
+    write_tracks(tracks_path, tracks)
+    fps = s["frames"] / max(time.perf_counter() - t0, 1e-9)
+    print(f"tracker: static baseline (the BQP tracker is issue 4), {fps:.0f} frames/s "
+          f"-> {tracks_path}")
+    result = evaluate(read_ground_truth(scene_dir / "gt.csv"), tracks)
+    print(format_summary(result, gt_name=str(scene_dir / "gt.csv"), tracks_name=str(tracks_path)))
+    return 0
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """Register ``demo``."""
+    p = sub.add_parser(
+        "demo",
+        help="the quick start: generate a dense crowd scene, track it, print accuracy",
+        description=(
+            "Generate a dense crowd scene, track it (static baseline until the BQP tracker "
+            "lands), and print acc@T, MOTA, IDF1 and HOTA against its ground truth."
+        ),
+    )
+    p.add_argument("--out", type=Path, default=Path("out/demo"),
+                   help="where the scene and tracks go (default out/demo)")
+    p.add_argument("--scene", default="concourse", help="scene to generate (default concourse)")
+    p.add_argument("--frames", type=int, default=100, help="frames to generate (default 100)")
+    p.add_argument("--seed", type=int, default=0, help="scene seed (default 0)")
+    p.set_defaults(run=_run)
