@@ -161,13 +161,12 @@ class Renderer:
                                     interpolation=cv2.INTER_AREA)
         self.background = background.astype(np.float32)
         # per-person appearance: look-alikes from small palettes, slight individual variation
-        self._cloth = (
-            _CLOTHING[rng.choice(len(_CLOTHING), n, p=_CLOTHING_P / _CLOTHING_P.sum())]
-            + rng.normal(0, 8, (n, 3))
-        ).clip(0, 255)
-        self._hair = (
-            _HAIR[rng.choice(len(_HAIR), n, p=_HAIR_P / _HAIR_P.sum())] + rng.normal(0, 6, (n, 3))
-        ).clip(0, 255)
+        cloth = rng.choice(len(_CLOTHING), n, p=_CLOTHING_P / _CLOTHING_P.sum())
+        hair = rng.choice(len(_HAIR), n, p=_HAIR_P / _HAIR_P.sum())
+        #: ``(N,)`` int64 appearance class (clothing x hair palette entry) of each person
+        self.appearance_class = (cloth * len(_HAIR) + hair).astype(np.int64)
+        self._cloth = (_CLOTHING[cloth] + rng.normal(0, 8, (n, 3))).clip(0, 255)
+        self._hair = (_HAIR[hair] + rng.normal(0, 6, (n, 3))).clip(0, 255)
         self._bag = rng.uniform(size=n) < 0.25
         self._bag_col = (_CLOTHING[rng.choice(len(_CLOTHING), n)] * 0.8).clip(0, 255)
         self._phase = rng.uniform(0, 2 * np.pi, n)

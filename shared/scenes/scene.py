@@ -17,6 +17,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from scipy.spatial import cKDTree
 
 from crowdtrack.errors import InputError
 from crowdtrack.io.tables import GroundTruth, Seeds, write_ground_truth, write_seeds
@@ -80,7 +81,10 @@ def write_scene(
     Returns:
         The scene.json content: ``meta`` plus measured ``people`` (ids ever in the
         image), ``seeded``, ``present_mean``/``present_max`` (people in a frame),
-        ``density_per_mpx`` (people per megapixel, mean), ``frames``; and ``seconds``
+        ``density_per_mpx`` (people per megapixel, mean), ``frames``,
+        ``lookalike_share`` (people at frame 0 with a look-alike, same clothing and
+        hair palette entry, within three body sizes), ``codec_psnr_db`` (frame 0
+        after the lossy codec against the rendered frame); and ``seconds``
         taken (not stored, so the files stay byte-identical for a seed).
     """
     t0 = time.perf_counter()
@@ -123,6 +127,8 @@ def write_scene(
     write_ground_truth(out / "gt.csv", gt)
     write_seeds(out / "seeds.csv", seeds)
     counts = np.bincount(gt.frame, minlength=motion.frames)
+    lookalike = _lookalike_share(motion, renderer.appearance_class)
+    psnr = _codec_psnr(video, renderer.render(0))
     summary = dict(meta)
     summary.update(
         width=width,
@@ -137,8 +143,34 @@ def write_scene(
         present_max=int(counts.max()) if counts.size else 0,
         density_per_mpx=round(float(counts.mean()) / (width * height / 1e6), 1),
         target_size_px=round(float(np.median(motion.size)), 2) if motion.people else 0.0,
+        lookalike_share=round(lookalike, 3),
+        codec_psnr_db=round(psnr, 1),
     )
     # scene.json stays byte-identical for a seed: the timing is returned, not stored
     (out / "scene.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
     summary["seconds"] = round(time.perf_counter() - t0, 2)
     return summary
+
+
+def _lookalike_share(motion: Motion, appearance: np.ndarray) -> float:
+    """Share of people present at frame 0 with a same-class person within 3 body sizes."""
+    present = np.flatnonzero(np.isfinite(motion.pos[0, :, 0])) if motion.frames else []
+    if len(present) < 2:
+        return 0.0
+    pts = motion.pos[0, present]
+    pairs = cKDTree(pts).query_pairs(3.0 * float(np.median(motion.size)), output_type="ndarray")
+    same = pairs[appearance[present[pairs[:, 0]]] == appearance[present[pairs[:, 1]]]]
+    has = np.zeros(len(present), bool)
+    has[same.ravel()] = True
+    return float(has.mean())
+
+
+def _codec_psnr(video: Path, rendered: np.ndarray) -> float:
+    """PSNR (dB) of the video's first decoded frame against what was rendered."""
+    cap = cv2.VideoCapture(str(video))
+    ok, decoded = cap.read()
+    cap.release()
+    if not ok:
+        raise InputError(f"{video}: the video just written cannot be decoded")
+    mse = float(np.mean((decoded.astype(np.float64) - rendered.astype(np.float64)) ** 2))
+    return 99.0 if mse == 0 else 10.0 * np.log10(255.0**2 / mse)
