@@ -22,6 +22,7 @@ _COMMAND_MODULES = (
     "crowdtrack.demo",
     "crowdtrack.scenes.command",
     "crowdtrack.eval.command",
+    "crowdtrack.bench.command",
 )
 
 

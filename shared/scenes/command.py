@@ -75,10 +75,11 @@ def _real_motion(scene: str, args: argparse.Namespace) -> tuple[Motion, np.ndarr
 
 def synthesize(args: argparse.Namespace) -> dict:
     """Generate the scene ``args.scene`` into ``args.out``; returns its scene.json summary."""
-    from crowdtrack.scenes.crowd import PRESETS, simulate
+    from crowdtrack.scenes.crowd import PRESETS, layout, simulate
     from crowdtrack.scenes.scene import write_scene
 
     scene = args.scene
+    walls, obstacles = None, None
     if scene in REAL_SCENES:
         motion, background, w, h = _real_motion(scene, args)
     elif scene in PRESETS:
@@ -87,6 +88,8 @@ def synthesize(args: argparse.Namespace) -> dict:
             scene, people=args.people, frames=args.frames, width=w, height=h,
             target_size=args.target_size, fps=args.fps, seed=args.seed,
         )
+        plan = layout(scene, width=w, height=h, target_size=args.target_size)
+        walls, obstacles = plan.walls_px(), plan.obstacles_px()
         preset = PRESETS[scene]
         w, h = w or preset.width, h or preset.height
         background = None
@@ -100,7 +103,7 @@ def synthesize(args: argparse.Namespace) -> dict:
     }
     return write_scene(
         motion, args.out, width=w, height=h, seed=args.seed, meta=meta, background=background,
-        progress=Progress(f"synth {scene}"),
+        progress=Progress(f"synth {scene}"), walls=walls, obstacles=obstacles,
     )
 
 

@@ -121,6 +121,27 @@ def procedural_background(
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
+def _draw_structures(
+    img: np.ndarray, walls: list[np.ndarray], obstacles: np.ndarray | None, target: float,
+    rng: np.random.Generator,
+) -> None:
+    """Barriers along ``walls`` and kiosks at ``obstacles``, in place on ``img`` (BGR uint8)."""
+    thick = max(2, int(round(0.6 * target)))
+    for line in walls:
+        pts = np.round(np.asarray(line) * _ONE).astype(np.int32).reshape(-1, 1, 2)
+        col = rng.uniform(40, 90, 3).tolist()
+        cv2.polylines(img, [pts], False, col, thick, cv2.LINE_AA, _SHIFT)
+        cv2.polylines(img, [pts], False, [min(255.0, v + 60) for v in col], max(1, thick // 4),
+                      cv2.LINE_AA, _SHIFT)
+    if obstacles is not None:
+        for cx, cy, r in np.asarray(obstacles).reshape(-1, 3):
+            c = (int(cx * _ONE), int(cy * _ONE))
+            cv2.circle(img, c, int(r * _ONE), rng.uniform(60, 120, 3).tolist(), -1,
+                       cv2.LINE_AA, _SHIFT)
+            cv2.circle(img, c, int(0.8 * r * _ONE), rng.uniform(120, 200, 3).tolist(),
+                       max(1, int(0.1 * r)), cv2.LINE_AA, _SHIFT)
+
+
 class Renderer:
     """Renders frames of a :class:`Motion` into an image of ``width x height``.
 
@@ -131,6 +152,8 @@ class Renderer:
         background: ``(height, width, 3)`` uint8 BGR real background, or None for a
             procedural floor with clutter.
         style: difficulty knobs.
+        walls: ``(K, 2)`` polylines in pixels drawn as barriers on a procedural floor.
+        obstacles: ``(O, 3)`` circles ``cx, cy, r`` in pixels drawn on a procedural floor.
     """
 
     def __init__(
@@ -142,6 +165,8 @@ class Renderer:
         seed: int,
         background: np.ndarray | None = None,
         style: RenderStyle | None = None,
+        walls: list[np.ndarray] | None = None,
+        obstacles: np.ndarray | None = None,
     ) -> None:
         self.motion = motion
         self.width = int(width)
@@ -156,6 +181,7 @@ class Renderer:
         if background is None:
             clutter = int(round(self.style.clutter_per_person * max(mean_people, 20.0)))
             background = procedural_background(self.width, self.height, target, clutter, rng)
+            _draw_structures(background, walls or [], obstacles, target, rng)
         elif background.shape != (self.height, self.width, 3):
             background = cv2.resize(background, (self.width, self.height),
                                     interpolation=cv2.INTER_AREA)

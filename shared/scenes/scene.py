@@ -64,6 +64,8 @@ def write_scene(
     background: np.ndarray | None = None,
     style: RenderStyle | None = None,
     progress: Callable[[int, int], None] | None = None,
+    walls: list[np.ndarray] | None = None,
+    obstacles: np.ndarray | None = None,
 ) -> dict:
     """Render ``motion`` and write a scene directory at ``out``.
 
@@ -77,6 +79,7 @@ def write_scene(
         background: a real ``(height, width, 3)`` BGR background, or None.
         style: rendering difficulty; None for the standard one.
         progress: called as ``progress(done, total)`` after each frame.
+        walls, obstacles: the scene's structures in pixels, drawn on a procedural floor.
 
     Returns:
         The scene.json content: ``meta`` plus measured ``people`` (ids ever in the
@@ -93,7 +96,8 @@ def write_scene(
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError(f"{out}: cannot create the scene directory ({exc.strerror})") from None
-    renderer = Renderer(motion, width, height, seed=seed, background=background, style=style)
+    renderer = Renderer(motion, width, height, seed=seed, background=background, style=style,
+                        walls=walls, obstacles=obstacles)
     video = out / "video.mp4"
     part = out / "video.part.mp4"
     writer = cv2.VideoWriter(str(part), cv2.VideoWriter_fourcc(*VIDEO_FOURCC), motion.fps,
