@@ -1,0 +1,188 @@
+"""Binary quadratic programs over one-hot blocks: ``min x'Qx + c.x``, one 1 per block.
+
+One public function, :func:`solve_bqp`, after scipy.optimize's ``milp``: inputs are
+validated with messages that name the argument (``ValueError``), and the outcome
+is returned as a :class:`BQPResult` (status, message, x, objective), never raised.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from crowdtrack.bqp._problem import Problem, validate
+from crowdtrack.bqp.exact import solve_exact
+from crowdtrack.bqp.frank_wolfe import METHODS, STEP_RULES, frank_wolfe
+from crowdtrack.bqp.rounding import improve, round_blocks
+
+__all__ = ["BQPResult", "solve_bqp"]
+
+_ALL_METHODS = (*METHODS, "exact")
+
+
+@dataclass(frozen=True)
+class BQPResult:
+    """The outcome of :func:`solve_bqp`.
+
+    Attributes:
+        x: ``(n,)`` int8 binary solution, exactly one 1 per block.
+        choice: ``(B,)`` int64 index of the chosen variable inside each block.
+        objective: ``x'Qx + c.x`` at the binary ``x``.
+        relaxed_objective: objective of the relaxation at ``x_relaxed`` (of the
+            convexified problem when ``convexify`` was on; NaN for ``exact``).
+        x_relaxed: ``(n,)`` float64 relaxed solution (the binary x for ``exact``).
+        gap: Frank-Wolfe duality gap at ``x_relaxed`` (0 for ``exact`` when optimal).
+        iterations: Frank-Wolfe iterations (0 for ``exact``).
+        status: 0 converged (gap <= eps) or proven optimal; 1 iteration or time
+            limit reached, ``x`` is the best found; 2 no solution found.
+        message: what happened, in words.
+        method: the method used.
+        moves: single-block moves made by the local improvement after rounding.
+        seconds: wall time of the solve.
+    """
+
+    x: np.ndarray
+    choice: np.ndarray
+    objective: float
+    relaxed_objective: float
+    x_relaxed: np.ndarray
+    gap: float
+    iterations: int
+    status: int
+    message: str
+    method: str
+    moves: int = 0
+    seconds: float = 0.0
+    gaps: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
+
+    @property
+    def success(self) -> bool:
+        """True when status is 0."""
+        return self.status == 0
+
+
+def _convexified(problem: Problem) -> Problem:
+    """Same binary objective, convex relaxation: ``Q + diag(u)``, ``c - u``.
+
+    ``u_i = max(0, sum_{j != i} |Q_ij| - Q_ii)`` makes ``Q + diag(u)`` diagonally
+    dominant, hence positive semidefinite; for binary x, ``x_i^2 = x_i`` so
+    ``x'diag(u)x - u.x = 0``.
+    """
+    Q = problem.Q
+    if sp.issparse(Q):
+        diag = Q.diagonal()
+        off = np.asarray(abs(Q).sum(axis=1)).ravel() - np.abs(diag)
+        u = np.maximum(0.0, off - diag)
+        Qc = (Q + sp.diags(u)).tocsr()
+    else:
+        diag = np.diag(Q)
+        off = np.abs(Q).sum(axis=1) - np.abs(diag)
+        u = np.maximum(0.0, off - diag)
+        Qc = Q + np.diag(u)
+    return Problem(Q=Qc, c=problem.c - u, sizes=problem.sizes, starts=problem.starts,
+                   block_of=problem.block_of)
+
+
+def _check_options(method, eps, max_iter, step, time_limit) -> None:
+    if method not in _ALL_METHODS:
+        raise ValueError(f"method: {method!r} is not one of {', '.join(_ALL_METHODS)}")
+    if step not in STEP_RULES:
+        raise ValueError(f"step: {step!r} is not one of {', '.join(STEP_RULES)}")
+    if not (isinstance(eps, int | float) and np.isfinite(eps) and eps > 0):
+        raise ValueError(f"eps: {eps!r} must be a positive finite number")
+    if isinstance(max_iter, bool) or not isinstance(max_iter, int | np.integer) or max_iter < 0:
+        raise ValueError(f"max_iter: {max_iter!r} must be an integer >= 0")
+    if time_limit is not None and not time_limit > 0:
+        raise ValueError(f"time_limit: {time_limit!r} must be > 0 seconds")
+
+
+def solve_bqp(
+    Q,
+    c,
+    blocks,
+    *,
+    method: str = "swap",
+    eps: float = 1e-2,
+    max_iter: int = 1000,
+    x0=None,
+    step: str = "block",
+    convexify: bool = False,
+    local_search: bool = True,
+    time_limit: float | None = None,
+) -> BQPResult:
+    """Minimise ``x'Qx + c.x`` over binary x with exactly one 1 in each block.
+
+    Args:
+        Q: ``(n, n)`` symmetric matrix, dense array or scipy sparse, any sign.
+        c: ``(n,)`` linear term.
+        blocks: ``(B,)`` block sizes (consecutive variables), each >= 1, summing to n.
+        method: ``"swap"`` (Frank-Wolfe with SWAP/pairwise steps, default), ``"away"``
+            (away steps), ``"fw"`` (classic), or ``"exact"`` (MILP, small instances).
+        eps: stop when the Frank-Wolfe duality gap is at most ``eps`` (absolute).
+        max_iter: cap on Frank-Wolfe iterations.
+        x0: ``(n,)`` warm start, nonnegative with blocks summing to 1 (e.g. last
+            frame's binary solution); default: uniform in every block. The result
+            is never worse than ``x0`` rounded.
+        step: ``"block"`` (per-block steps, default) or ``"global"`` (textbook);
+            see :mod:`crowdtrack.bqp.frank_wolfe`.
+        convexify: run Frank-Wolfe on the convexified relaxation (same binary
+            objective; see ``docs/SOLVER.md`` for the measured effect).
+        local_search: after rounding, apply best single-block moves while they help.
+        time_limit: seconds, for ``exact`` only.
+
+    Returns:
+        A :class:`BQPResult`.
+
+    Raises:
+        ValueError: an argument is malformed; the message names it.
+    """
+    t0 = time.perf_counter()
+    _check_options(method, eps, max_iter, step, time_limit)
+    problem, x0 = validate(Q, c, blocks, x0)
+    if method == "exact":
+        choice, status, message = solve_exact(problem, time_limit)
+        if status == 2:
+            nan = np.full(problem.n, np.nan)
+            return BQPResult(x=np.zeros(problem.n, np.int8), choice=choice, objective=np.nan,
+                             relaxed_objective=np.nan, x_relaxed=nan, gap=np.nan, iterations=0,
+                             status=2, message=message, method=method,
+                             seconds=time.perf_counter() - t0)
+        x = problem.vertex(choice)
+        return BQPResult(
+            x=x.astype(np.int8), choice=choice - problem.starts, objective=problem.objective(x),
+            relaxed_objective=np.nan, x_relaxed=x, gap=0.0 if status == 0 else np.nan,
+            iterations=0, status=status, message=message, method=method,
+            seconds=time.perf_counter() - t0,
+        )
+    relaxed = _convexified(problem) if convexify else problem
+    start = x0 if x0 is not None else 1.0 / problem.sizes[problem.block_of]
+    trace = frank_wolfe(relaxed, start, method=method, eps=eps, max_iter=max_iter, step=step)
+    candidates = [round_blocks(problem, trace.x)]
+    if x0 is not None:
+        candidates.append(round_blocks(problem, x0))
+    moves = 0
+    best, best_f = None, np.inf
+    for choice in candidates:
+        made = 0
+        if local_search:
+            choice, made = improve(problem, choice)
+        f = problem.objective(problem.vertex(choice))
+        if f < best_f:
+            best, best_f, moves = choice, f, made
+    x = problem.vertex(best)
+    if trace.converged:
+        status, message = 0, f"converged: duality gap {trace.gap:.3g} <= eps {eps:g}"
+    else:
+        status, message = 1, (
+            f"iteration limit: {trace.iterations} iterations, duality gap {trace.gap:.3g} "
+            f"> eps {eps:g}"
+        )
+    return BQPResult(
+        x=x.astype(np.int8), choice=best - problem.starts, objective=best_f,
+        relaxed_objective=relaxed.objective(trace.x), x_relaxed=trace.x, gap=trace.gap,
+        iterations=trace.iterations, status=status, message=message, method=method, moves=moves,
+        seconds=time.perf_counter() - t0, gaps=trace.gaps,
+    )
