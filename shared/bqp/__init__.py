@@ -16,7 +16,7 @@ import scipy.sparse as sp
 from crowdtrack.bqp._problem import Problem, validate
 from crowdtrack.bqp.exact import solve_exact
 from crowdtrack.bqp.frank_wolfe import METHODS, STEP_RULES, frank_wolfe
-from crowdtrack.bqp.rounding import improve, round_blocks
+from crowdtrack.bqp.rounding import LocalSearch, round_blocks
 
 __all__ = ["BQPResult", "solve_bqp"]
 
@@ -86,6 +86,10 @@ def _convexified(problem: Problem) -> Problem:
                    block_of=problem.block_of)
 
 
+def _diagonal(Q) -> np.ndarray:
+    return Q.diagonal() if sp.issparse(Q) else np.diag(Q).copy()
+
+
 def _check_options(method, eps, max_iter, step, time_limit) -> None:
     if method not in _ALL_METHODS:
         raise ValueError(f"method: {method!r} is not one of {', '.join(_ALL_METHODS)}")
@@ -108,7 +112,7 @@ def solve_bqp(
     eps: float = 1e-2,
     max_iter: int = 1000,
     x0=None,
-    step: str = "block",
+    step: str | None = None,
     convexify: bool = False,
     local_search: bool = True,
     time_limit: float | None = None,
@@ -124,12 +128,18 @@ def solve_bqp(
         eps: stop when the Frank-Wolfe duality gap is at most ``eps`` (absolute).
         max_iter: cap on Frank-Wolfe iterations.
         x0: ``(n,)`` warm start, nonnegative with blocks summing to 1 (e.g. last
-            frame's binary solution); default: uniform in every block. The result
-            is never worse than ``x0`` rounded.
-        step: ``"block"`` (per-block steps, default) or ``"global"`` (textbook);
-            see :mod:`crowdtrack.bqp.frank_wolfe`.
+            frame's binary solution); default: the vertex that minimises the linear
+            part ``c + diag(Q)`` in every block. The result is never worse than
+            ``x0`` rounded (both roundings go through the local improvement).
+        step: ``"global"`` (textbook: one step for all blocks) or ``"block"``
+            (per-block steps); default ``"block"`` on the convexified relaxation,
+            where it converges orders of magnitude faster, else ``"global"``, which
+            reaches a stationary point of the nonconvex one in a few dozen
+            iterations (see :mod:`crowdtrack.bqp.frank_wolfe`, ``docs/SOLVER.md``).
         convexify: run Frank-Wolfe on the convexified relaxation (same binary
-            objective; see ``docs/SOLVER.md`` for the measured effect).
+            objective, convex relaxation). Off by default: on tracking instances of
+            100-2,000 targets the nonconvex relaxation gave lower objectives ten
+            times faster (``docs/SOLVER.md``).
         local_search: after rounding, apply best single-block moves while they help.
         time_limit: seconds, for ``exact`` only.
 
@@ -140,6 +150,8 @@ def solve_bqp(
         ValueError: an argument is malformed; the message names it.
     """
     t0 = time.perf_counter()
+    if step is None:
+        step = "block" if convexify else "global"
     _check_options(method, eps, max_iter, step, time_limit)
     problem, x0 = validate(Q, c, blocks, x0)
     if method == "exact":
@@ -158,17 +170,20 @@ def solve_bqp(
             seconds=time.perf_counter() - t0,
         )
     relaxed = _convexified(problem) if convexify else problem
-    start = x0 if x0 is not None else 1.0 / problem.sizes[problem.block_of]
-    trace = frank_wolfe(relaxed, start, method=method, eps=eps, max_iter=max_iter, step=step)
+    if x0 is None:  # the vertex that is best for the linear part alone
+        x0 = problem.vertex(problem.block_argmin(problem.c + _diagonal(problem.Q)))
+    trace = frank_wolfe(relaxed, x0, method=method, eps=eps, max_iter=max_iter, step=step)
     candidates = [round_blocks(problem, trace.x)]
-    if x0 is not None:
-        candidates.append(round_blocks(problem, x0))
+    start_choice = round_blocks(problem, x0)
+    if not np.array_equal(start_choice, candidates[0]):
+        candidates.append(start_choice)
+    search = LocalSearch(problem) if local_search else None
     moves = 0
     best, best_f = None, np.inf
     for choice in candidates:
         made = 0
-        if local_search:
-            choice, made = improve(problem, choice)
+        if search is not None:
+            choice, made = search.improve(choice)
         f = problem.objective(problem.vertex(choice))
         if f < best_f:
             best, best_f, moves = choice, f, made

@@ -40,6 +40,21 @@ class Problem:
         """``Q @ v`` as a flat float64 array."""
         return np.asarray(self.Q @ v, dtype=np.float64).ravel()
 
+    def rows_sum(self, rows: np.ndarray) -> np.ndarray:
+        """``Q @ v`` for the 0/1 vector ``v`` with ones at ``rows`` (distinct), in time
+        proportional to those rows' nonzeros, not to all of Q (Q is symmetric)."""
+        Q = self.Q
+        if not sp.issparse(Q):
+            return Q[rows].sum(axis=0)
+        start, stop = Q.indptr[rows], Q.indptr[rows + 1]
+        lengths = stop - start
+        total = int(lengths.sum())
+        if total == 0:
+            return np.zeros(self.n)
+        offsets = np.repeat(start - np.concatenate([[0], np.cumsum(lengths)[:-1]]), lengths)
+        k = np.arange(total) + offsets
+        return np.bincount(Q.indices[k], weights=Q.data[k], minlength=self.n)
+
     def objective(self, x: np.ndarray) -> float:
         """``f(x) = x'Qx + c.x``."""
         return float(x @ self.matvec(x) + self.c @ x)

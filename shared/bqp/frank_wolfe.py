@@ -36,6 +36,7 @@ over blocks.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,6 +50,7 @@ METHODS = ("fw", "away", "swap")
 STEP_RULES = ("block", "global")
 _TINY = 1e-12
 _AT_VERTEX = 1e-9  # a block whose away vertex holds more than 1 - this is at that vertex
+_REFRESH = 50  # iterations between exact recomputations of Qx
 
 
 @dataclass
@@ -61,6 +63,7 @@ class FWTrace:
         iterations: iterations done.
         converged: whether ``gap <= eps``.
         gaps: ``(iterations + 1,)`` gap before each iteration (for benchmarks).
+        times: ``(iterations + 1,)`` seconds since the start at each gap.
     """
 
     x: np.ndarray
@@ -68,6 +71,7 @@ class FWTrace:
     iterations: int
     converged: bool
     gaps: np.ndarray
+    times: np.ndarray
 
 
 def _row_abs_sums(problem: Problem) -> np.ndarray:
@@ -93,27 +97,28 @@ def frank_wolfe(
     step: str = "block",
 ) -> FWTrace:
     """Minimise the relaxation from the feasible ``x`` (``(n,)``, blocks summing to 1)."""
+    t0 = time.perf_counter()
     x = x.astype(np.float64, copy=True)
-    g = 2.0 * problem.matvec(x) + problem.c
+    Qx = problem.matvec(x)
     r = _row_abs_sums(problem) if step == "block" else None
-    gaps = []
+    gaps, times = [], []
     k = 0
     gap = np.inf
     while True:
+        g = 2.0 * Qx + problem.c
         s = problem.block_argmin(g)
         gx = problem.block_sum(g * x)  # (B,)
         gap_b = np.maximum(gx - g[s], 0.0)
         gap = float(gap_b.sum())
         gaps.append(gap)
+        times.append(time.perf_counter() - t0)
         if gap <= eps or k >= max_iter:
             break
         if step == "block":
             D, t_max = _block_direction(problem, x, g, s, gx, gap_b, r, method)
+            QD = problem.matvec(D)
         else:
-            D, t_max = _global_direction(problem, x, g, s, gx, gap, method)
-        if D is None:
-            break
-        QD = problem.matvec(D)
+            D, QD, t_max = _global_direction(problem, x, Qx, g, s, gx, gap, method)
         gD = float(g @ D)
         if gD >= 0.0:  # no descent left in floating point
             break
@@ -121,10 +126,13 @@ def frank_wolfe(
         x += t * D
         np.maximum(x, 0.0, out=x)
         x[x < _TINY] = 0.0
-        x /= problem.block_sum(x)[problem.block_of]  # keep rounding drift off the simplices
-        g += 2.0 * t * QD
+        Qx += t * QD
         k += 1
-    return FWTrace(x=x, gap=gap, iterations=k, converged=gap <= eps, gaps=np.asarray(gaps))
+        if k % _REFRESH == 0:  # keep rounding drift off the simplices and out of Qx
+            x /= problem.block_sum(x)[problem.block_of]
+            Qx = problem.matvec(x)
+    return FWTrace(x=x, gap=gap, iterations=k, converged=gap <= eps, gaps=np.asarray(gaps),
+                   times=np.asarray(times))
 
 
 def _away_vertex(problem: Problem, x: np.ndarray, g: np.ndarray) -> np.ndarray:
@@ -187,44 +195,47 @@ def _add_fw(D, problem, x, s, lam):
     D[s] += lam  # one index per block: no repeats
 
 
-def _global_direction(problem, x, g, s, gx, gap, method):
-    """Textbook direction on the product polytope: ``(D, t_max)`` or ``(None, 0)``."""
+def _global_direction(problem, x, Qx, g, s, gx, gap, method):
+    """Textbook direction on the product polytope: ``(D, QD, t_max)``.
+
+    Vertices are 0/1 vectors with one 1 per block, so ``Q @ vertex`` is a sum of B
+    rows of Q (:meth:`Problem.rows_sum`) and, with ``Qx`` kept up to date, no
+    iteration needs a full matrix-vector product.
+    """
+    Qs = problem.rows_sum(s)
     d_fw = -x.copy()
     d_fw[s] += 1.0
+    fw = (d_fw, Qs - Qx, 1.0)
     if method == "fw":
-        return d_fw, 1.0
+        return fw
     v = _away_vertex(problem, x, g)
     xv = x[v]
     if method == "away":
-        gain_a = float(np.sum(g[v] - gx))
-        if gain_a <= gap:
-            return d_fw, 1.0
-        d = x.copy()
-        d[v] -= 1.0
+        if float(np.sum(g[v] - gx)) <= gap:
+            return fw
         lam_b = np.where(1.0 - xv > _AT_VERTEX, xv / np.maximum(1.0 - xv, _AT_VERTEX), np.inf)
         t_max = float(lam_b.min())
         if not np.isfinite(t_max) or t_max <= 0.0:
-            return d_fw, 1.0
-        return d, t_max
+            return fw
+        d = x.copy()
+        d[v] -= 1.0
+        return d, Qx - problem.rows_sum(v), t_max
     # SWAP: the better of the FW step and the pairwise step, each with its exact line search
+    moving = v != s
+    if not moving.any():
+        return fw
     d_p = np.zeros(problem.n)
     d_p[s] += 1.0
     d_p[v] -= 1.0
-    moving = v != s
-    t_max_p = float(xv[moving].min()) if moving.any() else 0.0
-    best = (d_fw, 1.0)
-    best_dec = _decrease(problem, g, d_fw, 1.0)
-    if t_max_p > 0.0:
-        dec = _decrease(problem, g, d_p, t_max_p)
-        if dec > best_dec:
-            best = (d_p, t_max_p)
-    return best
+    sw = (d_p, Qs - problem.rows_sum(v), float(xv[moving].min()))
+    return max((fw, sw), key=lambda c: _decrease(g, *c))
 
 
-def _decrease(problem, g, d, t_max) -> float:
+def _decrease(g, d, Qd, t_max) -> float:
+    """Decrease of f along ``d`` after the exact line search on ``[0, t_max]``."""
     gD = float(g @ d)
     if gD >= 0:
         return 0.0
-    dQd = float(d @ problem.matvec(d))
+    dQd = float(d @ Qd)
     t = _line_search(gD, dQd, t_max)
     return -(t * gD + t * t * dQd)

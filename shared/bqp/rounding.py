@@ -7,7 +7,7 @@ import scipy.sparse as sp
 
 from crowdtrack.bqp._problem import Problem
 
-__all__ = ["improve", "round_blocks"]
+__all__ = ["LocalSearch", "improve", "round_blocks"]
 
 
 def round_blocks(problem: Problem, x: np.ndarray) -> np.ndarray:
@@ -38,46 +38,138 @@ def _block_graph(problem: Problem) -> sp.csr_matrix:
     return g
 
 
-def improve(problem: Problem, choice: np.ndarray, max_rounds: int = 50) -> tuple[np.ndarray, int]:
-    """Best single-block moves until none improves (or ``max_rounds``).
+def _independent(rank: np.ndarray, touched: list[np.ndarray], graph: sp.csr_matrix) -> np.ndarray:
+    """Moves (ranked, unique ranks >= 0) whose rank beats every move touching a block
+    equal or coupled to one of theirs; ``touched`` lists, per end, each move's block."""
+    blocks = graph.shape[0]
+    top = np.full(blocks, -1, np.int64)
+    for t in touched:
+        np.maximum.at(top, t, rank)
+    near = top.copy()  # closed neighbourhood maximum
+    rows = np.flatnonzero(np.diff(graph.indptr) > 0)
+    if rows.size:
+        near[rows] = np.maximum(near[rows],
+                                np.maximum.reduceat(top[graph.indices], graph.indptr[rows]))
+    best = np.max(np.stack([near[t] for t in touched]), axis=0)
+    return rank >= best
+
+
+def _scores(problem: Problem, choice: np.ndarray, Qw, diag) -> np.ndarray:
+    """``a`` of :func:`improve`: moving a block from ``k`` to ``j`` changes f by a_j - a_k."""
+    x = problem.vertex(choice)
+    return problem.c + 2.0 * problem.matvec(x) + diag - 2.0 * np.asarray(Qw @ x).ravel()
+
+
+def _pair_round(problem, choice, a, graph, edges, k):
+    """One round of joint moves of two coupled blocks among their ``k`` best labels each."""
+    order = np.lexsort((a, problem.block_of))
+    pos = np.arange(problem.n) - problem.starts[problem.block_of[order]]
+    top = np.repeat(choice[:, None], k, axis=1)
+    keep = pos < k
+    top[problem.block_of[order[keep]], pos[keep]] = order[keep]
+    ea, eb = edges[:, 0], edges[:, 1]
+    ta, tb = top[ea], top[eb]  # (E, k) labels tried
+    ka, kb = choice[ea][:, None], choice[eb][:, None]
+    ja = np.repeat(ta, k, axis=1)  # (E, k*k) every combination
+    jb = np.tile(tb, (1, k))
+    Q = problem.Q
+
+    def q(r: np.ndarray, c: np.ndarray) -> np.ndarray:
+        r, c = np.broadcast_arrays(r, c)
+        return np.asarray(Q[r.ravel(), c.ravel()]).reshape(r.shape)
+
+    # f change of moving both: single deltas plus 2 (e_ja - e_ka)' Q (e_jb - e_kb)
+    cross = (q(ja, jb) - np.repeat(q(ta, kb), k, axis=1) - np.tile(q(ka, tb), (1, k))
+             + q(ka, kb))
+    delta = (a[ja] - a[ka]) + (a[jb] - a[kb]) + 2.0 * cross
+    best = np.argmin(delta, axis=1)
+    gain = -delta[np.arange(edges.shape[0]), best]
+    scale = np.abs(a[ka[:, 0]]) + np.abs(a[kb[:, 0]]) + 1.0
+    good = np.flatnonzero(gain > 1e-12 * scale)
+    if not good.size:
+        return choice, 0
+    rank = np.empty(good.size, np.int64)
+    rank[np.lexsort((good, gain[good]))] = np.arange(good.size)
+    take = good[_independent(rank, [ea[good], eb[good]], graph)]
+    choice = choice.copy()
+    choice[ea[take]] = ja[take, best[take]]
+    choice[eb[take]] = jb[take, best[take]]
+    return choice, int(take.size)
+
+
+class LocalSearch:
+    """Best single-block moves, then joint moves of coupled pairs, for one instance.
+
+    Build once per instance (it precomputes the block coupling graph), then call
+    :meth:`improve` on any number of starting choices.
+    """
+
+    def __init__(self, problem: Problem, pair_labels: int = 4) -> None:
+        Q = problem.Q
+        self.diag = Q.diagonal() if sp.issparse(Q) else np.diag(Q).copy()
+        self.Qw = _within_block(problem)
+        self.graph = _block_graph(problem)
+        upper = sp.triu(self.graph, k=1).tocoo()
+        self.edges = np.stack([upper.row, upper.col], axis=1).astype(np.int64)
+        if not sp.issparse(Q) and self.edges.size:
+            problem = Problem(Q=sp.csr_matrix(Q), c=problem.c, sizes=problem.sizes,
+                              starts=problem.starts, block_of=problem.block_of)
+        self.problem = problem
+        self.pair_labels = pair_labels
+
+    def improve(self, choice: np.ndarray, max_rounds: int = 50) -> tuple[np.ndarray, int]:
+        """See :func:`improve`."""
+        return _improve(self, choice, max_rounds)
+
+
+def improve(
+    problem: Problem, choice: np.ndarray, max_rounds: int = 50, pair_labels: int = 4
+) -> tuple[np.ndarray, int]:
+    """Best single-block moves until none improves, then joint moves of coupled pairs.
 
     Moving block ``b`` from its chosen ``k`` to ``j`` changes f by
     ``a_j - a_k`` with ``a = c + 2Qx + diag(Q) - 2 Q_w x`` (``Q_w``: within-block part).
     Each round applies, at once, the improving moves of blocks whose improvement
     ranks above every coupled block's, so the moves are independent and their
-    predicted decreases add up exactly; f never increases.
+    predicted decreases add up exactly; f never increases. When no single move
+    helps, every pair of coupled blocks tries its ``pair_labels`` best labels
+    each jointly (``a`` plus the pair's own coupling), with the same rule for
+    independence — this escapes the local optima where two neighbours must move
+    together (two targets swapping places, a pair of a group shifting as one).
 
     Args:
         problem: the instance.
         choice: ``(B,)`` global index chosen in each block.
         max_rounds: cap on rounds (each costs two matrix-vector products).
+        pair_labels: labels per block tried in joint moves (< 2 turns them off).
 
     Returns:
         ``(choice, moves)``: the improved ``(B,)`` choice and the number of moves made.
     """
+    return LocalSearch(problem, pair_labels).improve(choice, max_rounds)
+
+
+def _improve(ls: LocalSearch, choice: np.ndarray, max_rounds: int) -> tuple[np.ndarray, int]:
+    problem, graph, edges = ls.problem, ls.graph, ls.edges
     choice = choice.copy()
-    Qw = _within_block(problem)
-    diag = problem.Q.diagonal() if sp.issparse(problem.Q) else np.diag(problem.Q).copy()
-    graph = _block_graph(problem)
-    order_key = np.arange(problem.blocks)
     moves = 0
     for _ in range(max_rounds):
-        x = problem.vertex(choice)
-        a = problem.c + 2.0 * problem.matvec(x) + diag - 2.0 * np.asarray(Qw @ x).ravel()
+        a = _scores(problem, choice, ls.Qw, ls.diag)
         best = problem.block_argmin(a)
         gain = a[choice] - a[best]
         scale = np.abs(a[choice]) + np.abs(a[best]) + 1.0
-        better = gain > 1e-12 * scale
-        if not better.any():
+        idx = np.flatnonzero(gain > 1e-12 * scale)
+        if idx.size:
+            rank = np.empty(idx.size, np.int64)
+            rank[np.lexsort((idx, gain[idx]))] = np.arange(idx.size)
+            take = idx[_independent(rank, [idx], graph)]
+            choice[take] = best[take]
+            moves += int(take.size)
+            continue
+        if ls.pair_labels < 2 or not edges.size:
             break
-        rank = np.full(problem.blocks, -1, np.int64)
-        idx = np.flatnonzero(better)
-        rank[idx[np.lexsort((order_key[idx], gain[idx]))]] = np.arange(idx.size)
-        nb_max = np.full(problem.blocks, -1, np.int64)
-        rows = np.flatnonzero(np.diff(graph.indptr) > 0)
-        if rows.size:
-            nb_max[rows] = np.maximum.reduceat(rank[graph.indices], graph.indptr[rows])
-        take = better & (rank > nb_max)
-        choice[take] = best[take]
-        moves += int(take.sum())
+        choice, made = _pair_round(problem, choice, a, graph, edges, ls.pair_labels)
+        if not made:
+            break
+        moves += made
     return choice, moves
