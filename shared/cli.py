@@ -21,6 +21,7 @@ __all__ = ["build_parser", "main"]
 _COMMAND_MODULES = (
     "crowdtrack.demo",
     "crowdtrack.scenes.command",
+    "crowdtrack.tracking.command",
     "crowdtrack.eval.command",
     "crowdtrack.bench.command",
 )

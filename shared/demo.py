@@ -1,8 +1,8 @@
 """``crowdtrack demo``: the quick-start job — generate a dense scene, track it, score it.
 
-Until the BQP tracker exists, the tracks come from the *static baseline*: every
-seeded target held at its seed position, which is what a tracker that does
-nothing scores.
+The tracks come from the BQP tracker (``crowdtrack track``, default
+configuration); ``--baseline`` scores the *static baseline* instead (every
+seeded target held at its seed position: what a tracker that does nothing scores).
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ import numpy as np
 
 from crowdtrack.eval import evaluate, format_summary
 from crowdtrack.io.tables import Seeds, Tracks, read_ground_truth, read_seeds, write_tracks
+from crowdtrack.progress import Progress
 
 __all__ = ["add_parser", "static_baseline"]
 
@@ -47,14 +48,23 @@ def _run(args: argparse.Namespace) -> int:
         f"{s['people']} people ({s['seeded']} seeded), {s['present_mean']:g} per frame; "
         f"generated in {s['seconds']:.1f} s -> {scene_dir}"
     )
-    t0 = time.perf_counter()
     seeds = read_seeds(scene_dir / "seeds.csv")
-    tracks = static_baseline(seeds, s["frames"])
     tracks_path = out / "tracks.csv"
+    if args.baseline:
+        t0 = time.perf_counter()
+        tracks = static_baseline(seeds, s["frames"])
+        fps = s["frames"] / max(time.perf_counter() - t0, 1e-9)
+        name = "static baseline"
+    else:
+        from crowdtrack.tracking.command import run_tracker
+        from crowdtrack.tracking.config import TrackerConfig
+
+        tracks, summary = run_tracker(str(scene_dir / s["video"]), seeds, TrackerConfig(),
+                                      progress=Progress("track"))
+        fps = summary["fps"]
+        name = "BQP tracker (KCF, all terms, FW-SWAP)"
     write_tracks(tracks_path, tracks)
-    fps = s["frames"] / max(time.perf_counter() - t0, 1e-9)
-    print(f"tracker: static baseline (the BQP tracker is issue 4), {fps:.0f} frames/s "
-          f"-> {tracks_path}")
+    print(f"tracker: {name}, {fps:.1f} frames/s for {len(seeds)} targets -> {tracks_path}")
     result = evaluate(read_ground_truth(scene_dir / "gt.csv"), tracks)
     print(format_summary(result, gt_name=str(scene_dir / "gt.csv"), tracks_name=str(tracks_path)))
     return 0
@@ -66,8 +76,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "demo",
         help="the quick start: generate a dense crowd scene, track it, print accuracy",
         description=(
-            "Generate a dense crowd scene, track it (static baseline until the BQP tracker "
-            "lands), and print acc@T, MOTA, IDF1 and HOTA against its ground truth."
+            "Generate a dense crowd scene, track it with the BQP tracker, and print acc@T, "
+            "MOTA, IDF1 and HOTA against its ground truth."
         ),
     )
     p.add_argument("--out", type=Path, default=Path("out/demo"),
@@ -75,4 +85,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scene", default="concourse", help="scene to generate (default concourse)")
     p.add_argument("--frames", type=int, default=100, help="frames to generate (default 100)")
     p.add_argument("--seed", type=int, default=0, help="scene seed (default 0)")
+    p.add_argument("--baseline", action="store_true",
+                   help="score the static baseline (seeds held still) instead of the tracker")
     p.set_defaults(run=_run)

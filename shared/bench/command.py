@@ -13,6 +13,12 @@ def _scenes(args: argparse.Namespace) -> int:
     return run_scenes(args)
 
 
+def _solver(args: argparse.Namespace) -> int:
+    from crowdtrack.bench.solver import run_solver
+
+    return run_solver(args)
+
+
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``bench`` and its targets."""
     p = sub.add_parser(
@@ -33,3 +39,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--out", help="keep the scenes in this folder (default: a temporary one)")
     s.add_argument("--json", help="also write the results as JSON to this path")
     s.set_defaults(run=_scenes)
+    v = targets.add_parser(
+        "solver",
+        help="the BQP solver: quality vs exact, convergence vs OSQP, objective, scaling",
+        description="Benchmark crowdtrack.bqp.solve_bqp: rounded objective against the exact "
+        "optimum, time and iterations to duality gaps 1e-2..1e-4 for fw/away/swap and OSQP, "
+        "objective of each method and relaxation at scale, and time against targets and "
+        "candidates per target (docs/SOLVER.md).",
+    )
+    v.add_argument("--quick", action="store_true",
+                   help="small sizes only (under a minute; the full run takes ~15 minutes)")
+    v.add_argument("--json", help="also write the results as JSON to this path")
+    v.add_argument("--plot", metavar="PNG", help="also draw the convergence plots into this PNG")
+    v.add_argument("--instances", metavar="DIR",
+                   help="folder of captured instances (.npz: data, indices, indptr, shape, c, "
+                   "blocks) to add to the comparison with exact")
+    v.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    v.set_defaults(run=_solver)

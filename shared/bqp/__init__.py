@@ -116,6 +116,7 @@ def solve_bqp(
     convexify: bool = False,
     local_search: bool = True,
     time_limit: float | None = None,
+    check: bool = True,
 ) -> BQPResult:
     """Minimise ``x'Qx + c.x`` over binary x with exactly one 1 in each block.
 
@@ -142,6 +143,8 @@ def solve_bqp(
             times faster (``docs/SOLVER.md``).
         local_search: after rounding, apply best single-block moves while they help.
         time_limit: seconds, for ``exact`` only.
+        check: validate Q's finiteness and symmetry (O(nnz)); a caller that builds Q
+            symmetric and finite by construction may pass False.
 
     Returns:
         A :class:`BQPResult`.
@@ -153,7 +156,7 @@ def solve_bqp(
     if step is None:
         step = "block" if convexify else "global"
     _check_options(method, eps, max_iter, step, time_limit)
-    problem, x0 = validate(Q, c, blocks, x0)
+    problem, x0 = validate(Q, c, blocks, x0, check=check)
     if method == "exact":
         choice, status, message = solve_exact(problem, time_limit)
         if status == 2:

@@ -97,8 +97,11 @@ def _as_matrix(Q) -> sp.csr_matrix | np.ndarray:
         raise ValueError("Q: must be a square numeric array or scipy sparse matrix") from None
 
 
-def validate(Q, c, blocks, x0=None) -> tuple[Problem, np.ndarray | None]:
-    """Check the inputs of :func:`crowdtrack.bqp.solve_bqp`; messages name the argument."""
+def validate(Q, c, blocks, x0=None, check: bool = True) -> tuple[Problem, np.ndarray | None]:
+    """Check the inputs of :func:`crowdtrack.bqp.solve_bqp`; messages name the argument.
+
+    ``check=False`` skips the O(nnz) finiteness and symmetry checks of Q (shapes are
+    always checked)."""
     sizes = np.asarray(blocks)
     if sizes.ndim != 1 or sizes.size == 0:
         raise ValueError("blocks: must be a non-empty 1-D sequence of block sizes")
@@ -118,11 +121,11 @@ def validate(Q, c, blocks, x0=None) -> tuple[Problem, np.ndarray | None]:
     if Q.shape != (n, n):
         raise ValueError(f"Q: shape {Q.shape} does not match the {n} variables of blocks")
     data = Q.data if sp.issparse(Q) else Q
-    if not np.all(np.isfinite(data)):
+    if check and not np.all(np.isfinite(data)):
         raise ValueError("Q: contains NaN or inf")
-    scale = float(np.abs(data).max()) if data.size else 0.0
-    asym = abs(Q - Q.T)
-    asym = float(asym.max()) if asym.shape[0] else 0.0
+    scale = float(np.abs(data).max()) if check and data.size else 0.0
+    asym = abs(Q - Q.T) if check else None
+    asym = float(asym.max()) if asym is not None and asym.shape[0] else 0.0
     if asym > 1e-9 * max(scale, 1.0):
         raise ValueError(
             f"Q: not symmetric (max |Q - Q.T| = {asym:.3g}); pass (Q + Q.T) / 2, which has "

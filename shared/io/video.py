@@ -1,0 +1,96 @@
+"""Decoding video (files, image folders, anything OpenCV opens) frame by frame."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from crowdtrack.errors import InputError
+
+__all__ = ["VideoInfo", "open_video"]
+
+_IMAGE_EXT = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
+
+
+@dataclass(frozen=True)
+class VideoInfo:
+    """What a video source is.
+
+    Attributes:
+        source: the path or URL.
+        width, height: frame size, pixels.
+        fps: frames per second (25 when the source does not say).
+        frames: number of frames if known, else None (cameras, streams).
+    """
+
+    source: str
+    width: int
+    height: int
+    fps: float
+    frames: int | None
+
+
+class _Folder:
+    def __init__(self, paths: list[Path]) -> None:
+        self.paths = paths
+        self.i = 0
+
+    def read(self):
+        while self.i < len(self.paths):
+            img = cv2.imread(str(self.paths[self.i]), cv2.IMREAD_COLOR)
+            self.i += 1
+            if img is not None:
+                return True, img
+        return False, None
+
+    def release(self) -> None:
+        self.i = len(self.paths)
+
+
+def open_video(source: str | Path) -> tuple[VideoInfo, Iterator[np.ndarray]]:
+    """Open ``source`` and return its info and an iterator of ``(H, W, 3)`` uint8 BGR frames.
+
+    The first frame is decoded here, so an unreadable or empty source fails at once
+    with :class:`InputError`; the iterator yields that frame first.
+    """
+    text = str(source)
+    p = Path(text)
+    if p.is_dir():
+        paths = sorted(q for q in p.iterdir() if q.suffix.lower() in _IMAGE_EXT)
+        if not paths:
+            raise InputError(f"{p}: folder has no images ({', '.join(sorted(_IMAGE_EXT))})")
+        cap = _Folder(paths)
+        fps, count = 25.0, len(paths)
+    else:
+        if "://" not in text and not text.isdigit() and not p.exists():
+            raise InputError(f"{p}: no such video file")
+        cap = cv2.VideoCapture(int(text) if text.isdigit() else text)
+        if not cap.isOpened():
+            raise InputError(f"{text}: OpenCV cannot open this video (not a video, or a codec "
+                             "this OpenCV lacks)")
+        fps = cap.get(cv2.CAP_PROP_FPS) or 25.0
+        n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+        count = n if n > 0 else None
+    ok, first = cap.read()
+    if not ok or first is None:
+        cap.release()
+        raise InputError(f"{text}: no frame could be decoded (empty or corrupt video)")
+    info = VideoInfo(source=text, width=int(first.shape[1]), height=int(first.shape[0]),
+                     fps=float(fps if 0 < fps < 1000 else 25.0), frames=count)
+
+    def frames() -> Iterator[np.ndarray]:
+        try:
+            yield first
+            while True:
+                ok, img = cap.read()
+                if not ok or img is None:
+                    return
+                yield img
+        finally:
+            cap.release()
+
+    return info, frames()

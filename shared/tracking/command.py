@@ -1,0 +1,139 @@
+"""``crowdtrack track VIDEO --seeds SEEDS.csv --out TRACKS.csv``: offline, one process."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from crowdtrack.errors import InputError
+from crowdtrack.io.tables import Seeds, Tracks, read_seeds, write_tracks
+from crowdtrack.io.video import open_video
+from crowdtrack.progress import Progress
+from crowdtrack.tracking.config import TERMS, TrackerConfig, load_config
+
+__all__ = ["add_parser", "check_seeds", "run_tracker"]
+
+
+def check_seeds(seeds: Seeds, width: int, height: int, path: Path) -> None:
+    """Every seed's centre must lie inside the ``width x height`` image."""
+    x, y = seeds.xy[:, 0], seeds.xy[:, 1]
+    out = np.flatnonzero((x < 0) | (y < 0) | (x >= width) | (y >= height))
+    if out.size:
+        i = int(out[0])
+        raise InputError(
+            f"{path}: id {seeds.ids[i]} at ({x[i]:g}, {y[i]:g}) is outside the {width}x{height} "
+            f"video ({out.size} seed{'s' if out.size > 1 else ''} outside); is this the seeds "
+            "file of this video?"
+        )
+
+
+def run_tracker(
+    video: str, seeds: Seeds, config: TrackerConfig, *, frames: int | None = None,
+    progress: Progress | None = None,
+) -> tuple[Tracks, dict]:
+    """Track ``seeds`` through ``video``; returns all rows and a summary."""
+    from crowdtrack.tracking.tracker import Tracker
+
+    info, stream = open_video(video)
+    check_seeds(seeds, info.width, info.height, Path(str(video)))
+    total = frames or info.frames
+    t0 = time.perf_counter()
+    first = next(stream)
+    tracker = Tracker(seeds, first, config)
+    rows = [tracker.current()]
+    ended = 0
+    iterations = 0
+    for f, img in enumerate(stream, start=1):
+        if frames is not None and f >= frames:
+            break
+        if img.shape[:2] != (info.height, info.width):
+            raise InputError(f"{video}: frame {f} is {img.shape[1]}x{img.shape[0]}, the video "
+                             f"started at {info.width}x{info.height}")
+        out = tracker.step(img)
+        rows.append(out)
+        ended += out.ended.size
+        iterations += out.iterations
+        if progress is not None and total:
+            progress(f + 1, total)
+    seconds = time.perf_counter() - t0
+    tracks = Tracks(
+        frame=np.concatenate([np.full(r.ids.size, r.frame, np.int64) for r in rows]),
+        ids=np.concatenate([r.ids for r in rows]),
+        xy=np.concatenate([r.xy for r in rows]).reshape(-1, 2),
+        wh=np.concatenate([r.wh for r in rows]).reshape(-1, 2),
+        score=np.concatenate([r.score for r in rows]),
+        state=np.concatenate([r.state for r in rows]),
+    )
+    last = rows[-1]
+    summary = {
+        "frames": len(rows),
+        "targets": len(seeds),
+        "seconds": seconds,
+        "fps": len(rows) / max(seconds, 1e-9),
+        "ended": ended,
+        "lost": int(np.sum(last.state == "lost")),
+        "live": int(last.ids.size),
+        "iterations_per_frame": iterations / max(len(rows) - 1, 1),
+    }
+    return tracks, summary
+
+
+def _run(args: argparse.Namespace) -> int:
+    config = load_config(args.config)
+    if args.print_config:
+        print(config.to_toml())
+        return 0
+    if args.video is None or args.seeds is None or args.out is None:
+        raise InputError("VIDEO, --seeds and --out are required (or --print-config)")
+    if args.appearance:
+        config = config.model_copy(update={
+            "appearance": config.appearance.model_copy(update={"model": args.appearance})})
+    if args.terms:
+        config = config.with_terms({t.strip() for t in args.terms.split(",") if t.strip()})
+    if args.no_speedup:
+        config = config.model_copy(update={
+            "candidates": config.candidates.model_copy(update={"speedup": False})})
+    if args.frames is not None and args.frames < 1:
+        raise InputError(f"--frames: {args.frames} must be >= 1")
+    seeds = read_seeds(args.seeds)
+    tracks, s = run_tracker(args.video, seeds, config, frames=args.frames,
+                            progress=Progress("track", enabled=None if not args.quiet else False))
+    write_tracks(args.out, tracks)
+    print(
+        f"{args.out}: {s['frames']} frames, {s['targets']} targets, {s['fps']:.1f} frames/s "
+        f"({1e3 * s['seconds'] / max(s['frames'] * s['targets'], 1):.3f} ms per target-frame), "
+        f"{s['live']} live at the end ({s['lost']} lost), {s['ended']} left the image",
+        file=sys.stdout,
+    )
+    return 0
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """Register ``track``."""
+    p = sub.add_parser(
+        "track",
+        help="track seeded targets through a video (offline, one process)",
+        description=(
+            "Track every seeded target through VIDEO with the BQP tracker (appearance, motion, "
+            "neighbourhood motion, spatial proximity and group terms solved jointly by "
+            "Frank-Wolfe with SWAP steps) and write one row per live target per frame."
+        ),
+    )
+    p.add_argument("video", nargs="?", metavar="VIDEO", help="video file, image folder or URL")
+    p.add_argument("--seeds", type=Path, help="seeds CSV (id,x,y,w,h at frame 0)")
+    p.add_argument("--out", type=Path, help="tracks CSV to write (frame,id,x,y,w,h,score,state)")
+    p.add_argument("--config", type=Path, help="tracker configuration (TOML); see --print-config")
+    p.add_argument("--appearance", choices=["kcf", "ncc"], help="appearance model (default kcf)")
+    p.add_argument("--terms", help=f"comma-separated terms to use, from {','.join(TERMS)} "
+                   "(appearance is always on; default: all)")
+    p.add_argument("--no-speedup", action="store_true",
+                   help="dense candidate grid instead of the paper's speed-up")
+    p.add_argument("--frames", type=int, help="stop after this many frames")
+    p.add_argument("--print-config", action="store_true",
+                   help="print the configuration (defaults or --config) as TOML and exit")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(run=_run)

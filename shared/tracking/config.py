@@ -1,0 +1,210 @@
+"""The tracker's configuration: one pydantic model per concern, loadable from TOML.
+
+Every field has a description, a unit and bounds; unknown keys are errors
+(``extra="forbid"``). Sizes given "in target sizes" are multiples of the
+median seed box size, so one configuration serves 8 px and 30 px targets.
+``crowdtrack track --print-config`` prints the defaults as TOML.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from crowdtrack.errors import InputError
+
+__all__ = [
+    "TERMS",
+    "AppearanceConfig",
+    "CandidateConfig",
+    "GroupConfig",
+    "LifecycleConfig",
+    "MotionConfig",
+    "NeighbourhoodConfig",
+    "ProximityConfig",
+    "SolverConfig",
+    "TrackerConfig",
+    "load_config",
+]
+
+#: The objective's terms, as named on the command line (``--terms``).
+TERMS = ("appearance", "motion", "neighbourhood", "proximity", "group")
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class AppearanceConfig(_Model):
+    """Appearance term c_a: a per-target correlation filter's response, negated."""
+
+    model: Literal["kcf", "ncc"] = Field(
+        "kcf", description="kcf: kernelised correlation filter on colour features; ncc: "
+        "normalised cross-correlation template (the baseline)")
+    padding: float = Field(1.5, ge=0.5, le=4.0, description="context around the target in "
+                           "the filter window, in target sizes (window = (1 + padding) x size)")
+    learning_rate: float = Field(0.03, ge=0.0, le=1.0, description="model update rate per "
+                                 "frame (0 = never update)")
+    min_update_score: float = Field(0.35, ge=-1.0, le=1.0, description="no model update when "
+                                    "the response at the chosen location is below this")
+    crowded_distance: float = Field(0.6, ge=0.0, le=3.0, description="no model update when "
+                                    "another target is closer than this, in target sizes")
+
+
+class CandidateConfig(_Model):
+    """Where each target may go in a frame."""
+
+    radius: float = Field(1.0, gt=0.0, le=3.0, description="half-width of the square search "
+                          "region around the prediction, in target sizes (SPEC: region ~2x size)")
+    stride: int = Field(2, ge=1, le=8, description="spacing of the dense candidate grid, px")
+    speedup: bool = Field(True, description="keep only the top extrema of the linear-term map "
+                          "and samples around them (the paper's speed-up) instead of the grid")
+    extrema: int = Field(3, ge=1, le=10, description="speed-up: extrema kept per target (m)")
+    samples_step: int = Field(2, ge=1, le=4, description="speed-up: spacing of the 3x3 samples "
+                              "around each extremum, px (2 covers a 6x6 neighbourhood)")
+    subpixel: bool = Field(True, description="refine the chosen location to sub-pixel by a "
+                           "parabola through the appearance response")
+
+
+class MotionConfig(_Model):
+    """Motion term c_m: constant-velocity prediction, Gaussian cost of distance."""
+
+    enabled: bool = Field(True, description="use the motion term")
+    weight: float = Field(0.3, ge=0.0, le=10.0, description="zeta, weight of c_m")
+    sigma: float = Field(0.5, gt=0.0, le=5.0, description="cost scale, in target sizes")
+    smoothing: float = Field(0.5, gt=0.0, le=1.0, description="weight of the newest "
+                             "displacement in the velocity estimate (exponential average)")
+    coast: float = Field(0.0, ge=0.0, le=1.0, description="factor on smoothing for a "
+                         "low-confidence frame: a move without appearance evidence teaches the "
+                         "velocity less (0 = keep the velocity)")
+
+
+class NeighbourhoodConfig(_Model):
+    """Neighbourhood-motion term c_nm: predicted by coherent neighbours' velocities."""
+
+    enabled: bool = Field(True, description="use the neighbourhood-motion term")
+    weight: float = Field(0.2, ge=0.0, le=10.0, description="eta, weight of c_nm")
+    sigma: float = Field(0.5, gt=0.0, le=5.0, description="cost scale, in target sizes")
+    history: int = Field(10, ge=2, le=100, description="frames of track history for coherence")
+    radius: float = Field(3.0, gt=0.0, le=20.0, description="neighbours within this distance, "
+                          "in target sizes")
+    max_neighbours: int = Field(5, ge=1, le=20, description="at most this many neighbours")
+    min_correlation: float = Field(0.5, ge=-1.0, le=1.0, description="velocity correlation "
+                                   "needed for a neighbour to count as coherent")
+    scale: float = Field(1.0, gt=0.0, le=20.0, description="s of w_j = exp(-d_j/s)/sum, in "
+                         "target sizes")
+
+
+class ProximityConfig(_Model):
+    """Spatial-proximity term P: penalty on candidates of different targets close together."""
+
+    enabled: bool = Field(True, description="use the proximity term")
+    weight: float = Field(1.0, ge=0.0, le=10.0, description="weight of P")
+    sigma: float = Field(0.5, gt=0.0, le=5.0, description="sigma of exp(-d^2/2 sigma^2), in "
+                         "target sizes (SPEC: half the target size)")
+    cutoff: float = Field(2.5, gt=0.0, le=5.0, description="pairs farther than this many "
+                          "sigmas are left out (exp(-3.1) = 0.04 at 2.5)")
+
+
+class GroupConfig(_Model):
+    """Group-formation term G: reward on keeping group minimum-spanning-tree edge lengths."""
+
+    enabled: bool = Field(True, description="use the group term")
+    weight: float = Field(0.5, ge=0.0, le=10.0, description="weight of G")
+    sigma: float = Field(0.5, gt=0.0, le=5.0, description="sigma of the edge-length deviation, "
+                         "in target sizes")
+    rebuild_every: int = Field(10, ge=1, le=1000, description="tau, frames between rebuilds of "
+                               "the groups and their trees")
+    radius: float = Field(2.5, gt=0.0, le=20.0, description="group members are within this "
+                          "distance of each other, in target sizes")
+    min_correlation: float = Field(0.8, ge=-1.0, le=1.0, description="velocity correlation over "
+                                   "the history needed to join a group")
+
+
+class SolverConfig(_Model):
+    """The per-frame BQP solve (crowdtrack.bqp.solve_bqp)."""
+
+    method: Literal["swap", "away", "fw"] = Field("swap", description="Frank-Wolfe variant")
+    eps: float = Field(1e-2, gt=0.0, le=10.0, description="duality-gap stop")
+    max_iter: int = Field(100, ge=0, le=100000, description="iteration cap per frame")
+    convexify: bool = Field(False, description="solve the convexified relaxation")
+
+
+class LifecycleConfig(_Model):
+    """When targets end or are marked lost."""
+
+    min_score: float = Field(0.2, ge=-1.0, le=1.0, description="a frame whose appearance "
+                             "response at the chosen location is below this is low-confidence")
+    lost_after: int = Field(10, ge=1, le=10000, description="consecutive low-confidence frames "
+                            "after which a target is marked lost (it is still tracked)")
+    exit_margin: float = Field(0.0, ge=-100.0, le=100.0, description="a target whose centre "
+                               "is this many px beyond the image border has left and ends")
+
+
+class TrackerConfig(_Model):
+    """Everything the tracker needs; TOML sections are the field names."""
+
+    appearance: AppearanceConfig = Field(default_factory=AppearanceConfig,
+                                         description="appearance term")
+    candidates: CandidateConfig = Field(default_factory=CandidateConfig,
+                                        description="candidate locations")
+    motion: MotionConfig = Field(default_factory=MotionConfig, description="motion term")
+    neighbourhood: NeighbourhoodConfig = Field(default_factory=NeighbourhoodConfig,
+                                               description="neighbourhood-motion term")
+    proximity: ProximityConfig = Field(default_factory=ProximityConfig,
+                                       description="spatial-proximity term")
+    group: GroupConfig = Field(default_factory=GroupConfig, description="group term")
+    solver: SolverConfig = Field(default_factory=SolverConfig, description="BQP solver")
+    lifecycle: LifecycleConfig = Field(default_factory=LifecycleConfig,
+                                       description="lost and ended targets")
+
+    def with_terms(self, terms: set[str]) -> TrackerConfig:
+        """A copy with exactly ``terms`` (names of :data:`TERMS`) switched on; the
+        appearance term is always on (it is what the tracker sees)."""
+        unknown = terms - set(TERMS)
+        if unknown:
+            raise InputError(
+                f"--terms: unknown term{'s' if len(unknown) > 1 else ''} "
+                f"{', '.join(sorted(unknown))}; choose from {', '.join(TERMS)}"
+            )
+        update = {
+            name: getattr(self, name).model_copy(update={"enabled": name in terms})
+            for name in TERMS[1:]
+        }
+        return self.model_copy(update=update)
+
+    def to_toml(self) -> str:
+        """The configuration as TOML, every field with its description as a comment."""
+        lines = []
+        for section, field in type(self).model_fields.items():
+            sub = getattr(self, section)
+            lines.append(f"[{section}]  # {field.description}")
+            for name, f in type(sub).model_fields.items():
+                v = getattr(sub, name)
+                text = ("true" if v else "false") if isinstance(v, bool) else (
+                    f'"{v}"' if isinstance(v, str) else repr(v))
+                lines.append(f"{name} = {text}  # {f.description}")
+            lines.append("")
+        return "\n".join(lines)
+
+
+def load_config(path: str | Path | None) -> TrackerConfig:
+    """Read a TOML configuration (None: the defaults); InputError names the bad key."""
+    if path is None:
+        return TrackerConfig()
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(f"{p}: no such configuration file") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"{p}: not valid TOML ({exc})") from None
+    try:
+        return TrackerConfig.model_validate(data)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        where = ".".join(str(x) for x in err["loc"])
+        raise InputError(f"{p}: {where}: {err['msg']}") from None

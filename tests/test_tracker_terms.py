@@ -1,0 +1,133 @@
+"""Each term of the objective decides a constructed case it must decide.
+
+Frames are drawn here: a grey, slightly noisy floor and people as discs of one
+colour (look-alikes). The truth is known, the tracker runs for real.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from crowdtrack.io.tables import Seeds
+from crowdtrack.tracking.config import TrackerConfig
+from crowdtrack.tracking.tracker import Tracker
+
+SIZE = 12.0
+
+
+def _frame(points, *, hidden=(), clutter=(), clutter_kind="faint", shape=(160, 240), seed=0):
+    """``(H, W, 3)`` uint8 frame with a dark disc (head) on a coat disc for each point."""
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    img = np.full((*shape, 3), 130, np.float32)
+    img += rng.normal(0, 3, img.shape).astype(np.float32)
+    for i, (x, y) in enumerate(points):
+        if i in hidden:
+            continue
+        c = (int(round(x * 16)), int(round(y * 16)))
+        cv2.circle(img, c, int(0.5 * SIZE * 16), (60, 40, 140), -1, cv2.LINE_AA, 4)
+        cv2.circle(img, c, int(0.22 * SIZE * 16), (20, 20, 25), -1, cv2.LINE_AA, 4)
+    for x, y in clutter:
+        c = (int(round(x * 16)), int(round(y * 16)))
+        if clutter_kind == "faint":  # the same person at half the contrast
+            cv2.circle(img, c, int(0.5 * SIZE * 16), (95, 85, 135), -1, cv2.LINE_AA, 4)
+            cv2.circle(img, c, int(0.22 * SIZE * 16), (75, 75, 78), -1, cv2.LINE_AA, 4)
+        else:  # head-like: a dark disc of head size, no shoulders
+            cv2.circle(img, c, int(0.25 * SIZE * 16), (20, 20, 25), -1, cv2.LINE_AA, 4)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def _run(truth, config, *, hidden=lambda f: (), clutter=(), clutter_kind="faint"):
+    """Track ``truth`` (``(F, N, 2)``); returns tracked positions ``(F, N, 2)``."""
+    n = truth.shape[1]
+    seeds = Seeds(ids=np.arange(n), xy=truth[0].copy(), wh=np.full((n, 2), SIZE))
+    tracker = Tracker(seeds, _frame(truth[0], clutter=clutter, clutter_kind=clutter_kind),
+                      config)
+    out = [truth[0]]
+    for f in range(1, truth.shape[0]):
+        r = tracker.step(_frame(truth[f], hidden=hidden(f), clutter=clutter,
+                                clutter_kind=clutter_kind, seed=f))
+        assert r.ids.tolist() == list(range(n))  # nobody ends inside the image
+        out.append(r.xy)
+    return np.stack(out)
+
+
+def _terms(*names):
+    return TrackerConfig().with_terms(set(names))
+
+
+def test_proximity_keeps_two_look_alikes_apart():
+    """Two identical people side by side; the left one is hidden for a while. Without
+    the proximity term its track jumps onto its neighbour; with it, they stay apart."""
+    f = 30
+    t = np.arange(f)[:, None]
+    left = np.concatenate([60 + 1.0 * t, np.full_like(t, 80.0)], axis=1)
+    right = left + [0.8 * SIZE, 0.0]
+    truth = np.stack([left, right], axis=1).astype(float)
+
+    def hidden(fr):
+        return (0,) if 4 <= fr < 16 else ()
+
+    apart = _run(truth, _terms("motion", "proximity"), hidden=hidden)
+    merged = _run(truth, _terms("motion"), hidden=hidden)
+    gap_with = np.linalg.norm(apart[:, 0] - apart[:, 1], axis=1)
+    gap_without = np.linalg.norm(merged[:, 0] - merged[:, 1], axis=1)
+    assert gap_with.min() > 0.5 * SIZE
+    assert gap_without.min() < 0.3 * SIZE
+    assert np.linalg.norm(apart[-1] - truth[-1], axis=1).max() < 0.5 * SIZE
+
+
+def test_group_term_keeps_formation_through_a_turn():
+    """Three people walk abreast round a bend; the middle one is invisible during the
+    turn. Constant velocity carries it off the bend; the group term (its two spanning-tree
+    edges, one to each neighbour) keeps it in the row."""
+    f = 40
+    ang = np.linspace(0, 1.6, f)  # radians along an arc of radius 60 px
+    centre = np.array([120.0, 130.0])
+    lead = centre + 60 * np.stack([np.sin(ang), -np.cos(ang)], axis=1)
+    heading = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    side = np.stack([-heading[:, 1], heading[:, 0]], axis=1)
+    truth = np.stack([lead - 1.1 * SIZE * side, lead, lead + 1.1 * SIZE * side], axis=1)
+
+    def hidden(fr):
+        return (1,) if fr >= 12 else ()
+
+    grouped = _run(truth, _terms("motion", "proximity", "group"), hidden=hidden)
+    alone = _run(truth, _terms("motion", "proximity"), hidden=hidden)
+    err_group = np.linalg.norm(grouped[12:, 1] - truth[12:, 1], axis=1)
+    err_alone = np.linalg.norm(alone[-1, 1] - truth[-1, 1])
+    # distances alone pin the middle of a row only loosely (sliding 8 px forward changes
+    # each edge by 2 px), so "in formation" is within a target size, not exact
+    assert err_group.max() < 1.0 * SIZE
+    assert err_alone > 2.5 * SIZE
+
+
+@pytest.mark.parametrize(("appearance", "kind"), [("kcf", "faint"), ("ncc", "head")])
+def test_motion_carries_a_target_through_clutter(appearance, kind):
+    """A person walks through clutter that looks like them and is hidden there for a few
+    frames: appearance alone locks onto the clutter; the motion term carries the track on.
+
+    What looks alike depends on the model: for KCF a faint copy of the person, for NCC
+    (contrast-invariant, so a faint copy is a *perfect* match that no weight of motion
+    should overrule) a dark head-sized disc."""
+    f = 36
+    t = np.arange(f)[:, None].astype(float)
+    truth = np.concatenate([40 + 2.0 * t, np.full_like(t, 80.0)], axis=1)[:, None, :]
+    clutter = [(40 + 2.0 * fr + dx, 80 + dy) for fr in (11, 13, 15)
+               for dx, dy in ((0, SIZE), (0, -SIZE))]  # beside the path where it is hidden
+
+    def hidden(fr):
+        return (0,) if 10 <= fr < 16 else ()
+
+    def config(*terms):
+        c = _terms(*terms)
+        return c.model_copy(update={"appearance": c.appearance.model_copy(
+            update={"model": appearance})})
+
+    with_motion = _run(truth, config("motion"), hidden=hidden, clutter=clutter,
+                       clutter_kind=kind)
+    without = _run(truth, config(), hidden=hidden, clutter=clutter, clutter_kind=kind)
+    assert np.linalg.norm(with_motion[-1, 0] - truth[-1, 0]) < 0.5 * SIZE
+    assert np.linalg.norm(without[-1, 0] - truth[-1, 0]) > 1.5 * SIZE
