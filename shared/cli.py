@@ -8,13 +8,22 @@ line on stderr and their exit code (2 for bad input); nothing else is caught.
 
 from __future__ import annotations
 
-import argparse
-import importlib
-import sys
-from collections.abc import Sequence
+import os
 
-from crowdtrack import __version__
-from crowdtrack.errors import CrowdtrackError
+# One BLAS thread: the per-frame work is many small products, and on a busy 2-core
+# machine BLAS threads oversubscribe it (the FW loop at 1,000 targets took 1.6 s
+# with threads vs 0.1 s without, docs/SOLVER.md). Set before numpy is imported;
+# an explicit setting in the environment wins.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import importlib  # noqa: E402
+import sys  # noqa: E402
+from collections.abc import Sequence  # noqa: E402
+
+from crowdtrack import __version__  # noqa: E402
+from crowdtrack.errors import CrowdtrackError  # noqa: E402
 
 __all__ = ["build_parser", "main"]
 

@@ -31,6 +31,11 @@ def _ref_gauss(xf: np.ndarray, zf: np.ndarray, sigma: float) -> np.ndarray:
     return np.fft.fft2(k)
 
 
+def _ref_linear(xf: np.ndarray, zf: np.ndarray) -> np.ndarray:
+    """Henriques et al. 2015, linear_correlation(zf, xf)."""
+    return np.sum(zf * np.conj(xf), axis=2) / xf.size
+
+
 class _RefKCF:
     """One target, float64, per-target 2-D FFTs, the paper's formulas."""
 
@@ -45,12 +50,16 @@ class _RefKCF:
     def train(self, patch: np.ndarray):
         x = _ref_prepare(patch, self.cos)
         xf = np.fft.fft2(x, axes=(0, 1))
-        kf = _ref_gauss(xf, xf, self.m.sigma)
-        return xf, self.yf / (kf + self.m.lam)
+        return xf, self.yf / (self.kernel(xf, xf) + self.m.lam)
+
+    def kernel(self, xf, zf):
+        if self.m.kernel == "linear":
+            return _ref_linear(xf, zf)
+        return _ref_gauss(xf, zf, self.m.sigma)
 
     def respond(self, xf, alphaf, patch):
         zf = np.fft.fft2(_ref_prepare(patch, self.cos), axes=(0, 1))
-        return np.real(np.fft.ifft2(alphaf * _ref_gauss(xf, zf, self.m.sigma)))
+        return np.real(np.fft.ifft2(alphaf * self.kernel(xf, zf)))
 
 
 def _random_patches(rng, n, c=4, w=W):
@@ -61,22 +70,27 @@ def _random_patches(rng, n, c=4, w=W):
     return base
 
 
-def test_kcf_batched_equals_single_target_reference():
+@pytest.mark.parametrize(("kernel", "sigma"), [("gaussian", 0.05), ("gaussian", 0.2),
+                                             ("linear", 0.05)])
+def test_kcf_batched_equals_single_target_reference(kernel, sigma):
     rng = np.random.default_rng(1)
     n = 6
     init = _random_patches(rng, n)
     search = init + 0.1 * _random_patches(rng, n)
     later = _random_patches(rng, n)
-    model = KCF(W, SIZE)
+    model = KCF(W, SIZE, kernel=kernel, sigma=sigma)
     model.init(init)
     ref = _RefKCF(model)
     models = [ref.train(p) for p in init]
     for i, (xf, alphaf) in enumerate(models):
         # the half spectrum stored is the left half of the full one
-        np.testing.assert_allclose(model.xf[i], xf[:, : W // 2 + 1], atol=1e-5 * np.abs(xf).max())
-        # alpha^ = y^ / (k^ + lam) amplifies float32 rounding where k^ is tiny (lam = 1e-4):
-        # it agrees in norm; the responses below, which is what it is for, agree to 3e-5
-        err = np.linalg.norm(model.alphaf[i] - alphaf[:, : W // 2 + 1])
+        half = xf.transpose(2, 0, 1)[:, :, : W // 2 + 1]  # stored as (C, W, W // 2 + 1)
+        np.testing.assert_allclose(model.xf[i], half, atol=1e-5 * np.abs(xf).max())
+        # alpha^ is real (y and k^{xx} are even); y^ / (k^ + lam) amplifies float32
+        # rounding where k^ is tiny (lam = 1e-4): it agrees in norm, and the responses
+        # below, which is what it is for, agree to 3e-5
+        assert np.abs(alphaf.imag).max() < 1e-9 * np.abs(alphaf).max()
+        err = np.linalg.norm(model.alphaf[i] - alphaf[:, : W // 2 + 1].real)
         assert err < 1e-2 * np.linalg.norm(alphaf[:, : W // 2 + 1])
     got = model.respond(search)
     assert got.shape == (n, W, W) and got.dtype == np.float32
@@ -153,7 +167,7 @@ def test_ncc_equals_opencv_single_channel():
     s = model.size
     lo = s // 2
     for i in range(n):
-        want = cv2.matchTemplate(search[i, :, :, 0], model.templates[i, :, :, 0],
+        want = cv2.matchTemplate(search[i, :, :, 0], model.templates[i, 0],
                                  cv2.TM_CCOEFF_NORMED)
         m = W - s + 1
         np.testing.assert_allclose(got[i, lo:lo + m, lo:lo + m], want, atol=2e-5)
@@ -190,14 +204,15 @@ def test_ncc_multichannel_equals_direct_loop_and_opencv_colour():
     s, lo = model.size, model.size // 2
     m = W - s + 1
     for i in range(n):
-        want = _ncc_loop(search[i], model.templates[i])
+        want = _ncc_loop(search[i], model.templates[i].transpose(1, 2, 0))
         np.testing.assert_allclose(got[i, lo:lo + m, lo:lo + m], want, atol=2e-5)
     # OpenCV's 3-channel definition is the same
     model3 = NCC(W, 9.0)
     model3.init(init[..., :3])
     got3 = model3.respond(search[..., :3])
     for i in range(n):
-        want = cv2.matchTemplate(search[i, :, :, :3], model3.templates[i], cv2.TM_CCOEFF_NORMED)
+        want = cv2.matchTemplate(search[i, :, :, :3], model3.templates[i].transpose(1, 2, 0),
+                                 cv2.TM_CCOEFF_NORMED)
         np.testing.assert_allclose(got3[i, lo:lo + m, lo:lo + m], want, atol=2e-5)
 
 
@@ -216,7 +231,7 @@ def test_ncc_update_blends_only_masked_targets():
     fresh = NCC(W, SIZE)
     fresh.init(a)
     fresh.templates = model.templates.copy()
-    fresh._refresh()
+    fresh._refresh_all()
     np.testing.assert_allclose(model.respond(b), fresh.respond(b), atol=1e-6)
 
 
@@ -347,3 +362,21 @@ def test_features_shape_range_and_colour():
     assert g[5, 19, 3] > g[5, 5, 3] + 0.1 and g[5, 20, 3] > g[5, 25, 3] + 0.1
     # float input in [0, 1] gives the same features
     np.testing.assert_allclose(features(frame / 255.0), f, atol=1e-6)
+
+
+@pytest.mark.parametrize("cls", [KCF, NCC])
+def test_chunks_and_threads_give_the_same_result(cls):
+    rng = np.random.default_rng(11)
+    n = 300  # several chunks of 2 MB at W = 32, C = 4
+    p = rng.uniform(-0.5, 0.5, (n, W, W, 4)).astype(np.float32)
+    q = np.roll(p, 2, axis=1) + 0.05 * rng.standard_normal(p.shape).astype(np.float32)
+    one, two = cls(W, SIZE), cls(W, SIZE, workers=2)
+    one.init(p)
+    two.init(p)
+    mask = rng.uniform(size=n) < 0.7
+    one.update(q, mask, rate=0.3)
+    two.update(q, mask, rate=0.3)
+    np.testing.assert_array_equal(one.respond(q), two.respond(q))
+    # and a chunked batch equals the same targets one at a time
+    single = one.copy().select([n - 1])
+    np.testing.assert_allclose(single.respond(q[-1:]), one.respond(q)[-1:], atol=3e-5)

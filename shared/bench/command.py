@@ -19,6 +19,12 @@ def _solver(args: argparse.Namespace) -> int:
     return run_solver(args)
 
 
+def _capture(args: argparse.Namespace) -> int:
+    from crowdtrack.bench.capture import run_capture
+
+    return run_capture(args)
+
+
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``bench`` and its targets."""
     p = sub.add_parser(
@@ -48,7 +54,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "candidates per target (docs/SOLVER.md).",
     )
     v.add_argument("--quick", action="store_true",
-                   help="small sizes only (under a minute; the full run takes ~15 minutes)")
+                   help="small sizes only (~15 s; the full run takes ~10 minutes)")
     v.add_argument("--json", help="also write the results as JSON to this path")
     v.add_argument("--plot", metavar="PNG", help="also draw the convergence plots into this PNG")
     v.add_argument("--instances", metavar="DIR",
@@ -56,3 +62,21 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "blocks) to add to the comparison with exact")
     v.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     v.set_defaults(run=_solver)
+    c = targets.add_parser(
+        "capture",
+        help="save real BQP instances from tracker frames (for bench solver --instances)",
+        description="Track VIDEO and save conditioned sub-problems of its frames (a cluster "
+        "of coupled targets, the others fixed at the tracker's choice) as .npz files that "
+        "`crowdtrack bench solver --instances DIR` compares against the exact optimum.",
+    )
+    c.add_argument("video", help="video to track")
+    c.add_argument("--seeds", required=True, help="seeds CSV of the video")
+    c.add_argument("--out", required=True, help="folder for the .npz instances")
+    c.add_argument("--config", help="tracker configuration (TOML)")
+    c.add_argument("--frames", type=int, default=40, help="frames to track (default 40)")
+    c.add_argument("--count", type=int, default=20, help="instances to save (default 20)")
+    c.add_argument("--targets", type=int, default=12, help="targets per instance (default 12)")
+    c.add_argument("--rate", type=float, default=0.6,
+                   help="share of frames an instance is taken from (default 0.6)")
+    c.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    c.set_defaults(run=_capture)

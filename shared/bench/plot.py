@@ -324,8 +324,9 @@ def save_png(path: str | Path, img: np.ndarray, what: str = "--plot") -> Path:
     path = Path(path)
     if path.parent and not path.parent.is_dir():
         raise InputError(f"{what} {path}: folder {path.parent} does not exist")
+    params = [cv2.IMWRITE_PNG_COMPRESSION, 9] if path.suffix.lower() == ".png" else []
     try:
-        ok = cv2.imwrite(str(path), img)
+        ok = cv2.imwrite(str(path), img, params)
     except cv2.error as exc:
         raise InputError(f"{what} {path}: cannot write the image ({exc.msg})") from None
     if not ok:

@@ -23,6 +23,7 @@ Captured instances are ``.npz`` files (:func:`write_instance`) with keys
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -47,6 +48,7 @@ RELAXATIONS = {
     "convex": {"convexify": True, "step": "block"},
 }
 _KEYS = ("data", "indices", "indptr", "shape", "c", "blocks")
+_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 _OPT_TOL = 1e-9  # relative: a result this close to the exact optimum counts as optimal
 
 
@@ -91,7 +93,7 @@ class BenchConfig:
     scaling_targets: tuple[int, ...] = (100, 300, 1000, 2000)
     scaling_candidates: tuple[int, ...] = (9, 25, 49, 81)
     scaling_candidates_at: int = 300
-    repeats: int = 3
+    repeats: int = 5
     repeat_below: float = 0.5
 
 
@@ -268,6 +270,8 @@ def _quality(cfg: BenchConfig, seed: int, captured) -> dict:
         for m, rel, opts in _variants():
             r = solve_bqp(Q, c, blocks, method=m, **opts)
             gap = _rel(r.objective, ex.objective) if ex.status == 0 else None
+            if gap is not None and abs(gap) <= _OPT_TOL:  # ties and rounding noise
+                gap = 0.0
             rec["methods"][f"{m}/{rel}"] = {
                 "objective": float(r.objective), "rel_gap": gap, "seconds": r.seconds,
                 "iterations": r.iterations, "status": r.status,
@@ -627,7 +631,27 @@ def _targets(q: dict, conv: dict) -> dict:
                     "ratio": (o["seconds"] / swap) if (swap and o["seconds"]) else None,
                     "met": swap is not None and (o["seconds"] is None or swap < o["seconds"]),
                 })
-    return {"within_1pct": {"max_rel_gap": worst, "met": within},
+    best6 = [min(v["rel_gap"] for v in r["methods"].values()) for r in q["instances"]
+             if r["exact"]["proven"]]
+    over = {k: sum(1 for r in q["instances"] if r["exact"]["proven"]
+                   and r["methods"][k]["rel_gap"] > 0.01) for k in worst}
+    fewest = []
+    for targets in conv["targets"]:
+        for gap in conv["gaps"]:
+            its = {f"{r['method']}/{r['step']}": next(t["iterations"] for t in r["to_gap"]
+                                                      if t["gap"] == gap)
+                   for r in conv["rows"] if r["targets"] == targets
+                   and r["relaxation"] == "convex"}
+            swap = its.pop("swap/block")
+            fewest.append({"targets": targets, "gap": gap, "swap_iterations": swap,
+                           "others": its,
+                           "met": swap is not None and all(v is None or swap < v
+                                                           for v in its.values())})
+    return {"within_1pct": {"max_rel_gap": worst, "met": within, "instances_over": over,
+                            "proven": len(best6),
+                            "best_of_six_max_rel_gap": max(best6) if best6 else None,
+                            "best_of_six_over": sum(1 for g in best6 if g > 0.01)},
+            "swap_fewest_iterations": fewest,
             "swap_beats_fw_away": fw_away, "swap_beats_osqp": vs_osqp if osqp else None}
 
 
@@ -636,8 +660,17 @@ def _targets_text(t: dict) -> str:
     w = t["within_1pct"]
     for k, v in w["max_rel_gap"].items():
         state = "met" if w["met"][k] else "NOT met"
-        lines.append(f"within 1% on every proven instance, {k}: {state} "
-                     f"(worst {100 * v:.2f}%)" if v is not None else f"{k}: no proven instance")
+        lines.append(f"within 1% on every proven instance, {k}: {state} (worst {100 * v:.2f}%, "
+                     f"{w['instances_over'][k]} of {w['proven']} over 1%)" if v is not None
+                     else f"{k}: no proven instance")
+    if w["best_of_six_max_rel_gap"] is not None:
+        best = 100 * w["best_of_six_max_rel_gap"]
+        lines.append(f"  the best of the six per instance: worst {best:.2f}%, "
+                     f"{w['best_of_six_over']} of {w['proven']} over 1%")
+    bad = [r for r in t["swap_fewest_iterations"] if not r["met"]]
+    lines.append("swap/block needs the fewest iterations at every size and gap (convex): "
+                 + ("met" if not bad else "NOT met at " + ", ".join(
+                     f"{r['targets']} targets gap {r['gap']:g}" for r in bad)))
 
     def ratio_text(rows, what):
         bad = [r for r in rows if not r["met"]]
@@ -732,6 +765,10 @@ def run_solver(args: argparse.Namespace, config: BenchConfig | None = None) -> i
     if args.plot and not Path(args.plot).parent.is_dir():
         raise InputError(f"--plot {args.plot}: folder {Path(args.plot).parent} does not exist")
     captured, note = _captured(args.instances)
+    threads = {k: os.environ.get(k) for k in _THREAD_VARS}
+    if threads["OPENBLAS_NUM_THREADS"] != "1":
+        print("note: OPENBLAS_NUM_THREADS is not 1: on a loaded machine OpenBLAS's threaded dot "
+              "products can stall each Frank-Wolfe iteration (docs/SOLVER.md)")
     t0 = time.perf_counter()
     timings = {}
 
@@ -785,6 +822,6 @@ def run_solver(args: argparse.Namespace, config: BenchConfig | None = None) -> i
             "benchmark": "solver", "quick": bool(args.quick), "seed": args.seed,
             "config": asdict(cfg), "captured_note": note, "quality": quality,
             "convergence": conv, "at_scale": scale, "scaling": scaling, "targets": verdict,
-            "seconds": timings,
+            "seconds": timings, "thread_env": threads,
         })
     return 0

@@ -42,6 +42,7 @@ class BQPResult:
         method: the method used.
         moves: single-block moves made by the local improvement after rounding.
         seconds: wall time of the solve.
+        gaps: ``(iterations + 1,)`` duality gap before each iteration (benchmarks).
     """
 
     x: np.ndarray
@@ -139,8 +140,10 @@ def solve_bqp(
             iterations (see :mod:`crowdtrack.bqp.frank_wolfe`, ``docs/SOLVER.md``).
         convexify: run Frank-Wolfe on the convexified relaxation (same binary
             objective, convex relaxation). Off by default: on tracking instances of
-            100-2,000 targets the nonconvex relaxation gave lower objectives ten
-            times faster (``docs/SOLVER.md``).
+            300-2,000 targets the nonconvex relaxation gave equal or lower objectives
+            (convex 0.03-0.1% worse) and was 1.4-2x faster; at 100 targets and on
+            small exact-checked instances convex was slightly better
+            (``docs/SOLVER.md``, section C).
         local_search: after rounding, apply best single-block moves while they help.
         time_limit: seconds, for ``exact`` only.
         check: validate Q's finiteness and symmetry (O(nnz)); a caller that builds Q

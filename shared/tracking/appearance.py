@@ -1,9 +1,10 @@
 """Batched appearance models: a kernelised correlation filter and an NCC template.
 
 Both models hold N targets that share one square window of side ``W`` (even) and
-C feature channels, and work on patches ``(N, W, W, C)`` float32 cut by
-:func:`crowdtrack.tracking.patches.extract_patches`, every target at once (batched
-FFTs over axes 1 and 2, no loop over targets). Common interface:
+C feature channels. They take patches ``(N, W, W, C)`` float32 as cut by
+:func:`crowdtrack.tracking.patches.extract_patches` and process every target at
+once (batched FFTs and array operations over the target axis, no loop over
+targets). Common interface:
 
 - ``init(patches)``: train on patches centred on the targets (replaces all targets);
 - ``respond(patches) -> (N, W, W)`` float32: score of each displacement, higher is
@@ -11,43 +12,76 @@ FFTs over axes 1 and 2, no loop over targets). Common interface:
   the target moved by ``(dx, dy) = (c - W // 2, r - W // 2)`` pixels;
 - ``update(patches, mask, rate=None)``: blend the model with patches centred at the
   targets' new positions, where ``mask`` is True;
-- ``select(index)``: keep / reorder targets in place (deaths, hand-overs);
+- ``select(index)``: keep / reorder targets, in place (deaths, hand-overs);
 - ``extend(other)`` / ``extend_from_patches(patches)``: add targets (births);
 - ``state()`` / ``from_state(state)``: plain-numpy checkpoints, also for moving a
-  target's model to another process (``model.copy().select([i]).state()``).
+  target's model to another process (``model.copy().select([i]).state()``);
+- ``copy()``, ``len(model)``.
 
 KCF (Henriques et al., "High-speed tracking with kernelized correlation filters",
 PAMI 2015) with a Gaussian kernel over multi-channel features: with ``x`` the
-model's windowed features, ``^`` the 2-D DFT and ``*`` the conjugate,
+model's windowed features, ``^`` the 2-D DFT, ``*`` the conjugate and ``n = W*W*C``,
 
-    k^{xz} = exp(-max(0, |x|^2 + |z|^2 - 2 F^-1(sum_c x^*_c z^_c)) / (sigma^2 W^2 C))
-    training   alpha^ = y^ / (k^{xx}^ + lam)
-    response   r = F^-1(alpha^ k^{xz}^)
+    k^{xz}   = F(exp(-max(0, |x|^2 + |z|^2 - 2 F^-1(sum_c x^*_c z^_c)) / (sigma^2 n)))
+    training   alpha^ = y^ / (k^{xx} + lam)
+    response   r = F^-1(alpha^ k^{xz})
     update     x^ <- (1 - rate) x^ + rate x^_new,  alpha^ likewise.
 
-Features are made zero-mean per patch and channel, then multiplied by a Hann
+Features are made zero-mean per patch and channel and multiplied by a Hann
 window. The regression target ``y`` is a Gaussian of ``label_sigma`` pixels
-centred at ``(W // 2, W // 2)`` so that the response needs no shift. Real FFTs
-(``scipy.fft.rfft2``) store the half spectrum ``(N, W, W // 2 + 1, C)``.
+centred at ``(W // 2, W // 2)``, so the response needs no shift. Both ``y`` and
+``k^{xx}`` are even signals, so ``y^`` and ``alpha^`` are real: ``alpha^`` is stored
+as float32. Real FFTs (``scipy.fft.rfft2``) keep half spectra ``W x (W // 2 + 1)``;
+internally the channel axis comes before the image axes.
 
 NCC: a template of the target's size per target, compared with the search window
 by the normalised correlation coefficient (OpenCV's ``TM_CCOEFF_NORMED``); over
-several channels the template and window are each made zero-mean per channel
-and compared as one vector (sums over pixels *and* channels, as OpenCV does for
-colour images). Numerator by batched FFT correlation, denominators by integral
-images; positions where the template would leave the window score -1.
+several channels the template and the window are each made zero-mean per
+channel and compared as one vector (sums over pixels *and* channels, which is
+also what OpenCV does for colour images). Numerator by batched FFT correlation,
+denominator by batched box sums (one ``cv2.boxFilter`` over all patches);
+positions where the template would leave the window score -1.
+
+Chunks: the targets are processed in contiguous batches of about 2 MB of
+features (e.g. 170 targets at W = 32, C = 3), so that the intermediates stay in
+cache; with ``workers=k > 1`` the batches run on k threads (numpy and
+``scipy.fft`` release the GIL). ``scipy.fft``'s own threading does not pay at
+these transform sizes.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import os
+from collections.abc import Callable, Mapping
+from concurrent.futures import ThreadPoolExecutor
 
+import cv2
 import numpy as np
 import scipy.fft as sfft
 
 __all__ = ["KCF", "NCC"]
 
 _INVALID = -1.0  # NCC score of positions whose template would leave the window
+_CHUNK_BYTES = 2 << 20  # features per chunk of targets: big batches, cache-sized
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+
+
+def _pool(workers: int) -> ThreadPoolExecutor:
+    pool = _POOLS.get(workers)
+    if pool is None:
+        pool = _POOLS[workers] = ThreadPoolExecutor(workers, thread_name_prefix="appearance")
+    return pool
+
+
+def _workers(workers: int | None) -> int:
+    if workers is None:
+        return 1
+    w = int(workers)
+    if w < 0:
+        w = max(1, (os.cpu_count() or 1) + 1 + w)
+    if w < 1:
+        raise ValueError(f"workers must be >= 1 or negative (count from the cores), got {workers}")
+    return w
 
 
 def _check_window(window: int) -> int:
@@ -57,7 +91,7 @@ def _check_window(window: int) -> int:
     return w
 
 
-def _as_patches(patches: np.ndarray, window: int, channels: int | None, what: str):
+def _as_patches(patches: np.ndarray, window: int, channels: int | None, what: str) -> np.ndarray:
     p = np.asarray(patches, dtype=np.float32)
     if p.ndim == 3:
         p = p[..., None]
@@ -74,6 +108,8 @@ def _as_index(index, n: int) -> np.ndarray:
         if idx.shape != (n,):
             raise ValueError(f"select: boolean mask of shape {idx.shape}, expected ({n},)")
         return np.flatnonzero(idx)
+    if idx.size and not np.issubdtype(idx.dtype, np.integer):
+        raise ValueError(f"select: index must be integers or a boolean mask, got {idx.dtype}")
     idx = idx.astype(np.intp).reshape(-1)
     if idx.size and (idx.min() < -n or idx.max() >= n):
         raise IndexError(f"select: index out of range for {n} targets")
@@ -81,7 +117,7 @@ def _as_index(index, n: int) -> np.ndarray:
 
 
 def _rates(mask: np.ndarray, rate, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Targets to update and their rates ``(k,)`` float32."""
+    """Targets to update ``(k,)`` and their rates ``(k,)`` float32."""
     m = np.asarray(mask, dtype=bool).reshape(-1)
     if m.shape != (n,):
         raise ValueError(f"update: mask has shape {m.shape}, expected ({n},)")
@@ -92,16 +128,42 @@ def _rates(mask: np.ndarray, rate, n: int) -> tuple[np.ndarray, np.ndarray]:
     return idx, np.ascontiguousarray(r[idx])
 
 
-def _shift_half(window: int) -> np.ndarray:
-    """``(W, W // 2 + 1)`` float32 (-1)^(u+v): multiplying a spectrum by it rolls the
-    signal by ``W // 2`` along both axes."""
-    u = np.arange(window)[:, None]
-    v = np.arange(window // 2 + 1)[None, :]
-    return np.where((u + v) % 2 == 0, 1.0, -1.0).astype(np.float32)
+def _channels_first(p: np.ndarray) -> np.ndarray:
+    """``(N, W, W, C)`` -> zero-mean per patch and channel ``(N, C, W, W)`` float32."""
+    n, w, _, c = p.shape
+    x = np.ascontiguousarray(p.transpose(0, 3, 1, 2))
+    mean = x.reshape(n, c, w * w) @ np.full(w * w, 1.0 / (w * w), np.float32)
+    x -= mean[:, :, None, None]
+    return x
+
+
+def _channel_dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``sum_c a[:, c] * b[:, c]`` of ``(N, C, ...)`` arrays, a loop over the few channels."""
+    out = a[:, 0] * b[:, 0]
+    tmp = np.empty_like(out)
+    for c in range(1, a.shape[1]):
+        np.multiply(a[:, c], b[:, c], out=tmp)
+        out += tmp
+    return out
+
+
+def _blend(arr: np.ndarray, idx: np.ndarray | slice, new: np.ndarray, rate: np.ndarray) -> None:
+    """``arr[idx] = (1 - rate) arr[idx] + rate new`` with rate ``(k,)`` over axis 0."""
+    r = rate.reshape((-1,) + (1,) * (new.ndim - 1))
+    new = new * r
+    if isinstance(idx, slice):
+        view = arr[idx]
+        view *= 1 - r
+        view += new
+    else:
+        old = arr[idx]
+        old *= 1 - r
+        old += new
+        arr[idx] = old
 
 
 class _Batched:
-    """What the two models share: targets along axis 0 of every array in ``_ARRAYS``."""
+    """What the two models share: every array in ``_ARRAYS`` has targets on axis 0."""
 
     _ARRAYS: tuple[str, ...] = ()
     _PARAMS: tuple[str, ...] = ()
@@ -121,63 +183,76 @@ class _Batched:
         return len(self)
 
     def _fft(self, a: np.ndarray) -> np.ndarray:
-        return sfft.rfft2(a, axes=(1, 2), workers=self.workers)
+        return sfft.rfft2(a, axes=(-2, -1), workers=1)
 
     def _ifft(self, a: np.ndarray) -> np.ndarray:
-        return sfft.irfft2(a, s=(self.window, self.window), axes=(1, 2), workers=self.workers)
+        return sfft.irfft2(a, s=(self.window, self.window), axes=(-2, -1), workers=1)
+
+    def _parallel(self, job: Callable[[slice], None], n: int, per_target: int) -> None:
+        """Run ``job`` on contiguous slices covering ``range(n)``: chunks of about
+        ``_CHUNK_BYTES`` of ``per_target`` bytes each (intermediates stay in cache),
+        spread over ``workers`` threads."""
+        if n == 0:
+            return
+        size = int(np.clip(_CHUNK_BYTES // max(per_target, 1), 16, 1024))
+        bounds = list(range(0, n, size)) + [n]
+        chunks = [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+        k = min(_workers(self.workers), len(chunks))
+        if k <= 1:
+            for sl in chunks:
+                job(sl)
+            return
+        for f in [_pool(k).submit(job, sl) for sl in chunks]:
+            f.result()
+
+    def _bytes(self) -> int:
+        """Bytes of one target's float32 features patch (the chunk size unit)."""
+        return 4 * self.window**2 * (self.channels or 1)
 
     def _params(self) -> dict:
         return {k: getattr(self, k) for k in self._PARAMS}
 
-    def _same_kind(self, other: _Batched) -> None:
-        if type(other) is not type(self) or other._params() != self._params():
-            raise ValueError(f"extend: models differ ({other._params()} vs {self._params()})")
-        if None not in (self.channels, other.channels) and other.channels != self.channels:
-            raise ValueError(f"extend: {other.channels} channels vs {self.channels}")
-
     def select(self, index) -> _Batched:
-        """Keep the targets at ``index`` (ints, in that order, or an ``(N,)`` bool mask),
-        in place; returns ``self``."""
-        if not len(self):
-            _as_index(index, 0)
-            return self
+        """Keep the targets at ``index`` (ints, in that order, repeats allowed; or an
+        ``(N,)`` bool mask), in place; returns ``self``."""
         idx = _as_index(index, len(self))
-        for name in self._ARRAYS:
-            setattr(self, name, np.ascontiguousarray(getattr(self, name)[idx]))
+        if len(self):
+            for name in self._ARRAYS:
+                setattr(self, name, np.ascontiguousarray(getattr(self, name)[idx]))
         return self
 
     def extend(self, other: _Batched) -> None:
         """Append the targets of ``other`` (same kind and parameters) in place."""
-        self._same_kind(other)
+        if type(other) is not type(self) or other._params() != self._params():
+            raise ValueError(f"extend: models differ ({other._params()} vs {self._params()})")
         if not len(other):
             return
-        if not len(self):
-            for name in self._ARRAYS:
-                setattr(self, name, getattr(other, name).copy())
-        else:
-            for name in self._ARRAYS:
-                setattr(self, name, np.concatenate([getattr(self, name), getattr(other, name)]))
+        had = len(self)
+        if had and other.channels != self.channels:
+            raise ValueError(f"extend: {other.channels} channels vs {self.channels}")
+        for name in self._ARRAYS:
+            mine, theirs = getattr(self, name), getattr(other, name)
+            setattr(self, name, np.concatenate([mine, theirs]) if had else theirs.copy())
         self.channels = other.channels
 
     def extend_from_patches(self, patches: np.ndarray) -> None:
         """Train new targets on ``(K, W, W, C)`` patches and append them in place."""
-        new = self.copy()
+        new = type(self).from_state(self.state(empty=True))
+        new.workers = self.workers
         new.init(patches)
         self.extend(new)
 
     def copy(self) -> _Batched:
         """An independent copy."""
-        return type(self).from_state(self.state())
+        new = type(self).from_state(self.state())
+        new.workers = self.workers
+        return new
 
-    def state(self) -> dict[str, np.ndarray]:
-        """The model as a dict of plain numpy arrays (parameters as 0-d arrays)."""
+    def _state_head(self) -> dict[str, np.ndarray]:
         out = {"kind": np.asarray(self.kind)}
         for k, v in self._params().items():
             out[k] = np.asarray(np.nan if v is None else v)  # None (KCF padding) -> NaN
         out["channels"] = np.asarray(0 if self.channels is None else self.channels)
-        if len(self):
-            for name in self._ARRAYS:
-                out[name] = getattr(self, name).copy()
         return out
 
     @classmethod
@@ -185,6 +260,13 @@ class _Batched:
         kind = str(np.asarray(state.get("kind", "")))
         if kind != cls.kind:
             raise ValueError(f"from_state: state of a {kind!r} model, expected {cls.kind!r}")
+
+    @classmethod
+    def from_state(cls, state: Mapping[str, np.ndarray]) -> _Batched:  # pragma: no cover
+        raise NotImplementedError
+
+    def state(self, empty: bool = False) -> dict[str, np.ndarray]:  # pragma: no cover
+        raise NotImplementedError
 
 
 class KCF(_Batched):
@@ -199,51 +281,74 @@ class KCF(_Batched):
             spans the whole window.
         sigma: Gaussian kernel width, in units of the features' root-mean-square
             difference per element. Henriques et al. use 0.2 for grey pixels; on
-            the Lab features of :func:`~crowdtrack.tracking.patches.features` 0.05
-            measured best: it halves the confusions with look-alike neighbours of
-            0.2 at the same localisation and peak height; 0.025 loses both.
+            the Lab features of :func:`~crowdtrack.tracking.patches.features`, 0.05
+            measured best on generated look-alike crowds: a neighbour outscores
+            the target in 1.0 / 0.7 / 0.8 % of pairs against 2.8 / 2.5 / 2.7 % at
+            0.2, with the same localisation and peak height; 0.025 loses both.
         lam: ridge regularisation lambda.
         label_sigma: width of the Gaussian regression target, pixels; default
             ``0.1 * target_size`` (at least 1 px).
         rate: default learning rate of :meth:`update`, in [0, 1].
-        workers: threads for ``scipy.fft`` (None: scipy's default, one unless set by
-            ``scipy.fft.set_workers``).
+        kernel: ``"gaussian"`` (the paper's) or ``"linear"`` (a multi-channel linear
+            correlation filter, DCF: k^{xz} = sum_c x^*_c z^_c / n; two FFTs and the
+            exp fewer per respond and per training, about a third cheaper).
+        workers: threads (target chunks); None or 1: the calling thread only;
+            negative: counted back from the number of cores (-1 = all).
 
     Attributes:
-        xf: ``(N, W, W // 2 + 1, C)`` complex64 model spectrum x^ (windowed features).
-        alphaf: ``(N, W, W // 2 + 1)`` complex64 dual coefficients alpha^.
+        xf: ``(N, C, W, W // 2 + 1)`` complex64 model spectrum x^ (zero-mean,
+            windowed features).
+        alphaf: ``(N, W, W // 2 + 1)`` float32 dual coefficients alpha^ (real).
+        cos_window: ``(W, W)`` float32 Hann window.
+        yf: ``(W, W // 2 + 1)`` float32 spectrum of the regression target (real).
+
+    Peak response of a target on the patch it was trained on is about 1 (0.99 +-
+    0.01); a response below ~0.3 means the model does not see its target.
     """
 
-    _ARRAYS = ("xf", "alphaf")
-    _PARAMS = ("window", "target_size", "padding", "sigma", "lam", "label_sigma", "rate")
+    _ARRAYS = ("_xfc", "alphaf", "_xx")
+    _PARAMS = ("window", "target_size", "padding", "sigma", "lam", "label_sigma", "rate",
+               "kernel")
     kind = "kcf"
 
     def __init__(self, window: int, target_size: float, *, padding: float | None = None,
                  sigma: float = 0.05, lam: float = 1e-4, label_sigma: float | None = None,
-                 rate: float = 0.075, workers: int | None = None) -> None:
+                 rate: float = 0.075, kernel: str = "gaussian",
+                 workers: int | None = None) -> None:
         self.window = _check_window(window)
         self.target_size = float(target_size)
         if not self.target_size > 0:
             raise ValueError(f"KCF: target_size must be > 0, got {target_size}")
+        if kernel not in ("gaussian", "linear"):
+            raise ValueError(f"KCF: kernel must be 'gaussian' or 'linear', got {kernel!r}")
+        self.kernel = kernel
         self.padding = None if padding is None else float(padding)
         self.sigma = float(sigma)
         self.lam = float(lam)
-        if label_sigma is None:
-            label_sigma = max(1.0, 0.1 * self.target_size)
-        self.label_sigma = float(label_sigma)
+        self.label_sigma = float(max(1.0, 0.1 * self.target_size) if label_sigma is None
+                                 else label_sigma)
         self.rate = float(rate)
         if not (self.sigma > 0 and self.lam > 0 and self.label_sigma > 0 and 0 <= rate <= 1):
             raise ValueError("KCF: sigma, lam and label_sigma must be > 0, rate in [0, 1]")
         self.workers = workers
+        _workers(workers)
         self.channels: int | None = None
-        self.xf: np.ndarray | None = None
-        self.alphaf: np.ndarray | None = None
+        self._xfc: np.ndarray | None = None  # (N, C, W, W//2+1) complex64, conj(x^)
+        self.alphaf: np.ndarray | None = None  # (N, W, W//2+1) float32
         self._xx: np.ndarray | None = None  # (N,) float32 |x|^2 of the model
         w = self.window
-        self.cos_window = self._hann(w, self.padding)  # (W, W) float32
+        self.cos_window = self._hann(w, self.padding)
         r = np.arange(w, dtype=np.float64) - w // 2
         y = np.exp(-(r[:, None] ** 2 + r[None, :] ** 2) / (2.0 * self.label_sigma**2))
-        self.yf = sfft.rfft2(y.astype(np.float32))  # (W, W // 2 + 1) complex64
+        self.yf = np.ascontiguousarray(sfft.rfft2(y).real, dtype=np.float32)
+        weight = np.full(w // 2 + 1, 2.0 / (w * w), np.float32)
+        weight[0] = weight[-1] = 1.0 / (w * w)  # W even: the Nyquist column appears once
+        self._parseval = weight
+
+    @property
+    def xf(self) -> np.ndarray | None:
+        """``(N, C, W, W // 2 + 1)`` complex64 model spectrum x^."""
+        return None if self._xfc is None else self._xfc.conj()
 
     def _hann(self, w: int, padding: float | None) -> np.ndarray:
         if padding is None:
@@ -258,64 +363,91 @@ class KCF(_Batched):
     # ------------------------------------------------------------------ internals
 
     def _prepare(self, patches: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Windowed zero-mean features ``(N, W, W, C)`` float32 and their |.|^2 ``(N,)``."""
-        x = patches - patches.mean(axis=(1, 2), keepdims=True, dtype=np.float32)
-        x *= self.cos_window[None, :, :, None]
-        return x, np.einsum("nijc,nijc->n", x, x, dtype=np.float32)
+        """Windowed zero-mean features ``(n, C, W, W)`` float32 and their |.|^2 ``(n,)``."""
+        x = _channels_first(patches)
+        x *= self.cos_window
+        flat = x.reshape(x.shape[0], -1)
+        return x, np.einsum("nk,nk->n", flat, flat)
 
-    def _kernel(self, xf: np.ndarray, xx: np.ndarray, zf: np.ndarray,
+    def _kernel(self, xfc: np.ndarray, xx: np.ndarray, zf: np.ndarray,
                 zz: np.ndarray) -> np.ndarray:
-        """Spectrum ``(N, W, W // 2 + 1)`` of the Gaussian kernel correlation k^{xz}."""
-        cross = np.einsum("nuvc,nuvc->nuv", zf, xf.conj())
-        xz = self._ifft(cross)  # (N, W, W) float32
-        d = xx[:, None, None] + zz[:, None, None] - 2.0 * xz
-        np.maximum(d, 0.0, out=d)
-        d *= np.float32(-1.0 / (self.sigma**2 * self.window**2 * self.channels))
+        """Spectrum ``(n, W, W // 2 + 1)`` of the kernel correlation k^{xz}."""
+        cross = _channel_dot(zf, xfc)  # spectrum of the cross-correlation of x and z
+        if self.kernel == "linear":
+            cross *= np.float32(1.0 / (self.window**2 * self.channels))
+            return cross
+        return self._gauss(self._ifft(cross), xx, zz)
+
+    def _gauss(self, xz: np.ndarray, xx: np.ndarray, zz: np.ndarray) -> np.ndarray:
+        d = xz
+        d *= np.float32(2.0 / (self.sigma**2 * self.window**2 * self.channels))
+        d -= ((xx + zz) * np.float32(1.0 / (self.sigma**2 * self.window**2 * self.channels)))[
+            :, None, None]
+        # exponent in [-80, 0]: max(0, distance) as in the paper, and no denormals
+        # (exp(-80) ~ 2e-35), which would slow the FFTs after it tenfold
+        np.clip(d, -80.0, 0.0, out=d)
         np.exp(d, out=d)
         return self._fft(d)
 
-    def _train(self, patches: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _train(self, patches: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """conj(x^) ``(n, C, W, W//2+1)`` and alpha^ ``(n, W, W//2+1)`` of new patches."""
         x, xx = self._prepare(patches)
-        xf = self._fft(x)
-        kf = self._kernel(xf, xx, xf, xx)
-        alphaf = (self.yf[None] / (kf + np.float32(self.lam))).astype(np.complex64)
-        return xf.astype(np.complex64, copy=False), alphaf, xx
+        xfc = self._fft(x)
+        power = _channel_dot(xfc.real, xfc.real)
+        power += _channel_dot(xfc.imag, xfc.imag)
+        if self.kernel == "linear":
+            kf = power
+            kf *= np.float32(1.0 / (self.window**2 * self.channels))
+        else:
+            kf = self._gauss(self._ifft(power), xx, xx).real
+        kf += np.float32(self.lam)
+        np.conjugate(xfc, out=xfc)
+        return xfc, np.divide(self.yf, kf, out=kf)
 
-    def _norms(self, xf: np.ndarray) -> np.ndarray:
-        """|x|^2 ``(N,)`` from a half spectrum by Parseval."""
-        w = self.window
-        weight = np.full(w // 2 + 1, 2.0, np.float32)
-        weight[0] = 1.0
-        weight[-1] = 1.0  # W even: the Nyquist column appears once
-        power = xf.real**2 + xf.imag**2
-        return (np.einsum("nuvc,v->n", power, weight, dtype=np.float32)
-                / np.float32(w * w)).astype(np.float32)
+    def _norms(self, xfc: np.ndarray) -> np.ndarray:
+        """|x|^2 ``(n,)`` float32 of the model, from its half spectrum by Parseval."""
+        n = xfc.shape[0]
+        power = xfc.real**2 + xfc.imag**2  # (n, C, W, W//2+1)
+        return (power.reshape(n, -1, power.shape[-1]) @ self._parseval).sum(axis=1)
+
+    def _check(self, patches, what: str) -> np.ndarray:
+        p = _as_patches(patches, self.window, self.channels, what)
+        if p.shape[0] != len(self):
+            raise ValueError(f"{what}: {p.shape[0]} patches for {len(self)} targets")
+        return p
 
     # ------------------------------------------------------------------ interface
 
     def init(self, patches: np.ndarray) -> None:
         """Train one filter per target on ``(N, W, W, C)`` patches centred on them."""
         p = _as_patches(patches, self.window, None, "KCF.init")
+        n, w = p.shape[0], self.window
         self.channels = int(p.shape[3])
-        self.xf, self.alphaf, _ = self._train(p)
-        self._xx = self._norms(self.xf)  # as from_state computes it: exact round trips
+        self._xfc = np.empty((n, self.channels, w, w // 2 + 1), np.complex64)
+        self.alphaf = np.empty((n, w, w // 2 + 1), np.float32)
+        self._xx = np.empty(n, np.float32)
+
+        def job(sl: slice) -> None:
+            self._xfc[sl], self.alphaf[sl] = self._train(p[sl])
+            self._xx[sl] = self._norms(self._xfc[sl])  # as from_state: exact round trips
+
+        self._parallel(job, n, self._bytes())
 
     def respond(self, patches: np.ndarray) -> np.ndarray:
-        """Response maps ``(N, W, W)`` float32 on search patches ``(N, W, W, C)``.
+        """Response maps ``(N, W, W)`` float32 on search patches ``(N, W, W, C)``;
+        index ``(W // 2, W // 2)`` is zero displacement."""
+        p = self._check(patches, "KCF.respond")
+        n, w = p.shape[0], self.window
+        out = np.empty((n, w, w), np.float32)
 
-        About 1 at the target's displacement for a well-matched target; index
-        ``(W // 2, W // 2)`` is zero displacement.
-        """
-        p = _as_patches(patches, self.window, self.channels, "KCF.respond")
-        if p.shape[0] != len(self):
-            raise ValueError(f"KCF.respond: {p.shape[0]} patches for {len(self)} targets")
-        if not len(self):
-            return np.zeros((0, self.window, self.window), np.float32)
-        z, zz = self._prepare(p)
-        zf = self._fft(z)
-        kzf = self._kernel(self.xf, self._xx, zf, zz)
-        kzf *= self.alphaf
-        return self._ifft(kzf).astype(np.float32, copy=False)
+        def job(sl: slice) -> None:
+            z, zz = self._prepare(p[sl])
+            kzf = self._kernel(self._xfc[sl], self._xx[sl], self._fft(z), zz)
+            kzf *= self.alphaf[sl]
+            out[sl] = self._ifft(kzf)
+
+        self._parallel(job, n, self._bytes())
+        return out
 
     def update(self, patches: np.ndarray, mask: np.ndarray, rate=None) -> None:
         """Blend in patches ``(N, W, W, C)`` centred at the new positions.
@@ -325,46 +457,46 @@ class KCF(_Batched):
             mask: ``(N,)`` bool, the targets to update.
             rate: learning rate in [0, 1], a scalar or ``(N,)``; default ``self.rate``.
         """
-        p = _as_patches(patches, self.window, self.channels, "KCF.update")
-        if p.shape[0] != len(self):
-            raise ValueError(f"KCF.update: {p.shape[0]} patches for {len(self)} targets")
+        p = self._check(patches, "KCF.update")
         idx, r = _rates(mask, self.rate if rate is None else rate, len(self))
         if not idx.size:
             return
-        xf, alphaf, _ = self._train(p[idx])
-        r4 = r[:, None, None, None]
-        self.xf[idx] = (1 - r4) * self.xf[idx] + r4 * xf
-        self.alphaf[idx] = (1 - r4[..., 0]) * self.alphaf[idx] + r4[..., 0] * alphaf
-        self._xx[idx] = self._norms(self.xf[idx])
+        every = idx.size == len(self)
 
-    def select(self, index) -> KCF:
-        if len(self):
-            idx = _as_index(index, len(self))
-            self._xx = self._xx[idx]
-        return super().select(index)
+        def job(sl: slice) -> None:
+            rows = sl if every else idx[sl]
+            xfc, alphaf = self._train(p[rows])
+            _blend(self._xfc, rows, xfc, r[sl])
+            _blend(self.alphaf, rows, alphaf, r[sl])
+            self._xx[rows] = self._norms(self._xfc[rows])
 
-    def extend(self, other: KCF) -> None:
-        had = len(self)
-        xx = self._xx
-        super().extend(other)
-        if len(other):
-            self._xx = other._xx.copy() if not had else np.concatenate([xx, other._xx])
+        self._parallel(job, idx.size, self._bytes())
+
+    def state(self, empty: bool = False) -> dict[str, np.ndarray]:
+        """The model as plain numpy arrays: parameters (0-d arrays; padding None as NaN),
+        ``xf`` ``(N, C, W, W // 2 + 1)`` complex64 and ``alphaf`` ``(N, W, W // 2 + 1)``
+        float32 (absent for an empty model, or with ``empty=True``)."""
+        out = self._state_head()
+        if len(self) and not empty:
+            out["xf"] = self.xf
+            out["alphaf"] = self.alphaf.copy()
+        return out
 
     @classmethod
     def from_state(cls, state: Mapping[str, np.ndarray]) -> KCF:
         """A model from :meth:`state`."""
         cls._check_state(state)
         padding = float(state["padding"])
-        padding = None if np.isnan(padding) else padding
-        model = cls(int(state["window"]), float(state["target_size"]), padding=padding,
+        model = cls(int(state["window"]), float(state["target_size"]),
+                    padding=None if np.isnan(padding) else padding,
                     sigma=float(state["sigma"]), lam=float(state["lam"]),
-                    label_sigma=float(state["label_sigma"]), rate=float(state["rate"]))
-        c = int(state["channels"])
-        model.channels = c or None
+                    label_sigma=float(state["label_sigma"]), rate=float(state["rate"]),
+                    kernel=str(state["kernel"]) if "kernel" in state else "gaussian")
+        model.channels = int(state["channels"]) or None
         if "xf" in state:
-            model.xf = np.ascontiguousarray(state["xf"], dtype=np.complex64)
-            model.alphaf = np.ascontiguousarray(state["alphaf"], dtype=np.complex64)
-            model._xx = model._norms(model.xf)
+            model._xfc = np.ascontiguousarray(np.conj(state["xf"]), dtype=np.complex64)
+            model.alphaf = np.ascontiguousarray(state["alphaf"], dtype=np.float32)
+            model._xx = model._norms(model._xfc)
         return model
 
 
@@ -377,11 +509,12 @@ class NCC(_Batched):
             ``s = round(target_size)`` (1 <= s <= W), centred like the patches: template
             pixel ``(s // 2, s // 2)`` sits on the target's centre pixel.
         rate: default learning rate of :meth:`update` (blend of raw templates).
-        eps: windows whose zero-mean energy is below this score 0 (flat image).
-        workers: threads for ``scipy.fft``.
+        eps: windows (or templates) whose zero-mean energy per pixel, summed over
+            channels, is below this score 0 (flat image).
+        workers: threads (target chunks), as for :class:`KCF`.
 
     Attributes:
-        templates: ``(N, s, s, C)`` float32 raw templates (the model).
+        templates: ``(N, C, s, s)`` float32 raw templates (the model).
 
     ``respond`` gives, at index ``(r, c)``, the correlation coefficient of the
     template placed with its centre pixel at ``(r, c)`` of the search patch: exactly
@@ -389,8 +522,8 @@ class NCC(_Batched):
     where the template fits, and -1 where it would leave the window.
     """
 
-    _ARRAYS = ("templates",)
-    _PARAMS = ("window", "target_size", "rate")
+    _ARRAYS = ("templates", "_tf", "_tnorm")
+    _PARAMS = ("window", "target_size", "rate", "eps")
     kind = "ncc"
 
     def __init__(self, window: int, target_size: float, *, rate: float = 0.075,
@@ -405,34 +538,52 @@ class NCC(_Batched):
             raise ValueError(f"NCC: rate must lie in [0, 1], got {rate}")
         self.eps = float(eps)
         self.workers = workers
+        _workers(workers)
         self.channels: int | None = None
         self.templates: np.ndarray | None = None
-        self._tf: np.ndarray | None = None  # (N, W, W//2+1, C) conj spectrum, shifted
-        self._tnorm: np.ndarray | None = None  # (N,) |T'|^2
-        self._shift = _shift_half(self.window)
+        self._tf: np.ndarray | None = None  # (N, C, W, W//2+1) conj spectrum, shifted
+        self._tnorm: np.ndarray | None = None  # (N,) float32 |T'|^2
+        u = np.arange(self.window)[:, None] + np.arange(self.window // 2 + 1)[None, :]
+        # (-1)^(u+v) on a spectrum rolls its signal by W/2: zero shift lands on W/2
+        self._shift = np.where(u % 2 == 0, 1.0, -1.0).astype(np.float32)
 
     # ------------------------------------------------------------------ internals
 
     def _cut(self, patches: np.ndarray) -> np.ndarray:
+        """Templates ``(n, C, s, s)`` from patches ``(n, W, W, C)``."""
         lo = self.window // 2 - self.size // 2
-        return np.ascontiguousarray(patches[:, lo:lo + self.size, lo:lo + self.size])
+        t = patches[:, lo:lo + self.size, lo:lo + self.size]
+        return np.ascontiguousarray(t.transpose(0, 3, 1, 2), dtype=np.float32)
 
     def _derive(self, templates: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Shifted conjugate spectra of the zero-mean templates and their energies."""
-        t = templates - templates.mean(axis=(1, 2), keepdims=True, dtype=np.float32)
-        n, s, w = t.shape[0], self.size, self.window
-        placed = np.zeros((n, w, w, t.shape[3]), np.float32)
+        n, c, s, _ = templates.shape
+        w = self.window
+        t = templates - templates.reshape(n, c, s * s).mean(axis=2)[:, :, None, None]
+        placed = np.zeros((n, c, w, w), np.float32)
         lo = w // 2 - s // 2
-        placed[:, lo:lo + s, lo:lo + s] = t
-        tf = self._fft(placed).conj()
-        tf *= self._shift[None, :, :, None]
-        return tf.astype(np.complex64, copy=False), np.einsum("nijc,nijc->n", t, t)
+        placed[:, :, lo:lo + s, lo:lo + s] = t
+        tf = self._fft(placed)
+        np.conjugate(tf, out=tf)
+        tf *= self._shift
+        flat = t.reshape(n, -1)
+        return tf, np.einsum("nk,nk->n", flat, flat)
 
-    def _refresh(self, idx: np.ndarray | None = None) -> None:
-        if idx is None:
-            self._tf, self._tnorm = self._derive(self.templates)
-        else:
-            self._tf[idx], self._tnorm[idx] = self._derive(self.templates[idx])
+    def _refresh_all(self) -> None:
+        self._tf = np.empty((len(self.templates), self.channels, self.window,
+                             self.window // 2 + 1), np.complex64)
+        self._tnorm = np.empty(len(self.templates), np.float32)
+
+        def job(sl: slice) -> None:
+            self._tf[sl], self._tnorm[sl] = self._derive(self.templates[sl])
+
+        self._parallel(job, len(self.templates), self._bytes())
+
+    def _check(self, patches, what: str) -> np.ndarray:
+        p = _as_patches(patches, self.window, self.channels, what)
+        if p.shape[0] != len(self):
+            raise ValueError(f"{what}: {p.shape[0]} patches for {len(self)} targets")
+        return p
 
     # ------------------------------------------------------------------ interface
 
@@ -441,79 +592,81 @@ class NCC(_Batched):
         p = _as_patches(patches, self.window, None, "NCC.init")
         self.channels = int(p.shape[3])
         self.templates = self._cut(p)
-        self._refresh()
+        self._refresh_all()
 
     def respond(self, patches: np.ndarray) -> np.ndarray:
-        """Correlation coefficients ``(N, W, W)`` float32 in [-1, 1] on search patches;
-        exactly 1 where the window equals the template (up to gain and offset)."""
-        p = _as_patches(patches, self.window, self.channels, "NCC.respond")
+        """Correlation coefficients ``(N, W, W)`` float32 in [-1, 1] on search patches
+        ``(N, W, W, C)``; 1 where the window equals the template up to gain and offset."""
+        p = self._check(patches, "NCC.respond")
         n, w, s = p.shape[0], self.window, self.size
-        if n != len(self):
-            raise ValueError(f"NCC.respond: {n} patches for {len(self)} targets")
+        m, lo = w - s + 1, s // 2
         out = np.full((n, w, w), _INVALID, np.float32)
-        if not n:
-            return out
-        # zero-mean per patch and channel: NCC is unchanged and the sums lose less
-        p = p - p.mean(axis=(1, 2), keepdims=True, dtype=np.float32)
-        num = self._ifft(np.einsum("nuvc,nuvc->nuv", self._fft(p), self._tf))
-        # box sums over the s x s template footprint of each channel and of the energy
-        q = np.einsum("nijc,nijc->nij", p, p)
-        box1 = _box_sums(p, s)  # (N, W-s+1, W-s+1, C)
-        box2 = _box_sums(q[..., None], s)[..., 0]
-        energy = box2 - np.einsum("nijc,nijc->nij", box1, box1) / np.float32(s * s)
-        denom = energy * self._tnorm[:, None, None]
-        lo = s // 2
-        valid = num[:, lo:lo + w - s + 1, lo:lo + w - s + 1]
-        ok = denom > np.float32(self.eps) * self._tnorm[:, None, None]
-        score = np.where(ok, valid / np.sqrt(np.where(ok, denom, 1.0)), 0.0)
-        out[:, lo:lo + w - s + 1, lo:lo + w - s + 1] = np.clip(score, -1.0, 1.0)
+        floor = np.float32(self.eps * s * s)
+
+        def job(sl: slice) -> None:
+            x = _channels_first(p[sl])  # zero-mean: NCC is unchanged, the sums lose less
+            num = self._ifft(_channel_dot(self._fft(x), self._tf[sl]))
+            box1 = _box_sums(x, s)  # (k, C, m, m)
+            energy = _box_sums(_channel_dot(x, x)[:, None], s)[:, 0]
+            energy -= _channel_dot(box1, box1) * np.float32(1.0 / (s * s))
+            tnorm = self._tnorm[sl][:, None, None]
+            ok = (energy > floor) & (tnorm > floor)
+            denom = np.sqrt(np.where(ok, energy * tnorm, 1.0))
+            score = num[:, lo:lo + m, lo:lo + m] / denom
+            out[sl, lo:lo + m, lo:lo + m] = np.clip(np.where(ok, score, 0.0), -1.0, 1.0)
+
+        self._parallel(job, n, self._bytes())
         return out
 
     def update(self, patches: np.ndarray, mask: np.ndarray, rate=None) -> None:
         """Blend templates cut from patches centred at the new positions, where ``mask``
         is True; ``rate`` scalar or ``(N,)``, default ``self.rate``."""
-        p = _as_patches(patches, self.window, self.channels, "NCC.update")
-        if p.shape[0] != len(self):
-            raise ValueError(f"NCC.update: {p.shape[0]} patches for {len(self)} targets")
+        p = self._check(patches, "NCC.update")
         idx, r = _rates(mask, self.rate if rate is None else rate, len(self))
         if not idx.size:
             return
-        r4 = r[:, None, None, None]
-        self.templates[idx] = (1 - r4) * self.templates[idx] + r4 * self._cut(p[idx])
-        self._refresh(idx)
+        every = idx.size == len(self)
 
-    def select(self, index) -> NCC:
-        super().select(index)
-        if len(self):
-            self._refresh()
-        else:
-            self._tf = self._tnorm = None
-        return self
+        def job(sl: slice) -> None:
+            rows = sl if every else idx[sl]
+            _blend(self.templates, rows, self._cut(p[rows]), r[sl])
+            self._tf[rows], self._tnorm[rows] = self._derive(self.templates[rows])
 
-    def extend(self, other: NCC) -> None:
-        super().extend(other)
-        if len(self):
-            self._refresh()
+        self._parallel(job, idx.size, self._bytes())
+
+    def state(self, empty: bool = False) -> dict[str, np.ndarray]:
+        """The model as plain numpy arrays: parameters (0-d arrays) and ``templates``
+        ``(N, C, s, s)`` float32 (absent for an empty model, or with ``empty=True``)."""
+        out = self._state_head()
+        if len(self) and not empty:
+            out["templates"] = self.templates.copy()
+        return out
 
     @classmethod
     def from_state(cls, state: Mapping[str, np.ndarray]) -> NCC:
         """A model from :meth:`state`."""
         cls._check_state(state)
         model = cls(int(state["window"]), float(state["target_size"]),
-                    rate=float(state["rate"]))
-        c = int(state["channels"])
-        model.channels = c or None
+                    rate=float(state["rate"]), eps=float(state["eps"]))
+        model.channels = int(state["channels"]) or None
         if "templates" in state:
             model.templates = np.ascontiguousarray(state["templates"], dtype=np.float32)
-            model._refresh()
+            model._refresh_all()
         return model
 
 
 def _box_sums(a: np.ndarray, s: int) -> np.ndarray:
-    """Sums over every ``s x s`` window of ``(N, W, W, C)``: ``(N, W-s+1, W-s+1, C)``,
-    window with top-left ``(i, j)`` at index ``(i, j)`` (integral images)."""
-    n, w, _, c = a.shape
-    ii = np.zeros((n, w + 1, w + 1, c), np.float64)
-    np.cumsum(a, axis=1, dtype=np.float64, out=ii[:, 1:, 1:])
-    np.cumsum(ii[:, 1:, 1:], axis=2, out=ii[:, 1:, 1:])
-    return (ii[:, s:, s:] - ii[:, :-s, s:] - ii[:, s:, :-s] + ii[:, :-s, :-s]).astype(np.float32)
+    """Sums over every ``s x s`` window of ``(n, C, W, W)``: ``(n, C, W-s+1, W-s+1)``, the
+    window with top-left ``(i, j)`` at index ``(i, j)``.
+
+    All patches stacked into one tall image go through one ``cv2.boxFilter``
+    (running sums with double accumulators: 4-5x faster than numpy integral images
+    and ten times more accurate in float32); windows that would straddle two
+    patches are among the rows dropped.
+    """
+    n, c, w, _ = a.shape
+    m = w - s + 1
+    tall = np.ascontiguousarray(a, dtype=np.float32).reshape(n * c * w, w)
+    sums = cv2.boxFilter(tall, -1, (s, s), anchor=(0, 0), normalize=False,
+                         borderType=cv2.BORDER_CONSTANT)
+    return sums.reshape(n, c, w, w)[:, :, :m, :m]

@@ -33,9 +33,11 @@ def check_seeds(seeds: Seeds, width: int, height: int, path: Path) -> None:
 
 def run_tracker(
     video: str, seeds: Seeds, config: TrackerConfig, *, frames: int | None = None,
-    progress: Progress | None = None,
+    progress: Progress | None = None, on_problem=None,
 ) -> tuple[Tracks, dict]:
-    """Track ``seeds`` through ``video``; returns all rows and a summary."""
+    """Track ``seeds`` through ``video``; returns all rows and a summary.
+
+    ``on_problem`` is passed to :class:`~crowdtrack.tracking.tracker.Tracker`."""
     from crowdtrack.tracking.tracker import Tracker
 
     info, stream = open_video(video)
@@ -43,7 +45,7 @@ def run_tracker(
     total = frames or info.frames
     t0 = time.perf_counter()
     first = next(stream)
-    tracker = Tracker(seeds, first, config)
+    tracker = Tracker(seeds, first, config, on_problem=on_problem)
     rows = [tracker.current()]
     ended = 0
     iterations = 0

@@ -20,9 +20,11 @@ active again once their response recovers).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from crowdtrack.bqp import solve_bqp
@@ -71,10 +73,21 @@ class Tracker:
         seeds: targets at the first frame.
         first_frame: ``(H, W, 3)`` uint8 BGR first frame (frame 0 of the seeds).
         config: the tracker configuration.
+        on_problem: called after each solve as ``on_problem(Q, c, blocks, choice)``
+            (the frame's BQP and its answer; for benchmarks that capture real instances).
     """
 
-    def __init__(self, seeds: Seeds, first_frame: np.ndarray, config: TrackerConfig) -> None:
+    def __init__(
+        self,
+        seeds: Seeds,
+        first_frame: np.ndarray,
+        config: TrackerConfig,
+        *,
+        on_problem: Callable[[sp.csr_matrix, np.ndarray, np.ndarray, np.ndarray], None]
+        | None = None,
+    ) -> None:
         self.config = config
+        self.on_problem = on_problem
         self.height, self.width = first_frame.shape[:2]
         self.size = float(np.median(seeds.wh))  # target size, px
         a = config.appearance
@@ -150,6 +163,8 @@ class Tracker:
         result = solve_bqp(Q, cand.cost.ravel(), np.full(n, k), method=s.method, eps=s.eps,
                            max_iter=s.max_iter, convexify=s.convexify, check=False)
         pick = result.choice
+        if self.on_problem is not None:  # benchmarks capture real per-frame instances
+            self.on_problem(Q, cand.cost.ravel(), np.full(n, k), pick)
         rows = np.arange(n)
         new = cand.pos[rows, pick].copy()
         score = cand.score[rows, pick]
