@@ -15,25 +15,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from crowdtrack.drawing import COLOURS, FONT, GRID, INK, SS, text, vertical_text
 from crowdtrack.errors import InputError
 
 __all__ = ["Series", "draw_line_plot", "save_png", "side_by_side"]
 
-COLOURS = (  # BGR, the usual categorical palette
-    (180, 119, 31),
-    (14, 127, 255),
-    (44, 160, 44),
-    (40, 39, 214),
-    (189, 103, 148),
-    (75, 86, 140),
-    (194, 119, 227),
-    (127, 127, 127),
-)
-_FONT = cv2.FONT_HERSHEY_SIMPLEX
-_INK = (40, 40, 40)
-_GRID = (225, 225, 225)
 _MINOR = (242, 242, 242)
-_SS = 2  # drawn at twice the size, then shrunk: smoother lines and text
 _LEGEND_CORNERS = ("upper right", "upper left", "lower right", "lower left")
 _LEGEND_PLACES = ("best", *_LEGEND_CORNERS, "none")
 
@@ -60,32 +47,6 @@ class Series:
     dashed: bool = False
     markers: bool = False
     line: bool = True
-
-
-def _text(img, text, org, scale, colour=_INK, thick=1, anchor="left"):
-    """Put ``text`` with its baseline at ``org``; ``anchor`` left/centre/right."""
-    scale, thick = scale * _SS, max(1, thick * _SS)
-    (w, _h), _ = cv2.getTextSize(text, _FONT, scale, thick)
-    x, y = org
-    if anchor == "centre":
-        x -= w // 2
-    elif anchor == "right":
-        x -= w
-    cv2.putText(img, text, (int(x), int(y)), _FONT, scale, colour, thick, cv2.LINE_AA)
-    return w
-
-
-def _vertical_text(img, text, centre, scale):
-    """Put ``text`` rotated 90 degrees counter-clockwise, centred at ``centre``."""
-    s, thick = scale * _SS, _SS
-    (w, h), base = cv2.getTextSize(text, _FONT, s, thick)
-    tile = np.full((h + base + 4, w + 4, 3), 255, np.uint8)
-    cv2.putText(tile, text, (2, h + 2), _FONT, s, _INK, thick, cv2.LINE_AA)
-    tile = cv2.rotate(tile, cv2.ROTATE_90_COUNTERCLOCKWISE)
-    th, tw = tile.shape[:2]
-    x0, y0 = max(0, int(centre[0] - tw / 2)), max(0, int(centre[1] - th / 2))
-    region = img[y0 : y0 + th, x0 : x0 + tw]
-    np.minimum(region, tile[: region.shape[0], : region.shape[1]], out=region)
 
 
 def _dashed_polyline(img, pts, colour, thick, dash):
@@ -222,9 +183,9 @@ def draw_line_plot(
             ok &= y > 0
         data.append((x, y, ok))
     width, height = size
-    W, H = width * _SS, height * _SS
+    W, H = width * SS, height * SS
     img = np.full((H, W, 3), 255, np.uint8)
-    left, right, top, bottom = 95 * _SS, 30 * _SS, 62 * _SS, 78 * _SS
+    left, right, top, bottom = 95 * SS, 30 * SS, 62 * SS, 78 * SS
     x0, x1, y0, y1 = left, W - right, top, H - bottom  # plot area, y0 at the top
     ax = _Axis(*_limits([x[ok] for x, _, ok in data], xlog, xlim), xlog, x0, x1)
     ay = _Axis(*_limits([y[ok] for _, y, ok in data], ylog, ylim), ylog, y1, y0)
@@ -232,21 +193,21 @@ def draw_line_plot(
     major, minor = ax.ticks()
     for v in minor:
         p = int(round(float(ax.to_px(v))))
-        cv2.line(img, (p, y0), (p, y1), _MINOR, _SS, cv2.LINE_AA)
+        cv2.line(img, (p, y0), (p, y1), _MINOR, SS, cv2.LINE_AA)
     for v in major:
         p = int(round(float(ax.to_px(v))))
-        cv2.line(img, (p, y0), (p, y1), _GRID, _SS, cv2.LINE_AA)
-        cv2.line(img, (p, y1), (p, y1 + 8 * _SS), _INK, _SS, cv2.LINE_AA)
-        _text(img, _label(v, xlog), (p, y1 + 30 * _SS), 0.5, anchor="centre")
+        cv2.line(img, (p, y0), (p, y1), GRID, SS, cv2.LINE_AA)
+        cv2.line(img, (p, y1), (p, y1 + 8 * SS), INK, SS, cv2.LINE_AA)
+        text(img, _label(v, xlog), (p, y1 + 30 * SS), 0.5, anchor="centre")
     major, minor = ay.ticks()
     for v in minor:
         p = int(round(float(ay.to_px(v))))
-        cv2.line(img, (x0, p), (x1, p), _MINOR, _SS, cv2.LINE_AA)
+        cv2.line(img, (x0, p), (x1, p), _MINOR, SS, cv2.LINE_AA)
     for v in major:
         p = int(round(float(ay.to_px(v))))
-        cv2.line(img, (x0, p), (x1, p), _GRID, _SS, cv2.LINE_AA)
-        cv2.line(img, (x0 - 8 * _SS, p), (x0, p), _INK, _SS, cv2.LINE_AA)
-        _text(img, _label(v, ylog), (x0 - 13 * _SS, p + 6 * _SS), 0.5, anchor="right")
+        cv2.line(img, (x0, p), (x1, p), GRID, SS, cv2.LINE_AA)
+        cv2.line(img, (x0 - 8 * SS, p), (x0, p), INK, SS, cv2.LINE_AA)
+        text(img, _label(v, ylog), (x0 - 13 * SS, p + 6 * SS), 0.5, anchor="right")
 
     plot = np.full_like(img, 255)  # curves on their own layer, clipped to the plot area
     mask = np.zeros(img.shape[:2], bool)
@@ -260,29 +221,29 @@ def draw_line_plot(
             pts = px[a:b]
             if s.line and len(pts) > 1:
                 if s.dashed:
-                    _dashed_polyline(plot, pts, colour, 2 * _SS, 9 * _SS)
+                    _dashed_polyline(plot, pts, colour, 2 * SS, 9 * SS)
                 else:
-                    cv2.polylines(plot, [np.round(pts).astype(np.int32)], False, colour, 2 * _SS,
+                    cv2.polylines(plot, [np.round(pts).astype(np.int32)], False, colour, 2 * SS,
                                   cv2.LINE_AA)
             if s.markers or len(pts) == 1:
                 for p in np.round(pts).astype(int):
-                    cv2.circle(plot, (int(p[0]), int(p[1])), 4 * _SS, colour, -1, cv2.LINE_AA)
+                    cv2.circle(plot, (int(p[0]), int(p[1])), 4 * SS, colour, -1, cv2.LINE_AA)
         legend_rows.append((s.label, colour, s))
     mask[y0:y1, x0:x1] = True
     drawn = mask & np.any(plot != 255, axis=2)
     img[drawn] = plot[drawn]
-    cv2.rectangle(img, (x0, y0), (x1, y1), _INK, _SS, cv2.LINE_AA)
+    cv2.rectangle(img, (x0, y0), (x1, y1), INK, SS, cv2.LINE_AA)
 
     if legend != "none" and legend_rows:
-        pad, line_h = 12 * _SS, 24 * _SS
-        widths = [cv2.getTextSize(t, _FONT, 0.48 * _SS, _SS)[0][0] for t, _, _ in legend_rows]
-        box_w = max(widths) + 3 * pad + 30 * _SS
+        pad, line_h = 12 * SS, 24 * SS
+        widths = [cv2.getTextSize(t, FONT, 0.48 * SS, SS)[0][0] for t, _, _ in legend_rows]
+        box_w = max(widths) + 3 * pad + 30 * SS
         box_h = line_h * len(legend_rows) + pad
 
         def corner(place):
             right_side, upper = place.endswith("right"), place.startswith("upper")
-            bx0 = x1 - 14 * _SS - box_w if right_side else x0 + 14 * _SS
-            by0 = y0 + 14 * _SS if upper else y1 - 14 * _SS - box_h
+            bx0 = x1 - 14 * SS - box_w if right_side else x0 + 14 * SS
+            by0 = y0 + 14 * SS if upper else y1 - 14 * SS - box_h
             return bx0, by0
 
         if legend == "best":  # fewest curve pixels under the box; ties go to the first
@@ -291,22 +252,22 @@ def draw_line_plot(
         bx0, by0 = corner(legend)
         bx1, by1 = bx0 + box_w, by0 + box_h
         cv2.rectangle(img, (bx0, by0), (bx1, by1), (255, 255, 255), -1)
-        cv2.rectangle(img, (bx0, by0), (bx1, by1), (190, 190, 190), _SS, cv2.LINE_AA)
+        cv2.rectangle(img, (bx0, by0), (bx1, by1), (190, 190, 190), SS, cv2.LINE_AA)
         for k, (t, colour, s) in enumerate(legend_rows):
-            yy = by0 + pad + line_h * k + line_h // 2 - 4 * _SS
-            a = np.array([[bx0 + pad, yy], [bx0 + pad + 30 * _SS, yy]], float)
+            yy = by0 + pad + line_h * k + line_h // 2 - 4 * SS
+            a = np.array([[bx0 + pad, yy], [bx0 + pad + 30 * SS, yy]], float)
             if s.line and s.dashed:
-                _dashed_polyline(img, a, colour, 2 * _SS, 6 * _SS)
+                _dashed_polyline(img, a, colour, 2 * SS, 6 * SS)
             elif s.line:
-                cv2.line(img, (bx0 + pad, yy), (bx0 + pad + 30 * _SS, yy), colour, 2 * _SS,
+                cv2.line(img, (bx0 + pad, yy), (bx0 + pad + 30 * SS, yy), colour, 2 * SS,
                          cv2.LINE_AA)
             if s.markers or not s.line:
-                cv2.circle(img, (bx0 + pad + 15 * _SS, yy), 4 * _SS, colour, -1, cv2.LINE_AA)
-            _text(img, t, (bx0 + 2 * pad + 30 * _SS, yy + 6 * _SS), 0.48)
+                cv2.circle(img, (bx0 + pad + 15 * SS, yy), 4 * SS, colour, -1, cv2.LINE_AA)
+            text(img, t, (bx0 + 2 * pad + 30 * SS, yy + 6 * SS), 0.48)
 
-    _text(img, title, ((x0 + x1) // 2, 38 * _SS), 0.7, thick=2, anchor="centre")
-    _text(img, xlabel, ((x0 + x1) // 2, H - 22 * _SS), 0.55, anchor="centre")
-    _vertical_text(img, ylabel, (26 * _SS, (y0 + y1) // 2), 0.55)
+    text(img, title, ((x0 + x1) // 2, 38 * SS), 0.7, thick=2, anchor="centre")
+    text(img, xlabel, ((x0 + x1) // 2, H - 22 * SS), 0.55, anchor="centre")
+    vertical_text(img, ylabel, (26 * SS, (y0 + y1) // 2), 0.55)
     return cv2.resize(img, (width, height), interpolation=cv2.INTER_AREA)
 
 

@@ -8,48 +8,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from crowdtrack.drawing import COLOURS, FONT, GRID, INK, SS, text, vertical_text
 from crowdtrack.errors import InputError
 
 __all__ = ["draw_accuracy_plot", "save_accuracy_plot"]
 
-_COLOURS = (  # BGR, the usual categorical palette
-    (180, 119, 31),
-    (14, 127, 255),
-    (44, 160, 44),
-    (40, 39, 214),
-    (189, 103, 148),
-    (75, 86, 140),
-)
-_FONT = cv2.FONT_HERSHEY_SIMPLEX
-_INK = (40, 40, 40)
-_GRID = (225, 225, 225)
-_SS = 2  # drawn at twice the size, then shrunk: smoother lines and text
-
-
-def _text(img, text, org, scale, colour=_INK, thick=1, anchor="left"):
-    """Put ``text`` with its baseline at ``org``; ``anchor`` left/centre/right."""
-    scale, thick = scale * _SS, max(1, thick * _SS)
-    (w, _h), _ = cv2.getTextSize(text, _FONT, scale, thick)
-    x, y = org
-    if anchor == "centre":
-        x -= w // 2
-    elif anchor == "right":
-        x -= w
-    cv2.putText(img, text, (int(x), int(y)), _FONT, scale, colour, thick, cv2.LINE_AA)
-    return w
-
-
-def _vertical_text(img, text, centre, scale):
-    """Put ``text`` rotated 90 degrees counter-clockwise, centred at ``centre``."""
-    s, thick = scale * _SS, _SS
-    (w, h), base = cv2.getTextSize(text, _FONT, s, thick)
-    tile = np.full((h + base + 4, w + 4, 3), 255, np.uint8)
-    cv2.putText(tile, text, (2, h + 2), _FONT, s, _INK, thick, cv2.LINE_AA)
-    tile = cv2.rotate(tile, cv2.ROTATE_90_COUNTERCLOCKWISE)
-    th, tw = tile.shape[:2]
-    x0, y0 = int(centre[0] - tw / 2), int(centre[1] - th / 2)
-    region = img[y0 : y0 + th, x0 : x0 + tw]
-    np.minimum(region, tile[: region.shape[0], : region.shape[1]], out=region)
 
 
 def _dashed(img, p0, p1, colour, thick, dash=10):
@@ -85,9 +48,9 @@ def draw_accuracy_plot(
         ``(height, width, 3)`` uint8 BGR image.
     """
     width, height = size
-    W, H = width * _SS, height * _SS
+    W, H = width * SS, height * SS
     img = np.full((H, W, 3), 255, np.uint8)
-    left, right, top, bottom = 95 * _SS, 30 * _SS, 62 * _SS, 78 * _SS
+    left, right, top, bottom = 95 * SS, 30 * SS, 62 * SS, 78 * SS
     x0, x1, y0, y1 = left, W - right, top, H - bottom  # plot area, y0 at the top
 
     def px(t, a):
@@ -100,63 +63,63 @@ def draw_accuracy_plot(
     x_step = 5 if x_max > 10 else 1
     for t in np.arange(0, x_max + 1e-9, 1.0):
         major = abs(t / x_step - round(t / x_step)) < 1e-9
-        col = _GRID if major else (242, 242, 242)
-        cv2.line(img, px(t, 0), px(t, 1), col, _SS, cv2.LINE_AA)
+        col = GRID if major else (242, 242, 242)
+        cv2.line(img, px(t, 0), px(t, 1), col, SS, cv2.LINE_AA)
         if major:
-            cv2.line(img, px(t, 0), (px(t, 0)[0], y1 + 8 * _SS), _INK, _SS, cv2.LINE_AA)
-            _text(img, f"{t:g}", (px(t, 0)[0], y1 + 30 * _SS), 0.5, anchor="centre")
+            cv2.line(img, px(t, 0), (px(t, 0)[0], y1 + 8 * SS), INK, SS, cv2.LINE_AA)
+            text(img, f"{t:g}", (px(t, 0)[0], y1 + 30 * SS), 0.5, anchor="centre")
     for a in np.linspace(0, 1, 11):
-        cv2.line(img, px(0, a), px(x_max, a), _GRID, _SS, cv2.LINE_AA)
-        cv2.line(img, (x0 - 8 * _SS, px(0, a)[1]), px(0, a), _INK, _SS, cv2.LINE_AA)
-        _text(img, f"{a:.1f}", (x0 - 13 * _SS, px(0, a)[1] + 6 * _SS), 0.5, anchor="right")
-    cv2.rectangle(img, (x0, y0), (x1, y1), _INK, _SS, cv2.LINE_AA)
+        cv2.line(img, px(0, a), px(x_max, a), GRID, SS, cv2.LINE_AA)
+        cv2.line(img, (x0 - 8 * SS, px(0, a)[1]), px(0, a), INK, SS, cv2.LINE_AA)
+        text(img, f"{a:.1f}", (x0 - 13 * SS, px(0, a)[1] + 6 * SS), 0.5, anchor="right")
+    cv2.rectangle(img, (x0, y0), (x1, y1), INK, SS, cv2.LINE_AA)
 
     # threshold marker
     if threshold is not None and 0 < threshold <= x_max:
-        _dashed(img, px(threshold, 0), px(threshold, 1), (120, 120, 120), _SS, 6 * _SS)
-        _text(
-            img, f"T = {threshold:g} px", (px(threshold, 0)[0] + 6 * _SS, y1 - 8 * _SS), 0.45,
+        _dashed(img, px(threshold, 0), px(threshold, 1), (120, 120, 120), SS, 6 * SS)
+        text(
+            img, f"T = {threshold:g} px", (px(threshold, 0)[0] + 6 * SS, y1 - 8 * SS), 0.45,
             (110, 110, 110),
         )
 
     # curves
     legend = []
     for k, (label, (ts, acc)) in enumerate(curves.items()):
-        colour = _COLOURS[k % len(_COLOURS)]
+        colour = COLOURS[k % len(COLOURS)]
         ts, acc = np.asarray(ts, float), np.clip(np.asarray(acc, float), 0, 1)
         inside = (ts >= 0) & (ts <= x_max)
         pts = np.array([px(t, a) for t, a in zip(ts[inside], acc[inside], strict=True)], np.int32)
         if pts.size:
-            cv2.polylines(img, [pts], False, colour, 2 * _SS, cv2.LINE_AA)
+            cv2.polylines(img, [pts], False, colour, 2 * SS, cv2.LINE_AA)
             for p in pts:
-                cv2.circle(img, tuple(int(v) for v in p), 4 * _SS, colour, -1, cv2.LINE_AA)
-                cv2.circle(img, tuple(int(v) for v in p), 2 * _SS, (255, 255, 255), -1, cv2.LINE_AA)
-        text = label
+                cv2.circle(img, tuple(int(v) for v in p), 4 * SS, colour, -1, cv2.LINE_AA)
+                cv2.circle(img, tuple(int(v) for v in p), 2 * SS, (255, 255, 255), -1, cv2.LINE_AA)
+        entry = label
         if threshold is not None and ts.size:
             at = np.interp(threshold, ts, acc)
-            text = f"{label}  (acc@{threshold:g} = {at:.3f})"
-        legend.append((text, colour))
+            entry = f"{label}  (acc@{threshold:g} = {at:.3f})"
+        legend.append((entry, colour))
 
     # legend, lower right inside the plot area (curves rise to the upper left)
     if legend:
-        pad, line_h = 12 * _SS, 26 * _SS
-        widths = [cv2.getTextSize(t, _FONT, 0.5 * _SS, _SS)[0][0] for t, _ in legend]
-        box_w = max(widths) + 3 * pad + 30 * _SS
+        pad, line_h = 12 * SS, 26 * SS
+        widths = [cv2.getTextSize(t, FONT, 0.5 * SS, SS)[0][0] for t, _ in legend]
+        box_w = max(widths) + 3 * pad + 30 * SS
         box_h = line_h * len(legend) + pad
-        bx1, by1 = x1 - 14 * _SS, y1 - 14 * _SS
+        bx1, by1 = x1 - 14 * SS, y1 - 14 * SS
         bx0, by0 = bx1 - box_w, by1 - box_h
         cv2.rectangle(img, (bx0, by0), (bx1, by1), (255, 255, 255), -1)
-        cv2.rectangle(img, (bx0, by0), (bx1, by1), (190, 190, 190), _SS, cv2.LINE_AA)
+        cv2.rectangle(img, (bx0, by0), (bx1, by1), (190, 190, 190), SS, cv2.LINE_AA)
         for k, (t, colour) in enumerate(legend):
-            yy = by0 + pad + line_h * k + line_h // 2 - 4 * _SS
-            cv2.line(img, (bx0 + pad, yy), (bx0 + pad + 30 * _SS, yy), colour, 2 * _SS, cv2.LINE_AA)
-            cv2.circle(img, (bx0 + pad + 15 * _SS, yy), 4 * _SS, colour, -1, cv2.LINE_AA)
-            _text(img, t, (bx0 + 2 * pad + 30 * _SS, yy + 6 * _SS), 0.5)
+            yy = by0 + pad + line_h * k + line_h // 2 - 4 * SS
+            cv2.line(img, (bx0 + pad, yy), (bx0 + pad + 30 * SS, yy), colour, 2 * SS, cv2.LINE_AA)
+            cv2.circle(img, (bx0 + pad + 15 * SS, yy), 4 * SS, colour, -1, cv2.LINE_AA)
+            text(img, t, (bx0 + 2 * pad + 30 * SS, yy + 6 * SS), 0.5)
 
     # title and axis labels
-    _text(img, title, ((x0 + x1) // 2, 38 * _SS), 0.75, thick=2, anchor="centre")
-    _text(img, "distance threshold T (px)", ((x0 + x1) // 2, H - 22 * _SS), 0.55, anchor="centre")
-    _vertical_text(img, "acc@T (share of seeded ground-truth points)", (26 * _SS, (y0 + y1) // 2),
+    text(img, title, ((x0 + x1) // 2, 38 * SS), 0.75, thick=2, anchor="centre")
+    text(img, "distance threshold T (px)", ((x0 + x1) // 2, H - 22 * SS), 0.55, anchor="centre")
+    vertical_text(img, "acc@T (share of seeded ground-truth points)", (26 * SS, (y0 + y1) // 2),
                    0.55)
     return cv2.resize(img, (width, height), interpolation=cv2.INTER_AREA)
 
