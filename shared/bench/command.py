@@ -19,6 +19,12 @@ def _solver(args: argparse.Namespace) -> int:
     return run_solver(args)
 
 
+def _tracker(args: argparse.Namespace) -> int:
+    from crowdtrack.bench.tracker import run_tracker_bench
+
+    return run_tracker_bench(args)
+
+
 def _capture(args: argparse.Namespace) -> int:
     from crowdtrack.bench.capture import run_capture
 
@@ -62,6 +68,23 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "blocks) to add to the comparison with exact")
     v.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     v.set_defaults(run=_solver)
+    t = targets.add_parser(
+        "tracker",
+        help="tracker accuracy and speed per scene; --ablation for the paper's Table 3",
+        description="Generate each scene (or use a scene directory), track it with the "
+        "default configuration (or every ablation configuration), evaluate, tabulate.",
+    )
+    t.add_argument("scenes", nargs="+", help="scene names (generated) or scene directories")
+    t.add_argument("--frames", type=int, default=None, help="frames per scene (default: all)")
+    t.add_argument("--ablation", action="store_true",
+                   help="B, +Mo, +SP, +Gr, all (NCC), all (KCF), all without the speed-up")
+    t.add_argument("--dense-frames", type=int, default=20,
+                   help="frames for the configuration without the speed-up, whose dense "
+                   "candidate grid is ~100x slower (default 20)")
+    t.add_argument("--seed", type=int, default=0, help="scene seed (default 0)")
+    t.add_argument("--json", help="also write the results as JSON to this path")
+    t.add_argument("--plot", help="accuracy-vs-threshold PNG of the default configuration")
+    t.set_defaults(run=_tracker)
     c = targets.add_parser(
         "capture",
         help="save real BQP instances from tracker frames (for bench solver --instances)",

@@ -285,13 +285,18 @@ class KCF(_Batched):
             measured best on generated look-alike crowds: a neighbour outscores
             the target in 1.0 / 0.7 / 0.8 % of pairs against 2.8 / 2.5 / 2.7 % at
             0.2, with the same localisation and peak height; 0.025 loses both.
+            End to end the tracker is within noise of it at 0.1 and 0.2 (acc@15
+            on crossing / marathon: 0.997 / 0.995 at 0.05, 0.996 / 0.996 at 0.1,
+            0.993 / 0.997 at 0.2).
         lam: ridge regularisation lambda.
         label_sigma: width of the Gaussian regression target, pixels; default
             ``0.1 * target_size`` (at least 1 px).
         rate: default learning rate of :meth:`update`, in [0, 1].
         kernel: ``"gaussian"`` (the paper's) or ``"linear"`` (a multi-channel linear
             correlation filter, DCF: k^{xz} = sum_c x^*_c z^_c / n; two FFTs and the
-            exp fewer per respond and per training, about a third cheaper).
+            exp fewer per respond and per training: about a fifth cheaper, but a
+            neighbour outscores the target three to four times as often: 3.3 /
+            2.8 % of look-alike pairs against 1.0 / 0.7 %).
         workers: threads (target chunks); None or 1: the calling thread only;
             negative: counted back from the number of cores (-1 = all).
 

@@ -57,18 +57,20 @@ def features(frame_bgr: np.ndarray, *, gradient: bool = False) -> np.ndarray:
     Channels (:func:`feature_channels`), each about [-0.5, 0.5] on typical content:
     Lab lightness ``L/255 - 0.5`` and chroma ``(a - 128) / 255 * CHROMA_GAIN``,
     likewise b (8-bit OpenCV Lab, one ``cvtColor`` and one table look-up: about
-    6 ms for a 1080p frame); with ``gradient``, a fourth channel, the grey Scharr
-    gradient magnitude times :data:`GRAD_GAIN` minus its frame mean.
+    6 ms for a 1080p frame on two free cores, 13 ms on one); with ``gradient``, a
+    fourth channel, the grey Scharr gradient magnitude times :data:`GRAD_GAIN` minus
+    its frame mean (about 30 ms more per 1080p frame).
 
     Measured on generated look-alike crowds (a target's KCF model applied at its 3
     nearest neighbours one and four frames later; concourse / stadium /
     grand-central): a neighbour outscores the target in 2.2 / 1.3 / 2.1 % of pairs
     with grey, 1.0 / 0.7 / 1.0 % with BGR, 2.8 / 1.8 / 2.0 % with Lab at gain 1,
-    1.0 / 0.7 / 0.8 % with Lab at gain 3 (and 0.5-1 pt more peaks within 1 px than
-    BGR). The gradient channel adds about 0.4 pt of peaks within 1 px for a third
-    more FFT work. End to end (the tracker's defaults, ``crossing``, 200 frames, 508
-    targets): acc@15 0.984 grey, 0.989 Lab gain 1, 0.997 Lab gain 3, 0.990 Lab
-    gain 3 + gradient. Hence Lab, gain 3, no gradient by default.
+    1.0 / 0.7 / 0.8 % with Lab at gain 3 (and up to 0.7 pt more peaks within 1 px
+    than BGR). The gradient channel adds about 0.4 pt of peaks within 1 px for a
+    third more FFT work. End to end (the tracker's defaults; acc@15 on ``crossing``
+    200 frames, 508 targets / ``marathon`` 150 frames, 381 targets): grey 0.984 /
+    0.982, BGR 0.991 / 0.990, Lab gain 1 0.989 / 0.989, Lab gain 3 0.997 / 0.995,
+    Lab gain 3 + gradient 0.990 / -. Hence Lab, gain 3, no gradient by default.
 
     Args:
         frame_bgr: ``(H, W, 3)`` uint8 BGR frame as decoded by OpenCV, or float
