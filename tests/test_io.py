@@ -99,3 +99,12 @@ def test_ground_truth_with_missing_boxes_round_trips(tmp_path):
     write_ground_truth(tmp_path / "b.csv", none)
     assert (tmp_path / "b.csv").read_text().splitlines()[0] == "frame,id,x,y"
     assert np.isnan(read_ground_truth(tmp_path / "b.csv").wh).all()
+
+
+def test_ground_truth_boxes_may_be_empty_but_not_nan(tmp_path):
+    p = tmp_path / "gt.csv"
+    p.write_text("frame,id,x,y,w,h\n0,1,2,3,,\n0,2,4,5,12,12\n")
+    assert np.isnan(read_ground_truth(p).wh[0]).all()
+    p.write_text("frame,id,x,y,w,h\n0,1,2,3,inf,12\n")
+    with pytest.raises(InputError, match="line 2: column 'w': 'inf' is not a finite"):
+        read_ground_truth(p)

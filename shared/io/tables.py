@@ -161,7 +161,10 @@ def _as_int(path: Path, name: str, values: list[str], lines: list[int]) -> np.nd
 def _as_float(
     path: Path, name: str, values: list[str], lines: list[int], empty_ok: bool = False
 ) -> np.ndarray:
-    """Parse a float column; with ``empty_ok`` the placeholder "inf" (an empty field) is NaN."""
+    """Parse a float column; with ``empty_ok`` an empty field is NaN (no value)."""
+    empty = np.asarray(values, dtype=str) == "" if empty_ok else None
+    if empty is not None and empty.any():
+        values = ["nan" if e else v for v, e in zip(values, empty, strict=True)]
     try:
         arr = np.asarray(values, dtype=str).astype(np.float64) if values else np.zeros(0)
     except ValueError:
@@ -173,11 +176,10 @@ def _as_float(
                     f"{path}: line {line}: column '{name}': {value!r} is not a number"
                 ) from None
         raise
-    if empty_ok:
-        arr[np.asarray(values) == "inf"] = np.nan
-        bad = np.flatnonzero(~np.isfinite(arr) & (np.asarray(values) != "inf"))
-    else:
-        bad = np.flatnonzero(~np.isfinite(arr))
+    bad = ~np.isfinite(arr)
+    if empty is not None:
+        bad &= ~empty
+    bad = np.flatnonzero(bad)
     if bad.size:
         i = int(bad[0])
         raise InputError(
@@ -238,8 +240,7 @@ def read_ground_truth(path: str | Path) -> GroundTruth:
     xy = np.stack([_as_float(path, c, cols[c], lines) for c in ("x", "y")], axis=1)
     if "w" in cols and "h" in cols:  # optional box: an empty field means "no box"
         wh = np.stack(
-            [_as_float(path, c, [v or "inf" for v in cols[c]], lines, empty_ok=True)
-             for c in ("w", "h")],
+            [_as_float(path, c, cols[c], lines, empty_ok=True) for c in ("w", "h")],
             axis=1,
         )
     else:
