@@ -15,27 +15,23 @@ def round_blocks(problem: Problem, x: np.ndarray) -> np.ndarray:
     return problem.block_argmax(x)
 
 
-def _within_block(problem: Problem) -> sp.csr_matrix | np.ndarray:
-    """``Q`` restricted to pairs inside one block (zero elsewhere)."""
-    b = problem.block_of
-    if sp.issparse(problem.Q):
-        coo = problem.Q.tocoo()
-        keep = b[coo.row] == b[coo.col]
-        return sp.csr_matrix((coo.data[keep], (coo.row[keep], coo.col[keep])),
-                             shape=problem.Q.shape)
-    return np.where(b[:, None] == b[None, :], problem.Q, 0.0)
-
-
-def _block_graph(problem: Problem) -> sp.csr_matrix:
-    """``(B, B)`` CSR pattern of blocks coupled by a nonzero of ``Q`` (no diagonal)."""
+def _structure(problem: Problem) -> tuple[sp.csr_matrix | np.ndarray, sp.csr_matrix]:
+    """One pass over Q's nonzeros: ``(Q_w, graph)`` — Q restricted to pairs inside one
+    block (dense when Q is), and the ``(B, B)`` CSR pattern of coupled blocks."""
     Q = problem.Q if sp.issparse(problem.Q) else sp.csr_matrix(problem.Q)
-    coo = Q.tocoo()
-    br, bc = problem.block_of[coo.row], problem.block_of[coo.col]
-    keep = (br != bc) & (coo.data != 0)
-    g = sp.csr_matrix((np.ones(int(keep.sum())), (br[keep], bc[keep])),
-                      shape=(problem.blocks, problem.blocks))
-    g.sum_duplicates()
-    return g
+    rows = np.repeat(np.arange(Q.shape[0]), np.diff(Q.indptr))
+    br, bc = problem.block_of[rows], problem.block_of[Q.indices]
+    same = br == bc
+    if sp.issparse(problem.Q):
+        within = sp.csr_matrix((Q.data[same], (rows[same], Q.indices[same])), shape=Q.shape)
+    else:
+        b = problem.block_of
+        within = np.where(b[:, None] == b[None, :], problem.Q, 0.0)
+    keep = ~same & (Q.data != 0)
+    graph = sp.csr_matrix((np.ones(int(keep.sum())), (br[keep], bc[keep])),
+                          shape=(problem.blocks, problem.blocks))
+    graph.sum_duplicates()
+    return within, graph
 
 
 def _independent(rank: np.ndarray, touched: list[np.ndarray], graph: sp.csr_matrix) -> np.ndarray:
@@ -107,8 +103,7 @@ class LocalSearch:
     def __init__(self, problem: Problem, pair_labels: int = 4) -> None:
         Q = problem.Q
         self.diag = Q.diagonal() if sp.issparse(Q) else np.diag(Q).copy()
-        self.Qw = _within_block(problem)
-        self.graph = _block_graph(problem)
+        self.Qw, self.graph = _structure(problem)
         upper = sp.triu(self.graph, k=1).tocoo()
         self.edges = np.stack([upper.row, upper.col], axis=1).astype(np.int64)
         if not sp.issparse(Q) and self.edges.size:
