@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 
-__all__ = ["COLOURS", "FONT", "GRID", "INK", "SS", "text", "vertical_text"]
+from crowdtrack.errors import InputError
+
+__all__ = ["COLOURS", "FONT", "GRID", "INK", "SS", "save_png", "text", "vertical_text"]
 
 COLOURS = (  # BGR, the usual categorical palette
     (180, 119, 31),
@@ -47,3 +51,25 @@ def vertical_text(img, label, centre, scale):
     x0, y0 = max(0, int(centre[0] - tw / 2)), max(0, int(centre[1] - th / 2))
     region = img[y0 : y0 + th, x0 : x0 + tw]
     np.minimum(region, tile[: region.shape[0], : region.shape[1]], out=region)
+
+
+def save_png(path: str | Path, img: np.ndarray, what: str = "--plot") -> Path:
+    """Write ``img`` as a PNG (or any OpenCV image format, by extension).
+
+    Raises:
+        InputError: the file cannot be written (``what`` names the argument).
+    """
+    path = Path(path)
+    if path.parent and not path.parent.is_dir():
+        raise InputError(f"{what} {path}: folder {path.parent} does not exist")
+    params = [cv2.IMWRITE_PNG_COMPRESSION, 9] if path.suffix.lower() == ".png" else []
+    try:
+        ok = cv2.imwrite(str(path), img, params)
+    except cv2.error as exc:
+        raise InputError(f"{what} {path}: cannot write the image ({exc.msg})") from None
+    if not ok:
+        raise InputError(
+            f"{what} {path}: cannot write the image (unwritable, or an unknown file "
+            "extension: use .png)"
+        )
+    return path

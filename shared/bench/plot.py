@@ -10,13 +10,11 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import cv2
 import numpy as np
 
-from crowdtrack.drawing import COLOURS, FONT, GRID, INK, SS, text, vertical_text
-from crowdtrack.errors import InputError
+from crowdtrack.drawing import COLOURS, FONT, GRID, INK, SS, save_png, text, vertical_text
 
 __all__ = ["Series", "draw_line_plot", "save_png", "side_by_side"]
 
@@ -274,25 +272,3 @@ def draw_line_plot(
 def side_by_side(images: Sequence[np.ndarray]) -> np.ndarray:
     """Join images of equal height left to right (``(H, sum W, 3)`` uint8)."""
     return np.concatenate(list(images), axis=1)
-
-
-def save_png(path: str | Path, img: np.ndarray, what: str = "--plot") -> Path:
-    """Write ``img`` as a PNG (or any OpenCV image format, by extension).
-
-    Raises:
-        InputError: the file cannot be written (``what`` names the argument).
-    """
-    path = Path(path)
-    if path.parent and not path.parent.is_dir():
-        raise InputError(f"{what} {path}: folder {path.parent} does not exist")
-    params = [cv2.IMWRITE_PNG_COMPRESSION, 9] if path.suffix.lower() == ".png" else []
-    try:
-        ok = cv2.imwrite(str(path), img, params)
-    except cv2.error as exc:
-        raise InputError(f"{what} {path}: cannot write the image ({exc.msg})") from None
-    if not ok:
-        raise InputError(
-            f"{what} {path}: cannot write the image (unwritable, or an unknown file "
-            "extension: use .png)"
-        )
-    return path

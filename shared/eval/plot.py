@@ -8,8 +8,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from crowdtrack.drawing import COLOURS, FONT, GRID, INK, SS, text, vertical_text
-from crowdtrack.errors import InputError
+from crowdtrack.drawing import COLOURS, FONT, GRID, INK, SS, save_png, text, vertical_text
 
 __all__ = ["draw_accuracy_plot", "save_accuracy_plot"]
 
@@ -130,17 +129,4 @@ def save_accuracy_plot(path: str | Path, curves, **kwargs) -> Path:
     Raises:
         InputError: the file cannot be written.
     """
-    path = Path(path)
-    img = draw_accuracy_plot(curves, **kwargs)
-    if path.parent and not path.parent.is_dir():
-        raise InputError(f"--plot {path}: folder {path.parent} does not exist")
-    try:
-        ok = cv2.imwrite(str(path), img)
-    except cv2.error as exc:
-        raise InputError(f"--plot {path}: cannot write the image ({exc.msg})") from None
-    if not ok:
-        raise InputError(
-            f"--plot {path}: cannot write the image (unwritable, or an unknown file "
-            "extension: use .png)"
-        )
-    return path
+    return save_png(path, draw_accuracy_plot(curves, **kwargs))

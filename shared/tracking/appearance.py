@@ -173,6 +173,13 @@ class _Batched:
     channels: int | None
     workers: int | None
 
+    def _check(self, patches, what: str) -> np.ndarray:
+        """``patches`` validated against this model's window, channels and targets."""
+        p = _as_patches(patches, self.window, self.channels, what)
+        if p.shape[0] != len(self):
+            raise ValueError(f"{what}: {p.shape[0]} patches for {len(self)} targets")
+        return p
+
     def __len__(self) -> int:
         first = getattr(self, self._ARRAYS[0])
         return 0 if first is None else int(first.shape[0])
@@ -415,12 +422,6 @@ class KCF(_Batched):
         power = xfc.real**2 + xfc.imag**2  # (n, C, W, W//2+1)
         return (power.reshape(n, -1, power.shape[-1]) @ self._parseval).sum(axis=1)
 
-    def _check(self, patches, what: str) -> np.ndarray:
-        p = _as_patches(patches, self.window, self.channels, what)
-        if p.shape[0] != len(self):
-            raise ValueError(f"{what}: {p.shape[0]} patches for {len(self)} targets")
-        return p
-
     # ------------------------------------------------------------------ interface
 
     def init(self, patches: np.ndarray) -> None:
@@ -583,12 +584,6 @@ class NCC(_Batched):
             self._tf[sl], self._tnorm[sl] = self._derive(self.templates[sl])
 
         self._parallel(job, len(self.templates), self._bytes())
-
-    def _check(self, patches, what: str) -> np.ndarray:
-        p = _as_patches(patches, self.window, self.channels, what)
-        if p.shape[0] != len(self):
-            raise ValueError(f"{what}: {p.shape[0]} patches for {len(self)} targets")
-        return p
 
     # ------------------------------------------------------------------ interface
 
