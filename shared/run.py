@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 from crowdtrack.errors import CrowdtrackError, InputError
+from crowdtrack.tracking.config import NO_DETECT_HELP
 
 __all__ = ["add_parser", "run_pipeline"]
 
@@ -64,7 +65,7 @@ class _Child:
 def run_pipeline(video: str, seeds: str, out: str, *, workers: int, tiles: str,
                  config: str | None = None, frames: int | None = None,
                  births: str | None = None, stats: str | None = None,
-                 verbose: bool = False, log=print) -> dict:
+                 verbose: bool = False, no_detect: bool = False, log=print) -> dict:
     """Run the distributed pipeline on ``video``; returns the merger's stats."""
     from crowdtrack.io.tables import read_seeds
     from crowdtrack.io.video import open_video
@@ -104,7 +105,7 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int, tiles: str,
                 args += ["--connect", f"tcp/127.0.0.1:{ports[other]}"]
         return args
 
-    conf = ["--config", config] if config else []
+    conf = (["--config", config] if config else []) + (["--no-detect"] if no_detect else [])
     with tempfile.TemporaryDirectory(prefix="crowdtrack-run-") as tmp:
         stats_path = Path(stats) if stats else Path(tmp) / "merger.json"
         argv = {"merger": ["merger", "--stream", stream, "--tiles", tiles, "--out", str(out),
@@ -160,6 +161,7 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int, tiles: str,
 def _run(args: argparse.Namespace) -> int:
     s = run_pipeline(args.video, args.seeds, args.out, workers=args.workers, tiles=args.tiles,
                      config=args.config, frames=args.frames, births=args.births,
+                     no_detect=args.no_detect,
                      stats=args.stats, verbose=args.verbose)
     lat = s.get("latency_p50_ms")
     print(f"{args.out}: {s.get('frames', 0) + 1} frames through {s['workers']} worker"
@@ -187,6 +189,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "(default 2)")
     p.add_argument("--tiles", default="2x2", metavar="RxC", help="tiling (default 2x2)")
     p.add_argument("--config", help="tracker configuration (TOML, as for crowdtrack track)")
+    p.add_argument("--no-detect", action="store_true", help=NO_DETECT_HELP)
     p.add_argument("--frames", type=int, help="stop after this many frames")
     p.add_argument("--births", help="targets appearing later: CSV frame,id,x,y,w,h (as for "
                    "crowdtrack track --births)")

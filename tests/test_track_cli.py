@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from crowdtrack.cli import main
@@ -28,7 +29,11 @@ def test_track_follows_a_generated_crowd(scene, tmp_path, capsys):
     assert set(tracks.frame.tolist()) == set(range(25))
     seeded = set(gt.ids[gt.frame == 0].tolist())
     assert set(tracks.ids[tracks.frame == 0].tolist()) == seeded  # ids kept from the seeds
-    assert set(tracks.state.tolist()) <= {"active", "lost"}
+    assert set(tracks.state.tolist()) <= {"tentative", "active", "lost"}
+    # people entering get detected ids, above every seed's; only they are ever tentative
+    born = tracks.ids[~np.isin(tracks.ids, list(seeded))]
+    assert born.size and born.min() >= 1_000_000
+    assert np.all(tracks.ids[tracks.state == "tentative"] >= 1_000_000)
     r = evaluate(gt, tracks)
     assert r.accuracy[15] >= 0.9
 

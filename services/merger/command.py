@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from crowdtrack.net.options import add_zenoh_arguments, options_from_args
+from crowdtrack.tracking.config import NO_DETECT_HELP
 
 __all__ = ["add_parser"]
 
@@ -14,7 +15,7 @@ def _run(args: argparse.Namespace) -> int:
     from crowdtrack.shutdown import Shutdown
     from crowdtrack.tracking.config import load_config
 
-    config = load_config(args.config)
+    config = load_config(args.config, no_detect=args.no_detect)
     with Shutdown() as sd:
         run_merger(args.stream, args.tiles, config, options_from_args(args), out=args.out,
                    stats=args.stats, wait_timeout=args.wait_timeout,
@@ -38,6 +39,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--stream", required=True, help="stream name")
     p.add_argument("--tiles", required=True, metavar="RxC", help="the stream's tiling")
     p.add_argument("--config", help="tracker configuration (TOML, the workers' file)")
+    p.add_argument("--no-detect", action="store_true", help=NO_DETECT_HELP)
     p.add_argument("--out", help="also write every frame's tracks to this CSV at the end "
                    "(frame,id,x,y,w,h,score,state)")
     p.add_argument("--stats", help="write counters, fps and latency as JSON at the end")

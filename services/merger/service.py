@@ -38,6 +38,7 @@ from crowdtrack.net.session import open_session
 from crowdtrack.tiling import Grid, parse_tiles
 from crowdtrack.tracking.command import tracks_table
 from crowdtrack.tracking.config import TrackerConfig
+from crowdtrack.tracking.entries import Peaks
 from crowdtrack.tracking.tiled import TileAnswer, TileMerger, stream_size
 from crowdtrack.tracking.tracker import FrameTracks
 from crowdtrack.wire import keys
@@ -190,7 +191,8 @@ def _answer(p: Proposals) -> TileAnswer:
     return TileAnswer(tile=p.tile, frame=p.frame, ids=p.ids, pos=p.pos, score=p.score,
                       iterations=p.iterations, border=p.border, sizes=p.sizes,
                       cand_pos=p.cand_pos, cand_cost=p.cand_cost, cand_score=p.cand_score,
-                      seconds=p.seconds, targets=p.targets)
+                      seconds=p.seconds, targets=p.targets,
+                      peaks=Peaks(p.peak_xy, p.peak_strength))
 
 
 def run_merger(stream: str, grid_text: str, config: TrackerConfig, zenoh: ZenohOptions, *,

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from crowdtrack.net.options import add_zenoh_arguments, options_from_args
+from crowdtrack.tracking.config import NO_DETECT_HELP
 
 __all__ = ["add_parser"]
 
@@ -14,7 +15,7 @@ def _run(args: argparse.Namespace) -> int:
     from crowdtrack.tracker.service import run_worker
     from crowdtrack.tracking.config import load_config
 
-    config = load_config(args.config)
+    config = load_config(args.config, no_detect=args.no_detect)
     with Shutdown() as sd:
         run_worker(args.stream, list(args.tile), args.tiles, config, options_from_args(args),
                    wait_timeout=args.wait_timeout, stop=lambda: sd.requested)
@@ -40,6 +41,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="a tile this worker serves (repeatable), 0..R*C-1, row-major")
     p.add_argument("--config", help="tracker configuration (TOML, as for crowdtrack track; "
                    "the same file for every worker and the merger)")
+    p.add_argument("--no-detect", action="store_true", help=NO_DETECT_HELP)
     p.add_argument("--wait-timeout", type=float, default=120.0, metavar="S",
                    help="give up when the seeds, the merger's state or a hand-off are missing "
                    "for S seconds (default 120)")

@@ -13,7 +13,7 @@ from crowdtrack.errors import InputError
 from crowdtrack.io.tables import Births, Seeds, Tracks, read_births, read_seeds, write_tracks
 from crowdtrack.io.video import open_video
 from crowdtrack.progress import Progress
-from crowdtrack.tracking.config import TERMS, TrackerConfig, load_config
+from crowdtrack.tracking.config import NO_DETECT_HELP, TERMS, TrackerConfig, load_config
 
 __all__ = ["add_parser", "check_seeds", "run_tracker", "tracks_table"]
 
@@ -58,7 +58,8 @@ def run_tracker(
     total = frames or info.frames
     t0 = time.perf_counter()
     first = next(stream)
-    tracker = Tracker(seeds, first, config, on_problem=on_problem)
+    tracker = Tracker(seeds, first, config, on_problem=on_problem,
+                      reserved=set(births.ids.tolist()) if births is not None else None)
     rows = [tracker.current()]
     ended = 0
     iterations = 0
@@ -68,13 +69,13 @@ def run_tracker(
         if img.shape[:2] != (info.height, info.width):
             raise InputError(f"{video}: frame {f} is {img.shape[1]}x{img.shape[0]}, the video "
                              f"started at {info.width}x{info.height}")
-        out = tracker.step(img)
-        if births is not None and (births.frame == f).any():
-            try:
-                tracker.birth(*births.at(f))
-            except ValueError as exc:
-                raise InputError(f"births at frame {f}: {exc}") from None
-            out = tracker.current(out.ended, out.iterations)
+        now = births.at(f) if births is not None and (births.frame == f).any() else None
+        try:
+            out = tracker.step(img, now)
+        except ValueError as exc:
+            if now is None:
+                raise
+            raise InputError(f"births at frame {f}: {exc}") from None
         rows.append(out)
         ended += out.ended.size
         iterations += out.iterations
@@ -97,7 +98,7 @@ def run_tracker(
 
 
 def _run(args: argparse.Namespace) -> int:
-    config = load_config(args.config)
+    config = load_config(args.config, no_detect=args.no_detect)
     if args.print_config:
         print(config.to_toml())
         return 0
@@ -144,6 +145,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--births", type=Path, help="targets appearing later: CSV frame,id,x,y,w,h "
                    "(each seen in its frame, tracked from the next; ids never reused)")
     p.add_argument("--config", type=Path, help="tracker configuration (TOML); see --print-config")
+    p.add_argument("--no-detect", action="store_true", help=NO_DETECT_HELP)
     p.add_argument("--appearance", choices=["kcf", "ncc"], help="appearance model (default kcf)")
     p.add_argument("--terms", help=f"comma-separated terms to use, from {','.join(TERMS)} "
                    "(appearance is always on; default: all)")

@@ -8,6 +8,7 @@ median seed box size, so one configuration serves 8 px and 30 px targets.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Literal
 
@@ -20,12 +21,14 @@ __all__ = [
     "TERMS",
     "AppearanceConfig",
     "CandidateConfig",
+    "DetectorConfig",
     "GroupConfig",
     "LifecycleConfig",
     "MotionConfig",
     "NeighbourhoodConfig",
     "ProximityConfig",
     "SolverConfig",
+    "NO_DETECT_HELP",
     "TrackerConfig",
     "load_config",
 ]
@@ -160,6 +163,43 @@ class LifecycleConfig(_Model):
                                "is this many px beyond the image border has left and ends")
 
 
+class DetectorConfig(_Model):
+    """Births without seeds: people entering at the image border or at entry zones,
+    found by their motion (crowdtrack.tracking.entries)."""
+
+    enabled: bool = Field(True, description="detect people entering the image (switch off "
+                          "here, or with --no-detect, to track only seeded people)")
+    border: float = Field(1.5, ge=0.0, le=20.0, description="width of the entry band along "
+                          "the image border, in target sizes (0: no border band)")
+    inset: float = Field(0.3, ge=0.0, le=5.0, description="the band starts this far in from "
+                         "the border, in target sizes (a centre closer is mostly outside)")
+    zones: list[tuple[float, float, float, float]] = Field(
+        default_factory=list, max_length=64, description="entry zones inside the image "
+        "(doors, stairs) as [x0, y0, x1, y1] px rectangles")
+    gap: int = Field(4, ge=1, le=10, description="motion is the change against the frame "
+                     "this many frames before")
+    min_motion: float = Field(12.0, gt=0.0, le=255.0, description="a person moves when the "
+                              "mean absolute change over a target-sized box is at least this "
+                              "many grey levels")
+    explained: float = Field(0.8, ge=0.0, le=3.0, description="motion within this distance "
+                             "of a tracked target (where it is predicted now and where it was "
+                             "gap frames before) is its own, in target sizes")
+    clear: float = Field(1.0, gt=0.0, le=5.0, description="a motion peak closer than this "
+                         "to a live target (or to a stronger peak) is not a new person, in "
+                         "target sizes")
+    confirm: int = Field(3, ge=1, le=100, description="frames a tentative target must be "
+                         "seen (appearance response >= lifecycle.min_score, no other target "
+                         "within half a size, not walking out of the border band, centre at "
+                         "least inset + 0.5 sizes in) to be active")
+    travel: float = Field(0.3, ge=0.0, le=10.0, description="and it must have moved this far "
+                          "from where it was born, in target sizes (clutter does not move)")
+    window: int = Field(10, ge=1, le=1000, description="a target still tentative this many "
+                        "frames after its birth is dropped (it ends)")
+    first_id: int = Field(1_000_000, ge=0, le=2**62, description="detected targets take ids "
+                          "from here up (after the largest id used, if higher); give seeds "
+                          "ids below it")
+
+
 class TrackerConfig(_Model):
     """Everything the tracker needs; TOML sections are the field names."""
 
@@ -176,6 +216,8 @@ class TrackerConfig(_Model):
     solver: SolverConfig = Field(default_factory=SolverConfig, description="BQP solver")
     lifecycle: LifecycleConfig = Field(default_factory=LifecycleConfig,
                                        description="lost and ended targets")
+    detector: DetectorConfig = Field(default_factory=DetectorConfig,
+                                     description="births of people entering the image")
 
     def with_terms(self, terms: set[str]) -> TrackerConfig:
         """A copy with exactly ``terms`` (names of :data:`TERMS`) switched on; the
@@ -200,13 +242,29 @@ class TrackerConfig(_Model):
             lines.append(f"[{section}]  # {field.description}")
             for name, f in type(sub).model_fields.items():
                 v = getattr(sub, name)
-                text = ("true" if v else "false") if isinstance(v, bool) else (
-                    f'"{v}"' if isinstance(v, str) else repr(v))
+                if isinstance(v, bool):
+                    text = "true" if v else "false"
+                elif isinstance(v, str):
+                    text = f'"{v}"'
+                elif isinstance(v, list | tuple):
+                    text = json.dumps(v)
+                else:
+                    text = repr(v)
                 lines.append(f"{name} = {text}  # {f.description}")
             lines.append("")
         return "\n".join(lines)
 
 
-def load_config(path: str | Path | None) -> TrackerConfig:
-    """Read a TOML configuration (None: the defaults); InputError names the bad key."""
-    return load_model(TrackerConfig, path)
+def load_config(path: str | Path | None, *, no_detect: bool = False) -> TrackerConfig:
+    """Read a TOML configuration (None: the defaults); InputError names the bad key.
+    ``no_detect``: the detector of people entering switched off (``--no-detect``)."""
+    config = load_model(TrackerConfig, path)
+    if no_detect:
+        config = config.model_copy(update={
+            "detector": config.detector.model_copy(update={"enabled": False})})
+    return config
+
+
+#: help of every command's ``--no-detect``
+NO_DETECT_HELP = ("do not detect people entering the image (track only seeded and born "
+                  "targets; the same as [detector] enabled = false)")

@@ -21,7 +21,7 @@ from crowdtrack.tracking.groups import coherence, group_edges, neighbour_weights
 __all__ = ["PER_TARGET", "Dynamics"]
 
 #: arrays with targets on axis 0, as they travel in :meth:`Dynamics.state`
-PER_TARGET = ("ids", "pos", "wh", "vel", "low", "score", "age", "history")
+PER_TARGET = ("ids", "pos", "wh", "vel", "low", "score", "age", "history", "hits")
 
 
 class Dynamics:
@@ -40,6 +40,8 @@ class Dynamics:
         low: ``(N,)`` consecutive frames with a response below ``lifecycle.min_score``.
         score: ``(N,)`` appearance response at the last chosen location.
         age: ``(N,)`` frames tracked since the target appeared.
+        hits: ``(N,)`` frames a detected target has been seen moving (tentative while
+            fewer than ``detector.confirm``; seeds start confirmed).
         history: ``(N, T, 2)`` the last T positions, oldest first, NaN before birth.
         edges: ``(E, 2)`` int64 group-tree edges as target *ids*; ``edge_len`` ``(E,)`` px.
         frame: index of the frame the state describes.
@@ -57,6 +59,7 @@ class Dynamics:
         self.low = np.zeros(n, np.int64)
         self.score = np.ones(n)
         self.age = np.zeros(n, np.int64)
+        self.hits = np.full(n, config.detector.confirm, np.int64)
         self.history = np.full((n, config.neighbourhood.history, 2), np.nan)
         self.history[:, -1] = self.pos
         self.edges = np.zeros((0, 2), np.int64)
@@ -71,6 +74,35 @@ class Dynamics:
     def lost(self) -> np.ndarray:
         """``(N,)`` bool: low confidence for ``lifecycle.lost_after`` frames or more."""
         return self.low >= self.config.lifecycle.lost_after
+
+    def tentative(self) -> np.ndarray:
+        """``(N,)`` bool: detected and not confirmed yet (fewer than
+        ``detector.confirm`` hits)."""
+        return self.hits < self.config.detector.confirm
+
+    def states(self) -> np.ndarray:
+        """``(N,)`` str: each target's state, ``tentative``, ``lost`` or ``active``."""
+        return np.where(self.tentative(), "tentative", np.where(self.lost(), "lost", "active"))
+
+    def footprints(self, gap: int) -> tuple[np.ndarray, np.ndarray]:
+        """Where the confirmed targets' motion shows between the next frame and the one
+        ``gap`` frames before it (the detector leaves it out; tentative targets are left
+        in, so it can centre them on theirs): ``(2M, 2)`` px, where each is predicted next
+        and where it was then (where it was born, if later), and ``(2M,)`` bool: which
+        are :meth:`young`."""
+        h = self.history[~self.tentative()]
+        back = h[:, -min(gap, h.shape[1])]
+        oldest = h[np.arange(len(h)), np.argmax(np.isfinite(h[:, :, 0]), axis=1)]
+        back = np.where(np.isfinite(back), back, oldest)
+        sure = ~self.tentative()
+        young = self.young()[sure]
+        return (np.concatenate([self.predicted()[sure], back]).reshape(-1, 2),
+                np.concatenate([young, young]))
+
+    def young(self) -> np.ndarray:
+        """``(N,)`` bool: targets born less than twice ``detector.window`` frames ago
+        (where a detected one sits on a person is least sure)."""
+        return self.age < 2 * self.config.detector.window
 
     def predicted(self) -> np.ndarray:
         """``(N, 2)`` constant-velocity prediction for the next frame, px."""
@@ -155,16 +187,20 @@ class Dynamics:
         for name in PER_TARGET:
             setattr(self, name, getattr(self, name)[index])
 
-    def born(self, ids: np.ndarray, pos: np.ndarray, wh: np.ndarray) -> None:
+    def born(self, ids: np.ndarray, pos: np.ndarray, wh: np.ndarray,
+             tentative: bool = False) -> None:
         """Append new targets at ``pos`` ``(K, 2)`` px with boxes ``wh`` ``(K, 2)``: no
-        velocity yet, age 0, full confidence, no history before now."""
+        velocity yet, age 0, full confidence, no history before now; ``tentative`` for
+        detected ones (no hits yet), else confirmed."""
         k = len(ids)
+        hits = 0 if tentative else self.config.detector.confirm
         hist = np.full((k, self.history.shape[1], 2), np.nan)
         hist[:, -1] = pos
         self.extend({"ids": np.asarray(ids, np.int64), "pos": np.asarray(pos, float),
                      "wh": np.asarray(wh, float), "vel": np.zeros((k, 2)),
                      "low": np.zeros(k, np.int64), "score": np.ones(k),
-                     "age": np.zeros(k, np.int64), "history": hist})
+                     "age": np.zeros(k, np.int64), "history": hist,
+                     "hits": np.full(k, hits, np.int64)})
 
     def extend(self, state: Mapping[str, np.ndarray]) -> None:
         """Append the targets of ``state`` (per-target arrays as in :meth:`state`)."""
@@ -209,8 +245,12 @@ class Dynamics:
         return d
 
     def load(self, state: Mapping[str, np.ndarray]) -> None:
-        """Replace everything with ``state`` (from :meth:`state`)."""
+        """Replace everything with ``state`` (from :meth:`state`; a state without
+        ``hits``, from before detection, has every target confirmed)."""
         for name in PER_TARGET:
+            if name == "hits" and name not in state:
+                self.hits = np.full(len(self.ids), self.config.detector.confirm, np.int64)
+                continue
             setattr(self, name, np.array(state[name], dtype=getattr(self, name).dtype))
         self.edges = np.array(state["edges"], np.int64).reshape(-1, 2)
         self.edge_len = np.array(state["edge_len"], np.float64).reshape(-1)

@@ -40,6 +40,7 @@ from crowdtrack.tiling import Grid
 from crowdtrack.tracking.appearance import KCF, NCC
 from crowdtrack.tracking.config import TrackerConfig
 from crowdtrack.tracking.dynamics import PER_TARGET, Dynamics
+from crowdtrack.tracking.entries import MotionPeaks, Peaks, detect
 from crowdtrack.tracking.pairwise import pair_matrix, proximity_pairs
 from crowdtrack.tracking.patches import fft_size
 from crowdtrack.tracking.tracker import FrameTracks, Tracker, _subpixel
@@ -105,6 +106,7 @@ class TileAnswer:
             refined), ``cand_cost`` ``(M,)``, ``cand_score`` ``(M,)``.
         seconds: the tile's time for the frame (propose), s.
         targets: targets in the tile's problem (owned and replicas).
+        peaks: the detector's motion peaks in the tile's pixels of the frame.
     """
 
     tile: int
@@ -120,6 +122,7 @@ class TileAnswer:
     cand_score: np.ndarray = field(default_factory=lambda: np.zeros(0))
     seconds: float = 0.0
     targets: int = 0
+    peaks: Peaks = field(default_factory=Peaks.empty)
 
 
 class TileTracker:
@@ -143,8 +146,18 @@ class TileTracker:
         keep = self.region(seeds.xy)
         local = Seeds(ids=seeds.ids[keep], xy=seeds.xy[keep], wh=seeds.wh[keep])
         self.tracker = Tracker(local, first_crop, config, origin=crop_origin,
-                               image_size=(grid.width, grid.height), size=size)
+                               image_size=(grid.width, grid.height), size=size, detector=False)
         self._owned = self.owns(self.tracker.dyn.pos)  # ownership in the frame proposed
+        self._detector(size)
+        if self.detector is not None:
+            self.detector(first_crop, crop_origin)
+
+    def _detector(self, size: float) -> None:
+        """The detector's first stage for this tile's pixels (None when switched off)."""
+        self.detector = (MotionPeaks(self.config.detector, size,
+                                     (self.grid.width, self.grid.height),
+                                     area=self.grid.rect(self.tile))
+                         if self.config.detector.enabled else None)
 
     @classmethod
     def resume(cls, tile: int, grid: Grid, config: TrackerConfig,
@@ -155,15 +168,17 @@ class TileTracker:
         """Take over ``tile`` mid-stream (its worker died): the region's targets with
         everything from the merger's ``state``, appearance models from the tile's last
         ``checkpoint`` ``(ids, model state)`` where it has them, the others learnt from
-        ``crop`` (the frame about to be tracked) at their state positions."""
+        ``crop`` (the frame about to be tracked) at their state positions. The
+        detector has no past frame: it finds no motion in the first ``gap`` frames."""
         obj = cls.__new__(cls)
         obj.tile, obj.grid, obj.config, obj.halo = int(tile), grid, config, float(halo)
         at = np.flatnonzero(obj.region(state["pos"]))
         sub = _subset(state, at)
         seeds = Seeds(ids=sub["ids"], xy=sub["pos"].reshape(-1, 2), wh=sub["wh"].reshape(-1, 2))
         obj.tracker = Tracker(seeds, crop, config, origin=crop_origin,
-                              image_size=(grid.width, grid.height), size=size)
+                              image_size=(grid.width, grid.height), size=size, detector=False)
         obj.tracker.dyn.load(sub)
+        obj._detector(size)
         obj.restored = 0
         if checkpoint is not None and checkpoint[1] is not None and len(at):
             ids, model = checkpoint
@@ -208,9 +223,12 @@ class TileTracker:
         d = self.tracker.dyn
         own = self.owns(d.pos)
         self._owned = own
+        peaks = (self.detector(crop, origin, *d.footprints(self.config.detector.gap))
+                 if self.detector is not None else Peaks.empty())
         if not len(d):
+            self.tracker.keep_features(crop, origin)
             return TileAnswer(tile=self.tile, frame=frame, ids=np.zeros(0, np.int64),
-                              pos=np.zeros((0, 2)), score=np.zeros(0))
+                              pos=np.zeros((0, 2)), score=np.zeros(0), peaks=peaks)
         p = self.tracker.propose(crop, origin)
         border = own & self._in_other_region(d.pos)
         cand = p.candidates
@@ -229,7 +247,7 @@ class TileTracker:
             extra = {}
         return TileAnswer(tile=self.tile, frame=frame, ids=d.ids[own], pos=p.pos[own],
                           score=p.score[own], iterations=p.iterations,
-                          targets=len(d), **extra)
+                          targets=len(d), peaks=peaks, **extra)
 
     def apply(self, state: Mapping[str, np.ndarray]) -> np.ndarray:
         """Take the merged state after the proposed frame: ended targets go, the others
@@ -246,6 +264,8 @@ class TileTracker:
             at, before, owned_before = at[keep], before[keep], owned_before[keep]
         t.dyn.load(_subset(state, at))
         t.learn(np.asarray(state["learn"], bool)[at])
+        if "fresh" in state:  # tentative targets the detector moved: models learnt there
+            t.learn_afresh(np.asarray(state["fresh"], bool)[at])
         now = t.dyn.pos
         entering = np.zeros(len(now), bool)
         for u in range(self.grid.tiles):
@@ -298,6 +318,7 @@ class TileTracker:
             b = at[born]
             t.birth(np.asarray(state["ids"])[b], np.asarray(state["pos"])[b],
                     np.asarray(state["wh"])[b])
+            t.dyn.hits[-len(b):] = np.asarray(state["hits"])[b]
             new = new[~born]
             if not new.size:
                 return
@@ -334,12 +355,14 @@ class MergeResult:
     Attributes:
         tracks: the global tracks after the frame (the stream's message).
         state: the global state for the tiles (:meth:`Dynamics.state` plus ``learn``
-            ``(N,)`` bool: whose model learns).
+            ``(N,)`` bool: whose model learns, and ``fresh`` ``(N,)`` bool: whose model is
+            learnt afresh at its position — tentative targets the detector re-centred).
         missing: targets no owner answered for (they keep coasting).
         conflicts: targets of different tiles driven within ``conflict_distance`` of
             each other and re-solved jointly.
         foreign: answers from a tile that did not own the target (dropped).
         ended: the targets that ended in this frame, at their last positions.
+        detected: new tentative targets the detector found in this frame.
     """
 
     tracks: FrameTracks
@@ -348,6 +371,17 @@ class MergeResult:
     conflicts: int = 0
     foreign: int = 0
     ended: FrameTracks | None = None
+    detected: int = 0
+
+
+def _join(a: FrameTracks, b: FrameTracks) -> FrameTracks:
+    """The rows of ``a`` then ``b`` (one frame)."""
+    return FrameTracks(frame=a.frame, ids=np.concatenate([a.ids, b.ids]),
+                       xy=np.concatenate([a.xy, b.xy]).reshape(-1, 2),
+                       wh=np.concatenate([a.wh, b.wh]).reshape(-1, 2),
+                       score=np.concatenate([a.score, b.score]),
+                       state=np.concatenate([a.state, b.state]),
+                       ended=np.concatenate([a.ended, b.ended]))
 
 
 class TileMerger:
@@ -454,13 +488,35 @@ class TileMerger:
             d.born(*births)
             learn = np.concatenate([learn, np.zeros(len(births[0]), bool)])
             self.ever.update(int(i) for i in births[0])
+        detected = 0
+        if self.config.detector.enabled:
+            drop, fresh, new, xy, wh = detect(
+                d, Peaks.union([a.peaks for a in answers.values()]), self.config.detector,
+                self.grid.width, self.grid.height, self.ever)
+            if drop.any():
+                gone = _join(gone, FrameTracks(
+                    frame=d.frame, ids=d.ids[drop], xy=d.pos[drop], wh=d.wh[drop],
+                    score=d.score[drop], state=np.full(int(drop.sum()), "ended"),
+                    ended=d.ids[drop]))
+                ended = np.concatenate([ended, d.ids[drop]])
+                d.keep(np.flatnonzero(~drop))
+                learn, fresh = learn[~drop], fresh[~drop]
+            if len(new):
+                d.born(new, xy, wh, tentative=True)
+                learn = np.concatenate([learn, np.zeros(len(new), bool)])
+                fresh = np.concatenate([fresh, np.zeros(len(new), bool)])
+                self.ever.update(int(i) for i in new)
+                detected = len(new)
+        else:
+            fresh = np.zeros(len(d), bool)
         state = d.state()
         state["learn"] = learn
+        state["fresh"] = fresh
         tracks = FrameTracks(frame=d.frame, ids=d.ids.copy(), xy=d.pos.copy(), wh=d.wh.copy(),
-                             score=d.score.copy(),
-                             state=np.where(d.lost(), "lost", "active"), ended=ended)
+                             score=d.score.copy(), state=d.states(), ended=ended)
         return MergeResult(tracks=tracks, state=state, missing=int((~answered).sum()),
-                           conflicts=conflicts, foreign=foreign, ended=gone)
+                           conflicts=conflicts, foreign=foreign, ended=gone,
+                           detected=detected)
 
     def _resolve(self, pos, score, owner, cands) -> int:
         """Targets of different owners closer than the conflict distance: re-solve them

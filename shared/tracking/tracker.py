@@ -38,13 +38,11 @@ from crowdtrack.tracking.appearance import KCF, NCC
 from crowdtrack.tracking.candidates import Candidates, linear_cost_map, select_candidates
 from crowdtrack.tracking.config import TrackerConfig
 from crowdtrack.tracking.dynamics import Dynamics
+from crowdtrack.tracking.entries import MotionPeaks, Peaks, detect
 from crowdtrack.tracking.pairwise import group_pairs, pair_matrix, proximity_pairs
 from crowdtrack.tracking.patches import Cut, features, fft_size
 
 __all__ = ["FrameTracks", "Proposal", "Tracker", "make_model"]
-
-ACTIVE, LOST = "active", "lost"
-
 
 @dataclass(frozen=True)
 class FrameTracks:
@@ -56,8 +54,9 @@ class FrameTracks:
         xy: ``(N, 2)`` float64 positions, px.
         wh: ``(N, 2)`` float64 box sizes, px.
         score: ``(N,)`` float64 appearance response at the chosen location.
-        state: ``(N,)`` str, ``"active"`` or ``"lost"``.
-        ended: ``(E,)`` int64 ids that ended in this frame (left the image).
+        state: ``(N,)`` str, ``"tentative"``, ``"active"`` or ``"lost"``.
+        ended: ``(E,)`` int64 ids that ended in this frame (left the image, lost for too
+            long, or detected and not confirmed).
         iterations: Frank-Wolfe iterations of this frame's solve.
     """
 
@@ -116,6 +115,10 @@ class Tracker:
             plus ``origin``); targets leaving it end.
         size: target size, px, that scales the terms (default: the seeds' median; the
             tile workers pass the stream's, so every tile scales alike).
+        detector: find people entering the image in :meth:`step` (default:
+            ``config.detector.enabled``; the tile workers find them in their own crops).
+        reserved: ids that will be given later (a births file): detected targets do
+            not take them.
     """
 
     def __init__(
@@ -129,6 +132,8 @@ class Tracker:
         origin: tuple[int, int] = (0, 0),
         image_size: tuple[int, int] | None = None,
         size: float | None = None,
+        detector: bool | None = None,
+        reserved: set[int] | None = None,
     ) -> None:
         self.config = config
         self.on_problem = on_problem
@@ -146,6 +151,12 @@ class Tracker:
             self.model.init(Cut(feats, self.dyn.pos - np.asarray(origin, float), self.window))
         if len(self.dyn) >= 2:
             self.dyn.rebuild_groups()
+        self.reserved = set(reserved or ())
+        on = config.detector.enabled if detector is None else detector
+        self.detector = (MotionPeaks(config.detector, self.size, (self.width, self.height))
+                         if on else None)
+        if self.detector is not None:
+            self.detector(first_frame, origin)
 
     # ------------------------------------------------------------------ queries
 
@@ -169,20 +180,47 @@ class Tracker:
         d = self.dyn
         return FrameTracks(
             frame=d.frame, ids=d.ids.copy(), xy=d.pos.copy(), wh=d.wh.copy(),
-            score=d.score.copy(), state=np.where(d.lost(), LOST, ACTIVE),
+            score=d.score.copy(), state=d.states(),
             ended=np.zeros(0, np.int64) if ended is None else ended, iterations=iterations,
         )
 
     # ------------------------------------------------------------------ one frame
 
-    def step(self, frame_bgr: np.ndarray) -> FrameTracks:
-        """Track every target into the next frame; returns the live targets."""
+    def step(self, frame_bgr: np.ndarray,
+             births: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> FrameTracks:
+        """Track every target into the next frame, add ``births`` ``(ids (K,), xy (K, 2),
+        wh (K, 2))`` seen in it (:meth:`birth`), then the people the detector finds
+        entering (:meth:`detect`); returns the live targets."""
+        peaks = (self.detector(frame_bgr, (0, 0), *self.dyn.footprints(self.detector.config.gap))
+                 if self.detector is not None else None)
         if not len(self.dyn):  # nobody to track; births may still come from this frame
-            self._feats = (features(frame_bgr), np.zeros(2, np.int64))
+            self.keep_features(frame_bgr)
             self.dyn.frame += 1
-            return self.current()
-        p = self.propose(frame_bgr)
-        return self.commit(p.pos, p.score, p.iterations)
+            out = self.current()
+        else:
+            p = self.propose(frame_bgr)
+            out = self.commit(p.pos, p.score, p.iterations)
+        if births is not None and len(births[0]):
+            self.birth(*births)
+        ended = out.ended
+        if peaks is not None:
+            ended = np.concatenate([ended, self.detect(peaks)])
+        return self.current(ended, out.iterations)
+
+    def detect(self, peaks: Peaks) -> np.ndarray:
+        """The detector's decisions on this frame's motion ``peaks``: tentative targets
+        seen again count a hit, those never confirmed end, new people become tentative
+        targets (:func:`crowdtrack.tracking.entries.detect`). Returns the ended ids."""
+        cfg = self.config.detector
+        drop, fresh, ids, xy, wh = detect(self.dyn, peaks, cfg, self.width, self.height,
+                                          self.ever | self.reserved)
+        self.learn_afresh(fresh)
+        ended = self.dyn.ids[drop]
+        if drop.any():
+            self.select(np.flatnonzero(~drop))
+        if len(ids):
+            self.birth(ids, xy, wh, tentative=True)
+        return ended
 
     def propose(self, frame_bgr: np.ndarray, origin: tuple[int, int] = (0, 0)) -> Proposal:
         """Steps 1-4 for every target on the next frame (or its crop at ``origin``):
@@ -224,6 +262,11 @@ class Tracker:
                         choice=result.choice, iterations=result.iterations,
                         objective=result.objective, response=response)
 
+    def keep_features(self, frame_bgr: np.ndarray, origin: tuple[int, int] = (0, 0)) -> None:
+        """Keep the features of a frame (or its crop at ``origin``) that has no targets to
+        track: targets born in it learn from them."""
+        self._feats = (features(frame_bgr), np.asarray(origin, np.int64))
+
     def pair_matrix(self, cand: Candidates) -> sp.csr_matrix:
         """``Q = P - G`` over the candidates of this tracker's targets."""
         cfg, d = self.config, self.dyn
@@ -258,11 +301,13 @@ class Tracker:
         self._origin = self._origin[index]
         self.model.select(index)
 
-    def birth(self, ids: np.ndarray, xy: np.ndarray, wh: np.ndarray) -> None:
+    def birth(self, ids: np.ndarray, xy: np.ndarray, wh: np.ndarray,
+              tentative: bool = False) -> None:
         """New targets seen at ``xy`` ``(K, 2)`` px (boxes ``wh``) in the last frame tracked
         (or the first frame): their models learn from that frame's pixels and they join
-        the joint problem from the next frame. ValueError for an id in use or used before
-        (ids are never reused) or a position outside the image."""
+        the joint problem from the next frame; ``tentative`` for detected ones. ValueError
+        for an id in use or used before (ids are never reused) or a position outside the
+        image."""
         ids = np.asarray(ids, np.int64).reshape(-1)
         xy = np.asarray(xy, np.float64).reshape(-1, 2)
         wh = np.asarray(wh, np.float64).reshape(-1, 2)
@@ -277,9 +322,22 @@ class Tracker:
             raise ValueError(f"birth: id {ids[np.flatnonzero(out)[0]] if out.any() else '?'} "
                              f"is outside the {self.width}x{self.height} image or not finite")
         self._learn_new(xy)
-        self.dyn.born(ids, xy, wh)
+        self.dyn.born(ids, xy, wh, tentative=tentative)
         self._origin = np.concatenate([self._origin, np.rint(xy).astype(np.int64)])
         self.ever.update(int(i) for i in ids)
+
+    def learn_afresh(self, which: np.ndarray) -> None:
+        """Replace the appearance models of the targets in ``which`` ``(N,)`` bool with
+        models learnt from the last frame's pixels at their current positions."""
+        if not which.any():
+            return
+        feats, off = self._feats
+        new = make_model(self.config, self.window, self.size)
+        new.init(Cut(feats, self.dyn.pos[which] - off, self.window))
+        rows = np.flatnonzero(which)
+        for name in self.model._ARRAYS:
+            getattr(self.model, name)[rows] = getattr(new, name)
+        self._origin[rows] = np.rint(self.dyn.pos[rows]).astype(np.int64)
 
     def _learn_new(self, xy: np.ndarray) -> None:
         """Append models learnt from the last frame's pixels at ``xy`` ``(K, 2)`` px."""

@@ -49,6 +49,8 @@ class Proposals(Message):
         border ``(B,)``, sizes ``(B,)``, cand_pos ``(M, 2)``, cand_cost ``(M,)``,
             cand_score ``(M,)``: candidates of owned targets inside another tile's
             region (for the merger's border resolution).
+        peak_xy ``(P, 2)`` px, peak_strength ``(P,)`` grey levels: the detector's motion
+            peaks in the tile's pixels (optional: absent means none).
     """
 
     kind: ClassVar[str] = "proposals"
@@ -72,11 +74,14 @@ class Proposals(Message):
     cand_pos: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     cand_cost: np.ndarray = field(default_factory=lambda: np.zeros(0))
     cand_score: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    peak_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    peak_strength: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     _ARRAYS: ClassVar[tuple[tuple[str, str, int], ...]] = (
         ("ids", "<i8", 1), ("pos", "<f8", 2), ("score", "<f8", 1), ("border", "<i8", 1),
         ("sizes", "<i8", 1), ("cand_pos", "<f8", 2), ("cand_cost", "<f8", 1),
-        ("cand_score", "<f8", 1))
+        ("cand_score", "<f8", 1), ("peak_xy", "<f8", 2), ("peak_strength", "<f8", 1))
+    _OPTIONAL: ClassVar[dict[str, tuple[int, ...]]] = {"peak_xy": (0, 2), "peak_strength": (0,)}
 
     def to_wire(self) -> dict[str, Any]:
         out = {**self._head(), "stream": self.stream, "frame": self.frame, "tile": self.tile,
@@ -91,8 +96,11 @@ class Proposals(Message):
     @classmethod
     def from_wire(cls, wire: dict[str, Any]) -> Proposals:
         f = Fields(cls.kind, wire)
-        arrays = {name: f.array(name, dtype, ndim=ndim) for name, dtype, ndim in cls._ARRAYS}
+        arrays = {name: (f.array(name, dtype, ndim=ndim) if name in wire
+                         or name not in cls._OPTIONAL else np.zeros(cls._OPTIONAL[name], dtype))
+                  for name, dtype, ndim in cls._ARRAYS}
         f.same_length({k: arrays[k] for k in ("ids", "pos", "score")})
+        f.same_length({k: arrays[k] for k in ("peak_xy", "peak_strength")})
         f.same_length({k: arrays[k] for k in ("border", "sizes")})
         f.same_length({k: arrays[k] for k in ("cand_pos", "cand_cost", "cand_score")})
         if int(arrays["sizes"].sum()) != len(arrays["cand_cost"]):
@@ -111,7 +119,11 @@ class Proposals(Message):
 _STATE = {"ids": ("<i8", 1, True), "pos": ("<f8", 2, True), "wh": ("<f8", 2, True),
           "vel": ("<f8", 2, True), "low": ("<i8", 1, True), "score": ("<f8", 1, True),
           "age": ("<i8", 1, True), "history": ("<f8", 3, False), "learn": ("|b1", 1, True),
-          "edges": ("<i8", 2, True), "edge_len": ("<f8", 1, True), "ended": ("<i8", 1, True)}
+          "edges": ("<i8", 2, True), "edge_len": ("<f8", 1, True), "ended": ("<i8", 1, True),
+          "hits": ("<i8", 1, True), "fresh": ("|b1", 1, True)}
+#: State fields a sender may leave out (older builds): hits -> every target confirmed,
+#: fresh -> no model learnt afresh
+_STATE_OPTIONAL = ("hits", "fresh")
 
 
 @register
@@ -126,7 +138,9 @@ class State(Message):
             ``(N, 2)`` px/frame, ``low`` ``(N,)``, ``score`` ``(N,)``, ``age`` ``(N,)``,
             ``history`` ``(N, T, 2)`` px (NaN before a target appeared), ``learn``
             ``(N,)`` bool, ``edges`` ``(E, 2)`` ids, ``edge_len`` ``(E,)`` px, ``ended``
-            ``(D,)`` ids that ended in this frame.
+            ``(D,)`` ids that ended in this frame, ``hits`` ``(N,)`` the detector's
+            confirmations (optional; absent: :meth:`Dynamics.load` confirms everyone),
+            ``fresh`` ``(N,)`` bool whose model is learnt afresh (optional).
     """
 
     kind: ClassVar[str] = "state"
@@ -138,6 +152,8 @@ class State(Message):
     def to_wire(self) -> dict[str, Any]:
         out = {**self._head(), "stream": self.stream, "frame": self.frame, "ts": self.ts}
         for name, (dtype, ndim, _) in _STATE.items():
+            if name in _STATE_OPTIONAL and name not in self.arrays:
+                continue
             a = np.asarray(self.arrays[name], dtype)
             out[name] = _arr(a.reshape((-1,) + a.shape[1:]) if ndim > 1 else a.reshape(-1))
         return out
@@ -146,9 +162,11 @@ class State(Message):
     def from_wire(cls, wire: dict[str, Any]) -> State:
         f = Fields(cls.kind, wire)
         arrays = {name: f.array(name, dtype, ndim=ndim, finite=finite)
-                  for name, (dtype, ndim, finite) in _STATE.items()}
+                  for name, (dtype, ndim, finite) in _STATE.items()
+                  if name in wire or name not in _STATE_OPTIONAL}
         f.same_length({k: arrays[k] for k in ("ids", "pos", "wh", "vel", "low", "score", "age",
-                                              "history", "learn")})
+                                              "history", "learn", "hits", "fresh")
+                       if k in arrays})
         f.same_length({k: arrays[k] for k in ("edges", "edge_len")})
         f.unique("ids", arrays["ids"])
         return cls(stream=f.stream(), frame=f.int("frame", lo=0), ts=f.float("ts"),

@@ -1,0 +1,336 @@
+"""Births without seeds: people entering the image, found by their motion (SPEC §3).
+
+Two stages, so that the tile workers of the pipeline and the single process find
+exactly the same people:
+
+1. :class:`MotionPeaks` — pixels only. In the *entry zones* (a band along the
+   image border, from ``inset`` to ``inset + border`` target sizes in from the
+   edge, plus configured rectangles such as doors) it measures motion as the mean
+   absolute colour change between the frame and the one ``gap`` frames before,
+   averaged over a target-sized box, and returns the local maxima above
+   ``min_motion`` grey levels (:class:`Peaks`). A tile computes them on its crop
+   for the pixels it owns; the union over tiles is the full frame's set.
+2. :func:`births` and :func:`confirm` — positions only, on the whole stream's
+   :class:`~crowdtrack.tracking.dynamics.Dynamics` (the single process's, or the
+   merger's). A peak farther than ``clear`` target sizes from every live target
+   (active, lost or tentative) becomes a *tentative* target (strongest first, no
+   two within ``clear`` of each other): it joins the joint problem from the next
+   frame. Each frame a tentative target earns a hit when a motion peak lies
+   within ``match`` sizes of it and, near the border, it did not move towards
+   the border; ``confirm`` hits make it active, and one still tentative after
+   ``window`` frames is dropped (it ends).
+
+Why motion and not a background model: in a dense scene the entry zones are full
+of people all the time, so a background model learns the crowd; a person moving
+in always changes the pixels, and everyone already tracked is excluded by
+position. Static clutter (head-like floor marks, bags) never moves, and a peak
+that does not keep moving with its target is never confirmed.
+
+Detected targets take ids from ``detector.first_id`` upwards (after the largest
+id the stream has used, if that is higher), so they never collide with the ids
+users give in seeds files and messages below it; ids are never reused.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.spatial import cKDTree
+
+from crowdtrack.tracking.config import DetectorConfig
+from crowdtrack.tracking.dynamics import Dynamics
+
+__all__ = ["MotionPeaks", "Peaks", "births", "confirm", "detect", "entry_rects", "next_ids",
+           "recentre"]
+
+Rect = tuple[int, int, int, int]  # x0, y0, x1, y1 px, half-open
+
+
+@dataclass(frozen=True)
+class Peaks:
+    """Motion peaks of one frame.
+
+    Attributes:
+        xy: ``(P, 2)`` float64 peak positions (pixel centres), px, full-image coordinates.
+        strength: ``(P,)`` float64 mean absolute change around each, grey levels.
+    """
+
+    xy: np.ndarray
+    strength: np.ndarray
+
+    @classmethod
+    def empty(cls) -> Peaks:
+        """No peaks."""
+        return cls(np.zeros((0, 2)), np.zeros(0))
+
+    @classmethod
+    def union(cls, parts: list[Peaks]) -> Peaks:
+        """All peaks of ``parts`` (tiles own disjoint pixels: no duplicates)."""
+        parts = [p for p in parts if len(p.strength)]
+        if not parts:
+            return cls.empty()
+        return cls(np.concatenate([p.xy for p in parts]).reshape(-1, 2),
+                   np.concatenate([p.strength for p in parts]))
+
+    def __len__(self) -> int:
+        return len(self.strength)
+
+
+def entry_rects(config: DetectorConfig, size: float, width: int, height: int) -> list[Rect]:
+    """The entry zones as half-open pixel rectangles: four strips of the border band
+    (corners in the top and bottom strips) and the configured zones, clipped to the
+    ``width x height`` image; empty ones left out."""
+    rects: list[Rect] = []
+    if config.border > 0:
+        i = int(round(config.inset * size))
+        b = max(int(round(config.border * size)), 1)
+        rects += [(i, i, width - i, i + b), (i, height - i - b, width - i, height - i),
+                  (i, i + b, i + b, height - i - b), (width - i - b, i + b, width - i,
+                                                      height - i - b)]
+    for x0, y0, x1, y1 in config.zones:
+        rects.append((int(np.floor(x0)), int(np.floor(y0)), int(np.ceil(x1)), int(np.ceil(y1))))
+    out = []
+    for x0, y0, x1, y1 in rects:
+        x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, width), min(y1, height)
+        if x1 > x0 and y1 > y0:
+            out.append((x0, y0, x1, y1))
+    return out
+
+
+def _intersect(a: Rect, b: Rect) -> Rect | None:
+    x0, y0, x1, y1 = max(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), min(a[3], b[3])
+    return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
+
+
+class MotionPeaks:
+    """Stage 1: motion peaks in the entry zones, from consecutive frames or crops.
+
+    Args:
+        config: the detector configuration.
+        size: the stream's target size, px.
+        image_size: ``(width, height)`` of the full image, px.
+        area: the rectangle ``(x0, y0, x1, y1)`` px whose peaks are wanted (a tile; the
+            default is the whole image). Frames given to :meth:`__call__` must cover it
+            grown by :attr:`reach` (clipped to the image).
+    """
+
+    def __init__(self, config: DetectorConfig, size: float, image_size: tuple[int, int],
+                 area: Rect | None = None) -> None:
+        self.config = config
+        self.size = float(size)
+        self.width, self.height = (int(v) for v in image_size)
+        self.area = area or (0, 0, self.width, self.height)
+        self.box = max(int(round(size)) | 1, 3)  # odd box, about a target
+        self.radius = max(int(round(0.5 * size)), 1)  # peaks at least this far apart
+        self.kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE,
+                                                (2 * self.radius + 1, 2 * self.radius + 1))
+        self.rects = [r for r in (_intersect(z, self.area)
+                                  for z in entry_rects(config, size, self.width, self.height))
+                      if r is not None]
+        self._past: list[tuple[np.ndarray, tuple[int, int]]] = []
+
+    @property
+    def reach(self) -> int:
+        """Pixels around a zone whose values a peak depends on (box and neighbourhood),
+        twice over: computing on a zone grown by this is exact inside the zone."""
+        return 2 * (self.box // 2 + self.radius + 1)
+
+    def reset(self) -> None:
+        """Forget the past frames (the next :attr:`~DetectorConfig.gap` calls find none)."""
+        self._past.clear()
+
+    def __call__(self, frame_bgr: np.ndarray, origin: tuple[int, int] = (0, 0),
+                 targets: np.ndarray | None = None, young: np.ndarray | None = None) -> Peaks:
+        """Peaks of ``frame_bgr`` ``(H, W, 3)`` uint8 (a crop whose top-left pixel is at
+        ``origin``) against the frame ``gap`` calls ago (the oldest kept, at first);
+        remembers this one. No peaks on the first call. ``targets`` ``(M, 2)`` px: where
+        the tracked targets are predicted now and where they were ``gap`` frames before
+        (every target near the area: :meth:`Dynamics.footprints`); the motion within
+        ``explained`` sizes of them is theirs and left out — 1.5 times that around ``young``
+        ``(M,)`` bool ones (detected at the border, they may sit on the visible part of a
+        person still coming in)."""
+        origin = (int(origin[0]), int(origin[1]))
+        past = self._past[0] if self._past else None
+        self._past.append((frame_bgr, origin))
+        if len(self._past) > self.config.gap:
+            self._past.pop(0)
+        if past is None or past[0].shape != frame_bgr.shape or past[1] != origin:
+            if past is not None:  # the crop moved: start again from this frame
+                self._past = self._past[-1:]
+            return Peaks.empty()
+        pts = np.zeros((0, 2)) if targets is None else np.asarray(targets, float).reshape(-1, 2)
+        wide = np.zeros(len(pts), bool) if young is None else np.asarray(young, bool)
+        ok = np.isfinite(pts).all(axis=1)
+        pts, wide = pts[ok], wide[ok]
+        found = [self._zone(r, past[0], frame_bgr, origin, pts, wide) for r in self.rects]
+        peaks = Peaks.union(found)
+        if len(peaks) > 1:  # a pixel in two overlapping zones: once
+            _, first = np.unique(peaks.xy, axis=0, return_index=True)
+            first = np.sort(first)
+            peaks = Peaks(peaks.xy[first], peaks.strength[first])
+        return peaks
+
+    def _zone(self, rect: Rect, before: np.ndarray, now: np.ndarray,
+              origin: tuple[int, int], targets: np.ndarray, wide: np.ndarray) -> Peaks:
+        ox, oy = origin
+        h, w = now.shape[:2]
+        g = self.reach
+        # the zone grown by the reach, clipped to the image and to the crop
+        x0, y0 = max(rect[0] - g, 0, ox), max(rect[1] - g, 0, oy)
+        x1, y1 = min(rect[2] + g, self.width, ox + w), min(rect[3] + g, self.height, oy + h)
+        if x1 <= x0 or y1 <= y0:
+            return Peaks.empty()
+        a = before[y0 - oy:y1 - oy, x0 - ox:x1 - ox]
+        b = now[y0 - oy:y1 - oy, x0 - ox:x1 - ox]
+        diff = cv2.absdiff(a, b)
+        r = self.config.explained * self.size
+        if r > 0 and len(targets):
+            near = ((targets[:, 0] > x0 - 2 * r) & (targets[:, 0] < x1 + 2 * r)
+                    & (targets[:, 1] > y0 - 2 * r) & (targets[:, 1] < y1 + 2 * r))
+            if near.any():  # motion around tracked targets is theirs
+                keep = np.full(diff.shape[:2], 255, np.uint8)
+                shift = 4  # sub-pixel circle centres, 1/16 px
+                centres = np.rint((targets[near] - (x0, y0)) * (1 << shift)).astype(np.int64)
+                rad = np.where(wide[near], 1.5 * r, r)
+                for (cx, cy), rr in zip(centres, rad, strict=True):
+                    cv2.circle(keep, (int(cx), int(cy)), int(round(rr * (1 << shift))), 0, -1,
+                               cv2.LINE_8, shift)
+                diff = cv2.bitwise_and(diff, diff, mask=keep)
+        energy = cv2.boxFilter(diff, cv2.CV_32F, (self.box, self.box),
+                               borderType=cv2.BORDER_REPLICATE)
+        energy = energy.sum(axis=2) / 3.0 if energy.ndim == 3 else energy
+        # only the zone's pixels compete; peaks must stand out over a target's radius
+        inside = np.zeros(energy.shape, bool)
+        inside[rect[1] - y0:rect[3] - y0, rect[0] - x0:rect[2] - x0] = True
+        energy = np.where(inside, energy, 0.0).astype(np.float32)
+        top = cv2.dilate(energy, self.kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+        rows, cols = np.nonzero(inside & (energy >= top) & (energy >= self.config.min_motion))
+        xy = np.stack([cols + x0, rows + y0], axis=1).astype(np.float64)
+        return Peaks(xy, energy[rows, cols].astype(np.float64))
+
+
+def next_ids(config: DetectorConfig, ever: set[int], k: int) -> np.ndarray:
+    """``(k,)`` ids for new detected targets: from ``first_id`` or after the largest id
+    in ``ever`` (every id the stream has used), whichever is higher."""
+    start = max(config.first_id, max(ever, default=-1) + 1)
+    return np.arange(start, start + k, dtype=np.int64)
+
+
+def _border_distance(xy: np.ndarray, width: int, height: int) -> np.ndarray:
+    return np.minimum(np.minimum(xy[:, 0], width - xy[:, 0]),
+                      np.minimum(xy[:, 1], height - xy[:, 1]))
+
+
+def recentre(dyn: Dynamics, peaks: Peaks, config: DetectorConfig, width: int,
+             height: int) -> np.ndarray:
+    """Move each tentative target of ``dyn`` onto the strongest motion peak within one
+    target size (in place: ``pos`` and the newest ``history`` entry), inside the
+    ``width x height`` image. Someone detected while still coming in is first seen by
+    the part inside; as more of them comes in, their motion's centre moves to theirs.
+    Returns ``(N,)`` bool: the targets moved (their appearance models learn afresh)."""
+    moved = np.zeros(len(dyn), bool)
+    t = np.flatnonzero(dyn.tentative())
+    if not t.size or not len(peaks):
+        return moved
+    tree = cKDTree(peaks.xy)
+    for i, near in zip(t, tree.query_ball_point(dyn.pos[t], dyn.size), strict=True):
+        if not near:
+            continue
+        best = near[int(np.argmax(peaks.strength[near]))]
+        new = np.clip(peaks.xy[best], 0.0, [width - 1.0, height - 1.0])
+        moved[i] = True
+        dyn.pos[i] = new
+        dyn.history[i, -1] = new
+    return moved
+
+
+def confirm(dyn: Dynamics, config: DetectorConfig, width: int, height: int) -> np.ndarray:
+    """Count this frame's hits of the tentative targets of ``dyn`` (in place: ``hits``)
+    and return ``(N,)`` bool: the tentative targets to drop.
+
+    A hit: appearance response at least ``lifecycle.min_score``, no other target within
+    half a size, and no move towards the image border while inside the border band. A
+    tentative target reaches ``confirm`` hits (active) only once it is seen whole —
+    its centre ``inset`` plus half a size in from the border — and has moved ``travel``
+    sizes from where it was born. It is dropped ``window`` frames after its birth
+    unless it is still making its way in (moved ``travel`` without getting nearer the
+    border: slow walkers take a while to come in whole), and at ``3 x window`` anyway;
+    what is left inside of someone walking out, and clutter, never qualify."""
+    tentative = dyn.tentative()
+    if not tentative.any():
+        return tentative
+    t = np.flatnonzero(tentative)
+    pos = dyn.pos[t]
+    ok = dyn.score[t] >= dyn.config.lifecycle.min_score
+    if len(dyn) > 1:
+        d, _ = cKDTree(dyn.pos).query(pos, k=2)
+        ok &= d[:, 1] >= 0.5 * dyn.size
+    prev = dyn.history[t, -2]
+    band = (config.inset + config.border) * dyn.size
+    now_d = _border_distance(pos, width, height)
+    before_d = _border_distance(np.where(np.isfinite(prev), prev, pos), width, height)
+    ok &= ~((now_d < before_d) & (np.minimum(now_d, before_d) < band))
+    # where it was born: its oldest position in the history (a tentative target is young)
+    hist = dyn.history[t]
+    start = hist[np.arange(t.size), np.argmax(np.isfinite(hist[:, :, 0]), axis=1)]
+    making = ((np.linalg.norm(pos - start, axis=1) >= config.travel * dyn.size)
+              & (now_d >= _border_distance(start, width, height)))
+    whole = now_d >= (config.inset + 0.5) * dyn.size
+    hits = dyn.hits[t] + ok
+    dyn.hits[t] = np.where(making & whole, hits, np.minimum(hits, config.confirm - 1))
+    age = dyn.age[t]
+    drop = dyn.tentative()[t] & (((age >= config.window) & ~making) | (age >= 3 * config.window))
+    out = np.zeros(len(dyn), bool)
+    out[t] = drop
+    return out
+
+
+def births(pos: np.ndarray, wh: np.ndarray, size: float, peaks: Peaks,
+           config: DetectorConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The peaks that are new people: farther than ``clear`` target sizes (``size`` px)
+    from every live target (positions ``pos`` ``(N, 2)``, boxes ``wh`` ``(N, 2)`` px)
+    and from each other, strongest first. Returns their positions ``(K, 2)`` px and
+    boxes ``(K, 2)`` px (the median box of the nearest targets, or ``size`` square when
+    there are none)."""
+    none = np.zeros((0, 2)), np.zeros((0, 2))
+    if not len(peaks):
+        return none
+    clear = config.clear * size
+    order = np.argsort(-peaks.strength, kind="stable")
+    xy = peaks.xy[order]
+    if len(pos):
+        d, _ = cKDTree(pos).query(xy, k=1)
+        xy = xy[d > clear]
+    chosen: list[int] = []
+    for i in range(len(xy)):
+        if all(np.hypot(*(xy[i] - xy[j])) > clear for j in chosen):
+            chosen.append(i)
+    xy = xy[chosen]
+    if not len(xy):
+        return none
+    if len(pos):
+        k = min(5, len(pos))
+        _, near = cKDTree(pos).query(xy, k=k)
+        box = np.median(np.asarray(wh)[np.asarray(near).reshape(len(xy), k)], axis=1)
+    else:
+        box = np.full((len(xy), 2), float(size))
+    return xy, box
+
+
+def detect(dyn: Dynamics, peaks: Peaks, config: DetectorConfig, width: int, height: int,
+           ever: set[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One frame's detector stage 2 on the stream's targets, after the frame and its
+    explicit births: re-centres the tentative targets (:func:`recentre`), counts their
+    hits (:func:`confirm`), then finds the
+    new people among ``peaks`` (:func:`births`) ignoring the targets dropped now.
+
+    Returns ``drop`` ``(N,)`` bool (tentative targets that end now), ``fresh`` ``(N,)``
+    bool (tentative targets re-centred: :func:`recentre`), and the new targets' ``ids``
+    ``(K,)`` (:func:`next_ids` over ``ever``), ``xy`` ``(K, 2)`` and ``wh`` ``(K, 2)``
+    px. ``dyn`` is changed in its tentative targets' ``hits`` and positions."""
+    fresh = recentre(dyn, peaks, config, width, height)
+    drop = confirm(dyn, config, width, height)
+    xy, wh = births(dyn.pos[~drop], dyn.wh[~drop], dyn.size, peaks, config)
+    return drop, fresh, next_ids(config, ever, len(xy)), xy, wh
