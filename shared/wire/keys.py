@@ -7,6 +7,8 @@
 - ``crowdtrack/<s>/proposals/<tile>``: reserved, Proposals (tracker worker -> merger)
 - ``crowdtrack/<s>/status/<service>/<id>``: reserved, Status (every service)
 - ``crowdtrack/<s>/alive/<service>/<id>``: liveliness token (every service, while it serves)
+- ``crowdtrack/<s>/state``, ``handoff/<tile>``, ``checkpoint/<tile>``, ``assign``,
+  ``ready/<tile>``, ``alive/tile/<tile>/<worker>``: the pipeline's own (docs/PROTOCOL.md)
 
 A stream name (and a service name or id) is one key chunk: non-empty, none of
 ``/ * $ # ?``, no whitespace, and not starting with ``@`` (zenoh's verbatim chunks).
@@ -129,8 +131,20 @@ def checkpoint_any(stream: str) -> str:
 
 
 def assign(stream: str) -> str:
-    """The merger's tile assignments (a tile whose worker died, to a live worker)."""
+    """The merger's tile assignments (a tile whose worker died, to a live worker; or a tile
+    moved to a worker that joined)."""
     return f"{ROOT}/{check_stream(stream)}/assign"
+
+
+def ready(stream: str, tile: int) -> str:
+    """A worker taking over ``tile`` (a move) tells the merger from which frame on it holds
+    the tile's crops."""
+    return f"{ROOT}/{check_stream(stream)}/ready/{_tile(tile)}"
+
+
+def ready_any(stream: str) -> str:
+    """Every tile's ready messages."""
+    return f"{ROOT}/{check_stream(stream)}/ready/*"
 
 
 def tile_alive(stream: str, tile: int, worker: str) -> str:

@@ -9,6 +9,10 @@
   appearance models of a tile's targets entering another tile's region, after a
   frame. Every tile sends one per frame, possibly empty, so receivers know when
   they have them all.
+- :class:`Assign` (``crowdtrack/<stream>/assign``, merger -> workers): a tile given to a
+  worker — its worker died, or it moves to a worker that joined (``source``).
+- :class:`Ready` (``crowdtrack/<stream>/ready/<tile>``, worker -> merger): the worker a
+  tile moves to holds the tile's crops from ``frame`` on.
 
 Same codec and version rules as the public messages (``crowdtrack.wire.messages``).
 Complex model spectra travel as float32 arrays with a trailing axis (real, imag).
@@ -24,7 +28,8 @@ import numpy as np
 from crowdtrack.wire.codec import WireError
 from crowdtrack.wire.messages import Fields, Message, register
 
-__all__ = ["Assign", "Handoff", "Proposals", "State", "pack_model", "unpack_model"]
+__all__ = ["Assign", "Handoff", "Move", "Proposals", "Ready", "State", "pack_model",
+           "unpack_model"]
 
 
 def _arr(v) -> np.ndarray:
@@ -114,6 +119,31 @@ _STATE = {"ids": ("<i8", 1, True), "pos": ("<f8", 2, True), "wh": ("<f8", 2, Tru
           "edges": ("<i8", 2, True), "edge_len": ("<f8", 1, True), "ended": ("<i8", 1, True)}
 
 
+@dataclass(frozen=True)
+class Move:
+    """A scheduled hand-over of ``tile`` to ``worker`` (zenoh id): the worker that serves
+    the tile now answers the frames before ``first``, then checkpoints the tile's region
+    and lets it go; ``worker`` adopts it and answers from ``first`` on."""
+
+    tile: int
+    first: int
+    worker: str
+
+
+def _moves(f: Fields) -> tuple[Move, ...]:
+    """The optional ``moves`` field of a State: ``[[tile, first, worker], ...]``."""
+    raw = f.wire.get("moves", [])
+    if not isinstance(raw, list | tuple):
+        raise f.error("moves", f"{raw!r} is not a list")
+    out = []
+    for m in raw:
+        if (not isinstance(m, list | tuple) or len(m) != 3 or not isinstance(m[2], str)
+                or any(isinstance(x, bool) or not isinstance(x, int) or x < 0 for x in m[:2])):
+            raise f.error("moves", f"{m!r} is not [tile, first frame, worker]")
+        out.append(Move(tile=m[0], first=m[1], worker=m[2]))
+    return tuple(out)
+
+
 @register
 @dataclass(frozen=True, eq=False)
 class State(Message):
@@ -127,6 +157,9 @@ class State(Message):
             ``history`` ``(N, T, 2)`` px (NaN before a target appeared), ``learn``
             ``(N,)`` bool, ``edges`` ``(E, 2)`` ids, ``edge_len`` ``(E,)`` px, ``ended``
             ``(D,)`` ids that ended in this frame.
+        moves: the tile hand-overs scheduled (:class:`Move`), listed in every State from
+            the one after the merger fixed them until the new worker has answered
+            (optional field: absent means none).
     """
 
     kind: ClassVar[str] = "state"
@@ -134,9 +167,12 @@ class State(Message):
     frame: int
     ts: float
     arrays: dict[str, np.ndarray]
+    moves: tuple[Move, ...] = ()
 
     def to_wire(self) -> dict[str, Any]:
         out = {**self._head(), "stream": self.stream, "frame": self.frame, "ts": self.ts}
+        if self.moves:
+            out["moves"] = [[m.tile, m.first, m.worker] for m in self.moves]
         for name, (dtype, ndim, _) in _STATE.items():
             a = np.asarray(self.arrays[name], dtype)
             out[name] = _arr(a.reshape((-1,) + a.shape[1:]) if ndim > 1 else a.reshape(-1))
@@ -152,7 +188,7 @@ class State(Message):
         f.same_length({k: arrays[k] for k in ("edges", "edge_len")})
         f.unique("ids", arrays["ids"])
         return cls(stream=f.stream(), frame=f.int("frame", lo=0), ts=f.float("ts"),
-                   arrays=arrays)
+                   arrays=arrays, moves=_moves(f))
 
     def dynamics(self) -> dict[str, np.ndarray]:
         """The arrays as :meth:`Dynamics.load` and the tile trackers take them."""
@@ -225,13 +261,18 @@ class Handoff(Message):
 @register
 @dataclass(frozen=True, eq=False)
 class Assign(Message):
-    """The merger gives ``tile`` to ``worker`` (its worker died), after ``frame``.
+    """The merger gives ``tile`` to ``worker``, after ``frame``: its worker died (``source``
+    empty), or it moves from ``source`` to ``worker`` (a worker joined: rebalancing).
 
     Attributes:
         stream, frame, tile, worker: which tile goes to which worker (zenoh id), and
             the last frame merged when it was decided.
         checkpoint: the tile's latest checkpoint (a Handoff message's bytes: its
             region's appearance models), empty if none yet.
+        source: for a move, the worker serving the tile now (it keeps answering until
+            the hand-over frame, which the merger fixes once ``worker`` is
+            :class:`Ready` and lists in the States' ``moves``); empty for a dead tile
+            (optional field, default empty).
     """
 
     kind: ClassVar[str] = "assign"
@@ -240,10 +281,14 @@ class Assign(Message):
     tile: int
     worker: str
     checkpoint: bytes = b""
+    source: str = ""
 
     def to_wire(self) -> dict[str, Any]:
-        return {**self._head(), "stream": self.stream, "frame": self.frame, "tile": self.tile,
-                "worker": self.worker, "checkpoint": self.checkpoint}
+        out = {**self._head(), "stream": self.stream, "frame": self.frame, "tile": self.tile,
+               "worker": self.worker, "checkpoint": self.checkpoint}
+        if self.source:
+            out["source"] = self.source
+        return out
 
     @classmethod
     def from_wire(cls, wire: dict[str, Any]) -> Assign:
@@ -251,5 +296,34 @@ class Assign(Message):
         ck = f.get("checkpoint")
         if not isinstance(ck, bytes):
             raise WireError(f"{cls.kind}: field 'checkpoint': expected bytes")
+        source = f.str("source") if "source" in wire else ""
         return cls(stream=f.stream(), frame=f.int("frame", lo=0), tile=f.int("tile", lo=0),
-                   worker=f.str("worker"), checkpoint=ck)
+                   worker=f.str("worker"), checkpoint=ck, source=source)
+
+
+@register
+@dataclass(frozen=True, eq=False)
+class Ready(Message):
+    """The worker a tile moves to (:class:`Assign` with a ``source``) holds every crop of
+    ``tile`` from ``frame`` on: the merger may hand the tile over at a later frame.
+
+    Attributes:
+        stream, tile, worker: which tile, which worker (zenoh id).
+        frame: the first frame of the tile's crops the worker received.
+    """
+
+    kind: ClassVar[str] = "ready"
+    stream: str
+    tile: int
+    worker: str
+    frame: int
+
+    def to_wire(self) -> dict[str, Any]:
+        return {**self._head(), "stream": self.stream, "tile": self.tile,
+                "worker": self.worker, "frame": self.frame}
+
+    @classmethod
+    def from_wire(cls, wire: dict[str, Any]) -> Ready:
+        f = Fields(cls.kind, wire)
+        return cls(stream=f.stream(), tile=f.int("tile", lo=0), worker=f.str("worker"),
+                   frame=f.int("frame", lo=0))
