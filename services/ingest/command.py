@@ -19,6 +19,7 @@ def _run(args: argparse.Namespace) -> int:
     data = base.model_dump()
     flags = {"tiles": args.tiles, "margin": args.margin, "encoding": args.encoding,
              "level": args.level, "frames": args.frames, "window": args.window,
+             "rate": args.rate,
              "wait_timeout": args.wait_timeout, "stall_timeout": args.stall_timeout}
     data.update({k: v for k, v in flags.items() if v is not None})
     if args.realtime:
@@ -63,6 +64,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "jpeg quality (default 95)")
     p.add_argument("--realtime", action="store_true", help="live mode: pace to the source "
                    "fps, congestion control DROP, drop late frames (counted)")
+    p.add_argument("--rate", type=float, metavar="FPS", help="offline: publish at most FPS "
+                   "frames per second, dropping nothing (a replay at camera speed); default: "
+                   "as fast as the pipeline takes them")
     p.add_argument("--frames", type=int, metavar="N", help="stop after the first N frames of the "
                    "source")
     p.add_argument("--window", type=int, metavar="K", help="credit window: frame f waits "

@@ -44,6 +44,10 @@ class IngestConfig(_Model):
     realtime: bool = Field(False, description="live mode: pace to the source fps, drop late "
                            "frames and frames the pipeline is too far behind for (counted); "
                            "off: as fast as the slowest consumer, nothing lost")
+    rate: float | None = Field(None, gt=0.0, le=1000.0, description="offline: publish at "
+                               "most this many frames per second (frame f no earlier than "
+                               "f / rate s after frame 0), still dropping nothing; none: as "
+                               "fast as the consumers (ignored with realtime)")
     frames: int | None = Field(None, ge=1, description="stop after this many frames (none: "
                                "the whole source)")
     window: int = Field(4, ge=0, le=1000, description="credit window K: frame f goes out only "

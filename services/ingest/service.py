@@ -234,12 +234,15 @@ def _publish(video, stream: str, info, plan: IngestPlan, config: IngestConfig, p
             if not credit.allows_live():
                 counters.behind += 1
                 continue
-        elif not credit.allows(f):
-            t0 = time.monotonic()
-            ok = credit.wait_for_credit(f, config.stall_timeout)
-            counters.credit_wait += time.monotonic() - t0
-            if not ok:
-                raise CrowdtrackError(_stall_message(stream, f, credit, config))
+        else:
+            if config.rate is not None and now < t_start + f / config.rate:
+                time.sleep(t_start + f / config.rate - now)  # paced offline: nothing dropped
+            if not credit.allows(f):
+                t0 = time.monotonic()
+                ok = credit.wait_for_credit(f, config.stall_timeout)
+                counters.credit_wait += time.monotonic() - t0
+                if not ok:
+                    raise CrowdtrackError(_stall_message(stream, f, credit, config))
         published = time.time()
         for t, ((x0, y0, x1, y1), pub) in enumerate(zip(plan.crops, publishers, strict=True)):
             crop = img[y0:y1, x0:x1]
