@@ -155,10 +155,19 @@ class TileTracker:
         """Take over ``tile`` mid-stream (its worker died): the region's targets with
         everything from the merger's ``state``, appearance models from the tile's last
         ``checkpoint`` ``(ids, model state)`` where it has them, the others learnt from
-        ``crop`` (the frame about to be tracked) at their state positions."""
+        ``crop`` (the frame about to be tracked) at their state positions.
+
+        The targets the checkpoint holds come first, in its order: from a checkpoint the
+        last worker took after applying ``state`` (a planned hand-over) the tile is then
+        the same problem, target for target, as that worker's, and solves alike."""
         obj = cls.__new__(cls)
         obj.tile, obj.grid, obj.config, obj.halo = int(tile), grid, config, float(halo)
         at = np.flatnonzero(obj.region(state["pos"]))
+        if checkpoint is not None and len(at):
+            rank = {int(i): k for k, i in enumerate(np.asarray(checkpoint[0]).reshape(-1))}
+            ids = np.asarray(state["ids"])[at]
+            key = [rank.get(int(i), len(rank) + n) for n, i in enumerate(ids)]
+            at = at[np.argsort(np.asarray(key), kind="stable")]
         sub = _subset(state, at)
         seeds = Seeds(ids=sub["ids"], xy=sub["pos"].reshape(-1, 2), wh=sub["wh"].reshape(-1, 2))
         obj.tracker = Tracker(seeds, crop, config, origin=crop_origin,
