@@ -8,7 +8,10 @@ messages (docs/PROTOCOL.md, "Pipeline"):
    which tells ingest the pipeline is ready;
 2. on the seeds: publish the tracks of frame 0 (the seeds themselves);
 3. per frame: once every tile's :class:`Proposals` is in, merge, publish the
-   :class:`State` (for the workers) and then the :class:`Tracks` (the stream).
+   :class:`State` (for the workers) and then the :class:`Tracks` (the stream);
+4. keep every tile served (:class:`_Failover`): a dead worker's tiles go to the least
+   loaded live worker; a worker that joins gets tiles of the busiest one, handed over at
+   a frame the States name (docs/PIPELINE.md, "Adding a worker").
 
 Messages that do not parse are counted per category, the first logged, and dropped.
 """
@@ -43,7 +46,7 @@ from crowdtrack.tracking.tracker import FrameTracks
 from crowdtrack.wire import keys
 from crowdtrack.wire.drops import Drops
 from crowdtrack.wire.messages import Seeds, Tracks, parse, state_codes
-from crowdtrack.wire.pipeline import Assign, Handoff, Proposals, State
+from crowdtrack.wire.pipeline import Assign, Handoff, Move, Proposals, Ready, State
 
 __all__ = ["MergerCounters", "run_merger"]
 
@@ -58,7 +61,8 @@ class MergerCounters:
 
     frames: int = 0
     births: int = 0
-    failovers: int = 0  # tiles given to another worker
+    failovers: int = 0  # tiles given to another worker (theirs died)
+    rebalanced: int = 0  # tiles moved to a worker with fewer tiles (one that joined)
     skipped: int = 0  # frame indices never answered (live mode drops frames)
     missing: int = 0
     conflicts: int = 0
@@ -81,6 +85,7 @@ class MergerCounters:
         return (self.state, self.frame, {
             "frames_out": self.frames, "skipped": self.skipped, "targets": self.targets,
             "births": self.births, "failovers": self.failovers,
+            "rebalanced": self.rebalanced,
             "missing_answers": self.missing, "conflicts": self.conflicts,
             "foreign": self.foreign, "dropped": dict(inbox.drops.counts),
             "fps": round(self.frames / max(self.seconds, 1e-9), 2),
@@ -121,6 +126,8 @@ class _Inbox:
         self.seeds: Seeds | None = None
         self.births: list[Seeds] = []
         self.checkpoints: dict[int, bytes] = {}  # tile -> its latest checkpoint (bytes)
+        self.readies: list[Ready] = []  # workers ready to take a tile moving to them
+        self.accepts = None  # (frame, tile, worker) -> bool: whose answers count (_Failover)
         self.drops = Drops(f"{keys.ROOT}/{stream}/...", log)
         self.sizes: Counter = Counter()
 
@@ -135,10 +142,23 @@ class _Inbox:
             with self.lock:
                 self.checkpoints[msg.tile] = bytes(sample.payload)
 
+    def take_ready(self, sample) -> None:
+        """A worker holds the crops of a tile moving to it (for :class:`_Failover`)."""
+        msg = self._parse(sample, (Ready,))
+        if msg is not None:
+            with self.lock:
+                if len(self.readies) < 1000:  # bounded; tick() empties it every loop
+                    self.readies.append(msg)
+
     def take(self, sample) -> None:
         payload = bytes(sample.payload)
         msg = self._parse(sample, (Proposals, Seeds))
         if msg is None:
+            return
+        if (isinstance(msg, Proposals) and self.accepts is not None
+                and not self.accepts(msg.frame, msg.tile, msg.worker)):
+            self.drops.drop("not the tile's worker", f"{sample.key_expr}: frame {msg.frame} "
+                            f"answered by worker {msg.worker[:8]}, not the one serving it")
             return
         with self.lock:
             if isinstance(msg, Seeds) and msg.frame == 0:
@@ -254,7 +274,11 @@ def run_merger(stream: str, grid_text: str, config: TrackerConfig, zenoh: ZenohO
                                                                    qos.SEEDS))
             stack.enter_context(session.declare_subscriber(keys.checkpoint_any(stream),
                                                            inbox.take_checkpoint))
-            failover = _Failover(stream, tiles, workers, assign_pub, inbox, counters, log)
+            stack.enter_context(session.declare_subscriber(keys.ready_any(stream),
+                                                           inbox.take_ready))
+            trackers = stack.enter_context(Presence(session, keys.alive_any(stream, "tracker")))
+            failover = _Failover(stream, tiles, workers, assign_pub, inbox, counters, log,
+                                 trackers)
             _serve(session, stream, (rows, cols), config, inbox, tracks_pub, state_pub,
                    counters, frames, tile_timeout, log, stop,
                    Path(checkpoint) if checkpoint else None, failover)
@@ -272,54 +296,262 @@ def run_merger(stream: str, grid_text: str, config: TrackerConfig, zenoh: ZenohO
     return counters
 
 
-class _Failover:
-    """Tiles whose worker died (its liveliness token is gone) go to the live worker with
-    the fewest tiles, with the tile's last checkpoint; until one serves them again the
-    merger does not wait for them (their targets coast, counted as missing answers)."""
+@dataclass
+class _Move:
+    """A tile moving from ``source`` to ``target`` (rebalancing), decided after ``decided``;
+    ``first``: the hand-over frame, fixed once the target is ready."""
 
-    def __init__(self, stream, tiles, workers: Presence, assign_pub, inbox, counters, log):
+    source: str
+    target: str
+    decided: int
+    first: int | None = None
+    sent: float = 0.0  # monotonic time the Assign was last sent
+    since: float = 0.0  # monotonic time decided
+
+
+class _Failover:
+    """Which worker answers which tile, frame by frame.
+
+    - A tile whose worker died (its liveliness token is gone) goes to the live worker
+      (``alive/tracker/<w>``, spares included) with the fewest tiles, with the tile's
+      last checkpoint; the Assign is sent again every second while the tile is
+      uncovered, and to another worker at once if the chosen one dies. Until one serves
+      it the merger does not wait for it (its targets coast, counted as missing).
+    - Rebalancing: while every tile is served, if the busiest worker serves at least two
+      tiles more than the least loaded one (e.g. a worker that joined with none), one
+      tile moves: an Assign naming the tile, the new worker and the ``source``; the new
+      worker subscribes to the tile's crops and answers :class:`Ready` with the first
+      frame it holds; the merger fixes the hand-over frame ``F = max(that + 1, last
+      merged + 2)`` and lists it in every State from the next one on (``moves``), so the
+      source reads it in the State it applies before frame F, whatever the timing: it
+      answers up to F - 1, checkpoints the tile after F - 1 and lets it go; the new
+      worker adopts it from State(F - 1) and that checkpoint and answers F. One move at a
+      time; the next is decided once it completes.
+    - Answers count only from the worker the schedule names for that frame
+      (:meth:`accepts`): no frame is answered twice for a tile, and a frame waits for the
+      new worker's answer even before its liveliness token arrives (:meth:`expected`).
+    """
+
+    PREPARE_TIMEOUT = 30.0  # s: a move whose new worker never gets ready is given up
+
+    def __init__(self, stream, tiles, workers: Presence, assign_pub, inbox, counters, log,
+                 trackers: Presence | None = None):
         self.stream, self.tiles, self.workers = stream, tiles, workers
         self.pub, self.inbox, self.counters, self.log = assign_pub, inbox, counters, log
-        self._sent: dict[int, float] = {}
+        self.trackers = trackers  # every live worker's alive/tracker token
+        self._sent: dict[int, tuple[str, float]] = {}  # dead tile -> (assignee, when)
+        self._lock = threading.Lock()  # accepts() runs on zenoh's threads
+        self._moves: dict[int, _Move] = {}
+        self._owner: dict[int, tuple[int, str]] = {}  # tile -> (from frame, worker)
+        inbox.accepts = self.accepts
 
-    def owners(self) -> dict[int, str]:
-        """Live tile -> the worker serving it."""
-        out = {}
+    # ------------------------------------------------------------------ who is there
+
+    def holders(self) -> dict[int, set[str]]:
+        """Tile -> the workers declaring they serve it (normally one)."""
+        out: dict[int, set[str]] = {}
         for k in self.workers.keys():  # noqa: SIM118 - a method, not a dict
             *_, t, w = k.split("/")
-            out[int(t)] = w
+            out.setdefault(int(t), set()).add(w)
         return out
 
+    def owners(self) -> dict[int, str]:
+        """Live tile -> a worker serving it."""
+        return {t: min(ws) for t, ws in self.holders().items()}
+
     def live(self) -> set[int]:
-        return set(self.owners())
+        """Tiles with a live worker."""
+        return set(self.holders())
+
+    def alive(self, holders: dict[int, set[str]] | None = None) -> set[str]:
+        """Every live worker: an ``alive/tracker`` token or a tile token."""
+        holders = self.holders() if holders is None else holders
+        out = {w for ws in holders.values() for w in ws}
+        if self.trackers is not None:
+            out |= {k.rsplit("/", 1)[-1] for k in self.trackers.keys()}  # noqa: SIM118
+        return out
+
+    # ------------------------------------------------------------------ answers
+
+    def accepts(self, frame: int, tile: int, worker: str) -> bool:
+        """Whether ``worker``'s answer for ``tile`` at ``frame`` counts: the source of a
+        move answers the frames before the hand-over, the new worker the others; after a
+        move or a failover, only the tile's new worker."""
+        with self._lock:
+            m = self._moves.get(tile)
+            owner = self._owner.get(tile)
+        if m is not None:
+            return worker == (m.target if m.first is not None and frame >= m.first
+                              else m.source)
+        if owner is not None and frame >= owner[0]:
+            return worker == owner[1]
+        return True
+
+    def expected(self, frames) -> dict[int, set[int]]:
+        """Frame -> the tiles whose answers the merger waits for: those served, and a
+        moving tile's from the worker that answers that frame while it is alive."""
+        holders = self.holders()
+        alive = self.alive(holders)
+        with self._lock:
+            moves = {t: (m.first, m.source, m.target) for t, m in self._moves.items()
+                     if m.first is not None}
+        served = set(holders)
+        out = {}
+        for g in frames:
+            e = set(served)
+            for t, (first, source, target) in moves.items():
+                if (target if g >= first else source) in alive:
+                    e.add(t)
+                else:
+                    e.discard(t)
+            out[g] = e
+        return out
+
+    def moves(self) -> tuple[Move, ...]:
+        """The hand-overs to list in the next State."""
+        with self._lock:
+            return tuple(Move(tile=t, first=m.first, worker=m.target)
+                         for t, m in sorted(self._moves.items()) if m.first is not None)
+
+    def restore(self, moves, last: int) -> None:
+        """Hand-overs listed in the State a restarted merger resumes from."""
+        holders = self.holders()
+        with self._lock:
+            for m in moves:
+                src = sorted(holders.get(m.tile, set()) - {m.worker})
+                self._moves[m.tile] = _Move(source=src[0] if src else "", target=m.worker,
+                                            decided=last, first=m.first,
+                                            since=time.monotonic())
+
+    # ------------------------------------------------------------------ every loop
 
     def tick(self, last: int) -> None:
-        """Assign every uncovered tile (again at most once a second while uncovered)."""
-        owners = self.owners()
-        dead = [t for t in range(self.tiles) if t not in owners]
-        if not dead or not owners:
-            return
-        load: dict[str, int] = {}
-        for w in owners.values():
-            load[w] = load.get(w, 0) + 1
+        """After frame ``last`` was merged: fix hand-over frames of workers now ready,
+        follow the moves in flight, assign uncovered tiles, then rebalance."""
+        holders = self.holders()
+        alive = self.alive(holders)
         now = time.monotonic()
-        for t in dead:
-            if now - self._sent.get(t, -1e9) < 1.0:
+        self._readies(last)
+        self._follow(last, holders, alive, now)
+        with self._lock:
+            moving = {t: m for t, m in self._moves.items()}
+        covered = set(holders) | {t for t, m in moving.items()
+                                  if m.first is not None and m.target in alive}
+        dead = [t for t in range(self.tiles) if t not in covered]
+        for t in list(self._sent):
+            if t in holders:
+                self._sent.pop(t)
+        if dead:
+            self._assign(dead, last, holders, alive, moving, now)
+        elif not moving and not self._sent:
+            self._rebalance(last, holders, alive, now)
+
+    def _load(self, holders, alive, moving) -> dict[str, int]:
+        load = {w: 0 for w in alive}
+        for ws in holders.values():
+            for w in ws:
+                if w in load:
+                    load[w] += 1
+        for m in moving.values():  # a tile being handed over counts at its new worker
+            if m.first is not None and m.target in load and m.source in load:
+                load[m.target] += 1
+                load[m.source] -= 1
+        return load
+
+    def _readies(self, last: int) -> None:
+        with self.inbox.lock:
+            readies, self.inbox.readies = self.inbox.readies, []
+        for r in readies:
+            with self._lock:
+                m = self._moves.get(r.tile)
+                if m is None or m.target != r.worker or m.first is not None:
+                    continue
+                m.first = max(r.frame + 1, last + 2)
+            self.log(f"tile {r.tile}: worker {r.worker[:8]} holds its crops from frame "
+                     f"{r.frame}; hand-over at frame {m.first} (after frame {last})")
+
+    def _follow(self, last: int, holders, alive, now: float) -> None:
+        """Moves in flight: re-send, complete, or give up (a worker died)."""
+        with self._lock:
+            moving = dict(self._moves)
+        for t, m in moving.items():
+            why = None
+            if m.first is None:
+                if m.target not in alive:
+                    why = f"worker {m.target[:8]} is gone"
+                elif m.source not in holders.get(t, set()):
+                    why = f"worker {m.source[:8]} no longer serves it"
+                elif now - m.since > self.PREPARE_TIMEOUT:
+                    why = f"worker {m.target[:8]} not ready after {self.PREPARE_TIMEOUT:g} s"
+                elif now - m.sent >= 1.0:
+                    self._send_move(t, m, last, now)
+            elif m.target not in alive:
+                why = f"worker {m.target[:8]} is gone"
+                if last >= m.first - 1:  # the source read the move: the tile fails over
+                    why += f" after State({m.first - 1}); the tile fails over"
+            elif m.target in holders.get(t, set()) and last >= m.first:
+                with self._lock:
+                    del self._moves[t]
+                    self._owner[t] = (m.first, m.target)
+                self.log(f"tile {t} moved to worker {m.target[:8]}: it answered from frame "
+                         f"{m.first}")
                 continue
-            w = min(load, key=lambda k: (load[k], k))
+            if why is not None:
+                with self._lock:
+                    del self._moves[t]
+                self.log(f"move of tile {t} to worker {m.target[:8]} given up: {why}")
+
+    def _send_move(self, t: int, m: _Move, last: int, now: float) -> None:
+        with self.inbox.lock:
+            ck = self.inbox.checkpoints.get(t, b"")
+        self.pub.put(Assign(stream=self.stream, frame=last, tile=t, worker=m.target,
+                            checkpoint=ck, source=m.source).encode())
+        m.sent = now
+
+    def _assign(self, dead, last: int, holders, alive, moving, now: float) -> None:
+        """Give every uncovered tile to the least loaded live worker."""
+        if not alive:
+            return
+        load = self._load(holders, alive, moving)
+        for t in dead:
+            prev = self._sent.get(t)
+            if prev is not None and prev[0] in alive and now - prev[1] < 1.0:
+                continue
+            again = prev is not None and prev[0] in alive
+            w = prev[0] if again else min(load, key=lambda k: (load[k], k))
             with self.inbox.lock:
                 ck = self.inbox.checkpoints.get(t, b"")
+            with self._lock:
+                self._owner[t] = (last + 1, w)
             self.pub.put(Assign(stream=self.stream, frame=last, tile=t, worker=w,
                                 checkpoint=ck).encode())
-            if t not in self._sent:
+            if prev is None:
                 self.counters.failovers += 1
+            if not again:
                 self.log(f"tile {t} has no worker: assigned to {w[:8]} after frame {last} "
-                         f"({'with' if ck else 'without'} a checkpoint)")
-            self._sent[t] = now
+                         f"({'with' if ck else 'without'} a checkpoint)"
+                         + (f"; {prev[0][:8]} is gone" if prev is not None else ""))
+            self._sent[t] = (w, now)
             load[w] += 1
-        for t in list(self._sent):
-            if t in owners:
-                self._sent.pop(t)
+
+    def _rebalance(self, last: int, holders, alive, now: float) -> None:
+        """Every tile served, nothing moving: move one tile of the busiest worker to the
+        least loaded one if they differ by two tiles or more."""
+        if len(alive) < 2 or any(len(ws) > 1 for ws in holders.values()):
+            return
+        load = self._load(holders, alive, {})
+        busiest = max(load, key=lambda w: (load[w], w))
+        idlest = min(load, key=lambda w: (load[w], w))
+        if load[busiest] - load[idlest] < 2:
+            return
+        t = max(t for t, ws in holders.items() if busiest in ws)
+        m = _Move(source=busiest, target=idlest, decided=last, since=now)
+        with self._lock:
+            self._moves[t] = m
+        self._send_move(t, m, last, now)
+        self.counters.rebalanced += 1
+        self.log(f"rebalancing after frame {last}: tile {t} moves from worker {busiest[:8]} "
+                 f"({load[busiest]} tiles) to worker {idlest[:8]} ({load[idlest]} tiles)")
 
 
 def _save_checkpoint(path: Path, frame: int, state_payload: bytes, merger: TileMerger) -> None:
@@ -357,6 +589,8 @@ def _serve(session, stream, grid_rc, config, inbox: _Inbox, tracks_pub, state_pu
     last = 0
     if checkpoint is not None and checkpoint.is_file():
         last, payload, merger = _load_checkpoint(checkpoint, config, grid_rc, stream)
+        if failover is not None:  # hand-overs in flight when the last merger stopped
+            failover.restore(parse(payload, expect=State).moves, last)
         state_pub.put(payload)  # for workers that wait for it; applied state is ignored
         log(f"resuming from {checkpoint} after frame {last} ({len(merger.dyn)} targets)")
         seeds = None
@@ -389,12 +623,14 @@ def _serve(session, stream, grid_rc, config, inbox: _Inbox, tracks_pub, state_pu
             first_seen.setdefault(g, now)
         # the first frame every tile answered, or the oldest one waited for too long; frames
         # skipped by live mode never come, and older incomplete ones give way to it
-        live = failover.live() if failover is not None else set(range(tiles))
         if failover is not None:
             failover.tick(last)
+            expected = failover.expected(pending)
+        else:
+            expected = {g: set(range(tiles)) for g in pending}
         # the first frame every live tile answered, or the oldest one waited for too long;
         # frames skipped by live mode never come, and older incomplete ones give way to it
-        done = [g for g, ps in pending.items() if live and live <= set(ps)]
+        done = [g for g, ps in pending.items() if expected[g] and expected[g] <= set(ps)]
         late = [g for g in pending if now - first_seen[g] > tile_timeout]
         if not done and not late:
             time.sleep(0.0005)
@@ -412,7 +648,8 @@ def _serve(session, stream, grid_rc, config, inbox: _Inbox, tracks_pub, state_pu
         result = merger.merge({t: _answer(p) for t, p in got.items()}, frame=f, births=born)
         ts = next(iter(got.values())).ts
         payload = State(stream=stream, frame=f, ts=ts,
-                        arrays={**result.state, "ended": result.tracks.ended}).encode()
+                        arrays={**result.state, "ended": result.tracks.ended},
+                        moves=failover.moves() if failover is not None else ()).encode()
         state_pub.put(payload)
         counters.state_bytes += len(payload)
         ft = result.tracks

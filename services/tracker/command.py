@@ -1,4 +1,4 @@
-"""``crowdtrack tracker --stream NAME --tiles RxC --tile T``: a tile worker."""
+"""``crowdtrack tracker --stream NAME --tiles RxC [--tile T ...]``: a tile worker."""
 
 from __future__ import annotations
 
@@ -36,8 +36,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--stream", required=True, help="stream name")
     p.add_argument("--tiles", required=True, metavar="RxC",
                    help="the stream's tiling (the same as ingest's and the merger's)")
-    p.add_argument("--tile", type=int, action="append", required=True, metavar="T",
-                   help="a tile this worker serves (repeatable), 0..R*C-1, row-major")
+    p.add_argument("--tile", type=int, action="append", default=[], metavar="T",
+                   help="a tile this worker serves (repeatable), 0..R*C-1, row-major; none: a "
+                   "spare, given tiles by the merger (a dead worker's, or one of the busiest "
+                   "worker's when it joins a running stream)")
     p.add_argument("--config", help="tracker configuration (TOML, as for crowdtrack track; "
                    "the same file for every worker and the merger)")
     p.add_argument("--wait-timeout", type=float, default=120.0, metavar="S",

@@ -11,6 +11,12 @@ moves messages. Per frame ``f`` (docs/PROTOCOL.md, "Pipeline"):
    tiles' regions, admit them;
 3. propose every tile's answer and publish it (``proposals/<tile>``).
 
+Tiles change hands (docs/PIPELINE.md, "Adding a worker"): a tile whose worker died is
+adopted at the first crop received (:func:`_adopt`); a tile the merger moves here from a
+busier worker is taken at the hand-over frame the State names (:func:`_take`), and one
+moved away is checkpointed and released after the frame before it (:func:`_release`). A
+worker started without tiles is a spare: it waits for the merger to give it one.
+
 Messages that do not parse are counted per category, the first of each logged,
 and dropped; the worker carries on.
 """
@@ -44,6 +50,7 @@ from crowdtrack.wire.pipeline import (
     Assign,
     Handoff,
     Proposals,
+    Ready,
     State,
     pack_model,
     unpack_model,
@@ -63,6 +70,8 @@ class WorkerCounters:
     frames: int = 0
     skipped: int = 0  # frame indices never received whole (live mode drops frames)
     adopted: int = 0  # tiles taken over from a dead worker
+    taken: int = 0  # tiles moved here from a busier worker (rebalancing)
+    released: int = 0  # tiles moved from here to another worker
     proposals: int = 0
     handoffs_sent: int = 0
     models_sent: int = 0
@@ -79,6 +88,7 @@ class WorkerCounters:
         return (self.state, self.frame, {
             "frames_in": self.frames, "skipped": self.skipped, "proposals": self.proposals,
             "models_sent": self.models_sent, "adopted": self.adopted,
+            "taken": self.taken, "released": self.released,
             "solve_s": round(self.seconds_solving, 2),
             "last_solve_ms": round(1e3 * self.last_solve, 1),
             "targets": {str(t): n for t, n in dict(self.targets).items()},
@@ -107,6 +117,9 @@ class _Inbox:
         self.lock = threading.Lock()  # callbacks run on zenoh's threads
         self.expect: dict[int, tuple] = {}  # tile -> (width, height, crop rect) from frame 0
         self.assigns: list[Assign] = []  # tiles the merger gives this worker
+        self.others: list[Assign] = []  # tiles the merger gives another worker
+        self.first_crop: dict[int, int] = {}  # tile -> first frame of its crops received
+        self.checkpoints: dict[int, Handoff] = {}  # tile -> newest checkpoint (tiles taken)
         self.worker = ""
 
     def take(self, sample, want: type) -> None:
@@ -134,13 +147,17 @@ class _Inbox:
                 return
             self.frames[(msg.tile, msg.frame)] = msg
             self.pixels[(msg.tile, msg.frame)] = pixels
+            self.first_crop.setdefault(msg.tile, msg.frame)
         elif isinstance(msg, State):
             self.states[msg.frame] = msg
+        elif isinstance(msg, Handoff) and "/checkpoint/" in str(sample.key_expr):
+            old = self.checkpoints.get(msg.tile)
+            if old is None or msg.frame >= old.frame:
+                self.checkpoints[msg.tile] = msg
         elif isinstance(msg, Handoff):
             self.handoffs.setdefault(msg.frame, {})[msg.tile] = msg
         elif isinstance(msg, Assign):
-            if msg.worker == self.worker:
-                self.assigns.append(msg)
+            (self.assigns if msg.worker == self.worker else self.others).append(msg)
         elif isinstance(msg, Seeds) and msg.frame == 0 and self.seeds is None:
             self.seeds = msg  # the stream's first targets; later seeds are births: the
             # merger adds them to the state, and they join the tiles from there
@@ -194,8 +211,8 @@ def run_worker(stream: str, tiles: list[int], grid_text: str, config: TrackerCon
         if not 0 <= t < rows * cols:
             raise InputError(f"--tile {t}: not one of the {rows}x{cols} grid's tiles "
                              f"0..{rows * cols - 1}")
-    if len(set(tiles)) != len(tiles) or not tiles:
-        raise InputError(f"--tile: give each tile once, at least one ({tiles})")
+    if len(set(tiles)) != len(tiles):
+        raise InputError(f"--tile: give each tile once ({tiles})")
     counters = WorkerCounters()
     inbox = _Inbox(stream, log)
     with ExitStack() as stack:
@@ -214,12 +231,16 @@ def run_worker(stream: str, tiles: list[int], grid_text: str, config: TrackerCon
         stack.enter_context(session.declare_subscriber(keys.assign(stream),
                                                        lambda s: inbox.take(s, Assign)))
         links.tiles_live = stack.enter_context(Presence(session, keys.tile_alive_any(stream)))
+        links.workers = stack.enter_context(Presence(session, keys.alive_any(stream, "tracker")))
         mergers = stack.enter_context(Presence(session, keys.alive_any(stream, "merger")))
         resend = _Resender(mergers, links.props)
+        stack.callback(links.close)
         for t in tiles:
             links.announce(t)
-        log(f"stream {stream}: serving tiles {','.join(map(str, tiles))} of {grid_text} "
-            f"(worker {worker})")
+        # this worker is up (with tiles or as a spare): the merger may give it tiles
+        stack.enter_context(declare_token(session, keys.alive(stream, "tracker", worker)))
+        log(f"stream {stream}: serving tiles {','.join(map(str, tiles)) or 'none (a spare)'} "
+            f"of {grid_text} (worker {worker})")
         stack.enter_context(Health(session, stream, "tracker", worker,
                                    lambda: counters.report(inbox)))
         try:
@@ -230,7 +251,7 @@ def run_worker(stream: str, tiles: list[int], grid_text: str, config: TrackerCon
             pass
         finally:
             counters.dropped.update(inbox.drops.counts)
-            log(counters.line(sorted(links.props)))
+            log(counters.line(sorted(counters.targets)))
     return counters
 
 
@@ -244,26 +265,67 @@ class _Links:
         self.props: dict[int, object] = {}
         self.hands: dict[int, object] = {}
         self.ckpts: dict[int, object] = {}
+        self.ready: dict[int, object] = {}
+        self.subs: dict[int, list] = {}  # tile -> its frames (and checkpoint) subscribers
+        self.tokens: dict[int, object] = {}
         self.tiles_live: Presence | None = None
+        self.workers: Presence | None = None  # every live worker's alive/tracker token
 
-    def listen(self, t: int) -> None:
-        """Subscribe to the tile's frames and declare its publishers."""
+    def listen(self, t: int, checkpoints: bool = False) -> None:
+        """Subscribe to the tile's frames (and, ``checkpoints``, to its checkpoints: a tile
+        moving here) and declare its publishers."""
+        s, st = self.session, self.stream
+        if t not in self.subs:
+            self.subs[t] = [s.declare_subscriber(keys.frames(st, t),
+                                                 lambda x: self.inbox.take(x, Frame))]
+            if checkpoints:
+                self.subs[t].append(s.declare_subscriber(
+                    keys.checkpoint(st, t), lambda x: self.inbox.take(x, Handoff)))
         if t in self.props:
             return
-        s, st = self.session, self.stream
-        self.stack.enter_context(s.declare_subscriber(keys.frames(st, t),
-                                                      lambda x: self.inbox.take(x, Frame)))
         self.props[t] = self.stack.enter_context(qos.declare_publisher(
             s, keys.proposals(st, t), qos.SEEDS))
         self.hands[t] = self.stack.enter_context(qos.declare_publisher(
             s, keys.handoff(st, t), qos.SEEDS))
         self.ckpts[t] = self.stack.enter_context(qos.declare_publisher(
             s, keys.checkpoint(st, t), qos.SEEDS))
+        self.ready[t] = self.stack.enter_context(qos.declare_publisher(
+            s, keys.ready(st, t), qos.SEEDS))
+
+    def unlisten(self, t: int) -> None:
+        """Stop receiving the tile's frames (its publishers stay declared)."""
+        for sub in self.subs.pop(t, []):
+            sub.undeclare()
+        with self.inbox.lock:
+            self.inbox.first_crop.pop(t, None)
+            self.inbox.checkpoints.pop(t, None)
+            for k in [k for k in self.inbox.frames if k[0] == t]:
+                del self.inbox.frames[k], self.inbox.pixels[k]
 
     def announce(self, t: int) -> None:
         """Tell the merger this worker serves ``t`` (its liveliness token)."""
-        self.stack.enter_context(declare_token(self.session,
-                                               keys.tile_alive(self.stream, t, self.worker)))
+        if t not in self.tokens:
+            self.tokens[t] = declare_token(self.session,
+                                           keys.tile_alive(self.stream, t, self.worker))
+
+    def release(self, t: int) -> None:
+        """Stop serving ``t``: its token goes, its frames are no longer received."""
+        token = self.tokens.pop(t, None)
+        if token is not None:
+            token.undeclare()
+        self.unlisten(t)
+
+    def close(self) -> None:
+        """Undeclare every tile token and subscriber (at exit)."""
+        for t in list(self.tokens):
+            self.tokens.pop(t).undeclare()
+        for t in list(self.subs):
+            for sub in self.subs.pop(t):
+                sub.undeclare()
+
+    def alive(self, worker: str) -> bool:
+        """Whether ``worker``'s process is up (its alive/tracker token)."""
+        return keys.alive(self.stream, "tracker", worker) in self.workers.keys()  # noqa: SIM118
 
     def dead_tiles(self, tiles: int) -> set[int]:
         """Tiles of the grid no live worker serves."""
@@ -320,6 +382,16 @@ def _serve(session, stream, tiles, grid_rc, config, inbox: _Inbox, links: _Links
                     inbox.take(reply.ok, Seeds)
         return inbox.seeds is not None
 
+    if not tiles:  # a spare: the merger gives it tiles (a dead worker's, or a busy one's)
+        if not _wait(query_seeds, f"seeds on {keys.seeds(stream)}", wait_timeout, stop):
+            return
+        seeds = _seed_table(inbox.seeds)
+        size = stream_size(seeds)
+        halo = halo_width(config, size)
+        ctx = _Context(stream, None, grid_rc, config, size, halo, {}, inbox, links, counters,
+                       wait_timeout, worker, stop, resend, log)
+        _loop(ctx, None)
+        return
     # frame 0 and the seeds (from the put before frame 0, or the ingest's queryable)
     if not _wait(lambda: all((t, 0) in inbox.frames for t in tiles), "frame 0",
                  wait_timeout, stop):
@@ -331,18 +403,10 @@ def _serve(session, stream, tiles, grid_rc, config, inbox: _Inbox, links: _Links
     grid = Grid(first.width, first.height, *grid_rc)
     size = stream_size(seeds)
     halo = halo_width(config, size)
-    need = crop_margin(config, size, halo)
     trackers = {}
     for t in tiles:
         fr = inbox.frames[(t, 0)]
-        if tuple(fr.grid) != grid_rc:
-            raise InputError(f"frames of tile {t} are cut for a {fr.grid[0]}x{fr.grid[1]} grid, "
-                             f"this worker was started for {grid_rc[0]}x{grid_rc[1]}: give "
-                             "ingest, merger and workers the same --tiles")
-        if fr.margin < need:
-            raise InputError(f"frames of tile {t} carry a {fr.margin} px margin; this "
-                             f"configuration needs {need} px (halo {halo:.0f} px + search "
-                             f"window): start ingest with --margin {need}")
+        _check_crop(fr, grid_rc, config, size, halo)
         trackers[t] = TileTracker(t, grid, config, seeds, inbox.pixels[(t, 0)], tuple(fr.origin),
                                   size, halo)
         with inbox.lock:
@@ -352,19 +416,82 @@ def _serve(session, stream, tiles, grid_rc, config, inbox: _Inbox, links: _Links
         + ", ".join(f"{t}: {len(trackers[t].ids)}" for t in tiles))
     ctx = _Context(stream, grid, grid_rc, config, size, halo, trackers, inbox, links,
                    counters, wait_timeout, worker, stop, resend, log)
-    prev = 0
-    while not stop():
-        ctx.take_assignments()
-        f = _next_frame(inbox, list(trackers), prev, stop)
-        if f is None or not _frame(ctx, f, prev):
+    _loop(ctx, 0)
+
+
+def _check_crop(fr: Frame, grid_rc, config, size: float, halo: float) -> None:
+    """InputError if the crop is cut for another grid or with too small a margin."""
+    t = fr.tile
+    if tuple(fr.grid) != grid_rc:
+        raise InputError(f"frames of tile {t} are cut for a {fr.grid[0]}x{fr.grid[1]} grid, "
+                         f"this worker was started for {grid_rc[0]}x{grid_rc[1]}: give "
+                         "ingest, merger and workers the same --tiles")
+    need = crop_margin(config, size, halo)
+    if fr.margin < need:
+        raise InputError(f"frames of tile {t} carry a {fr.margin} px margin; this "
+                         f"configuration needs {need} px (halo {halo:.0f} px + search "
+                         f"window): start ingest with --margin {need}")
+
+
+def _loop(ctx: _Context, prev: int | None) -> None:
+    """Track frame after frame from the one after ``prev`` until stopped; a worker with
+    nothing to serve (``prev`` None: a spare) waits for the merger to give it a tile."""
+    inbox, counters = ctx.inbox, ctx.counters
+    while not ctx.stop():
+        if not ctx.trackers and not ctx.pending and not ctx.incoming:
+            prev = _idle(ctx)
+        if prev is None:
+            return
+        f = _next_frame(ctx, prev)
+        if f is None:
+            continue
+        serving = bool(ctx.trackers)
+        if not _frame(ctx, f, prev):
             return
         counters.frames += 1
-        counters.skipped += f - prev - 1
+        if serving:
+            counters.skipped += f - prev - 1
         counters.frame = f
         counters.newest = inbox.newest()
-        counters.targets = {t: len(tt.ids) for t, tt in trackers.items()}
+        counters.targets = {t: len(tt.ids) for t, tt in ctx.trackers.items()}
         inbox.forget(f)
         prev = f
+
+
+def _idle(ctx: _Context) -> int | None:
+    """A worker without tiles: wait (keeping only the newest state) until a tile the merger
+    gave it has a crop in; that crop's frame (its loop starts after it), None if stopped."""
+    inbox = ctx.inbox
+    ctx.counters.state = "waiting"
+    ctx.log("no tiles: waiting for the merger to give this worker one")
+    while not ctx.stop():
+        ctx.take_assignments()
+        ctx.send_ready()
+        wanted = set(ctx.pending) | set(ctx.incoming)
+        with inbox.lock:
+            firsts = {t: g for t, g in inbox.first_crop.items() if t in wanted}
+            newest = max(inbox.states, default=None)
+        if firsts:
+            t = min(firsts, key=firsts.get)
+            fr = inbox.frames.get((t, firsts[t]))
+            if fr is not None:
+                _check_crop(fr, ctx.grid_rc, ctx.config, ctx.size, ctx.halo)
+                if ctx.grid is None:
+                    ctx.grid = Grid(fr.width, fr.height, *ctx.grid_rc)
+                ctx.counters.state = "running"
+                return firsts[t]
+        if newest is not None:
+            inbox.forget(newest)  # nothing to track: keep only what a hand-over may need
+        time.sleep(0.005)
+    return None
+
+
+@dataclass
+class _Incoming:
+    """A tile the merger moves to this worker from ``source`` (rebalancing)."""
+
+    assign: Assign
+    ready_sent: bool = False
 
 
 @dataclass
@@ -372,7 +499,7 @@ class _Context:
     """What a worker's frame loop works with."""
 
     stream: str
-    grid: Grid
+    grid: Grid | None  # None until a spare sees its first crop
     grid_rc: tuple[int, int]
     config: TrackerConfig
     size: float
@@ -387,30 +514,84 @@ class _Context:
     resend: _Resender
     log: object
     checkpoint_every: int = 10
-    pending: dict = field(default_factory=dict)  # tile -> Assign, not adopted yet
+    pending: dict = field(default_factory=dict)  # tile -> Assign (dead tile), not adopted yet
+    incoming: dict = field(default_factory=dict)  # tile -> _Incoming (a move here)
 
     def take_assignments(self) -> None:
-        """Tiles the merger gave this worker: listen to their frames now, adopt them when
-        a crop of the frame being tracked is in (see :func:`_adopt`)."""
+        """Tiles the merger gave this worker: listen to their frames now. A dead tile is
+        adopted when a crop of the frame being tracked is in (:func:`_adopt`); a tile
+        moved here is taken at the hand-over frame (:func:`_take`). A tile given to
+        another worker meanwhile is no longer waited for."""
         with self.inbox.lock:
             new, self.inbox.assigns = self.inbox.assigns, []
-        for a in new:
-            if a.tile in self.trackers or a.tile in self.pending:
+            others, self.inbox.others = self.inbox.others, []
+        for a in others:
+            if a.tile in self.trackers or (a.tile not in self.pending
+                                           and a.tile not in self.incoming):
                 continue
-            self.links.listen(a.tile)
-            self.pending[a.tile] = a
-            self.log(f"tile {a.tile} assigned to this worker after frame {a.frame}")
+            self.pending.pop(a.tile, None)
+            self.incoming.pop(a.tile, None)
+            self.links.unlisten(a.tile)
+            self.log(f"tile {a.tile} went to worker {a.worker[:8]} instead")
+        for a in new:
+            t = a.tile
+            if t in self.trackers:
+                continue
+            if a.source:  # a move here; the merger repeats it until this worker is ready
+                if t in self.incoming:
+                    self.incoming[t].ready_sent = False
+                elif t not in self.pending:
+                    self.links.listen(t, checkpoints=True)
+                    self.incoming[t] = _Incoming(a)
+                    self.log(f"tile {t} moves here from worker {a.source[:8]} (decided after "
+                             f"frame {a.frame}): receiving its crops")
+                continue
+            if t in self.pending:
+                continue
+            self.incoming.pop(t, None)  # a move that failed: the tile's worker died
+            self.links.listen(t)
+            self.pending[t] = a
+            self.log(f"tile {t} assigned to this worker after frame {a.frame}")
+
+    def send_ready(self) -> None:
+        """Tell the merger, for every tile moving here, from which frame on this worker
+        holds its crops (it fixes the hand-over frame after that)."""
+        for t, inc in self.incoming.items():
+            if inc.ready_sent:
+                continue
+            with self.inbox.lock:
+                g0 = self.inbox.first_crop.get(t)
+            if g0 is None:
+                continue
+            self.links.ready[t].put(Ready(stream=self.stream, tile=t, worker=self.worker,
+                                          frame=g0).encode())
+            inc.ready_sent = True
+            self.log(f"tile {t}: crops received from frame {g0} on; ready to take it")
 
 
-def _next_frame(inbox: _Inbox, tiles, prev: int, stop) -> int | None:
-    """The first frame after ``prev`` whose crops of every tile served are in (live mode
-    skips frames: ingest drops them whole); None when stopped."""
-    while not stop():
-        g = inbox.first_complete(tiles, prev)
+def _next_frame(ctx: _Context, prev: int) -> int | None:
+    """The first frame after ``prev`` whose crops of every tile served (a spare: of the
+    tiles coming to it) are in (live mode skips frames: ingest drops them whole); None
+    when stopped or when there is nothing left to serve."""
+    while not ctx.stop():
+        ctx.take_assignments()
+        ctx.send_ready()
+        tiles = list(ctx.trackers) or list(ctx.pending) + list(ctx.incoming)
+        if not tiles:
+            return None
+        g = ctx.inbox.first_complete(tiles, prev)
         if g is not None:
             return g
         time.sleep(0.0005)
     return None
+
+
+def _checkpoint_msg(ctx: _Context, t: int, frame: int) -> tuple[bytes, int]:
+    """Tile ``t``'s region's models as a Handoff after ``frame``, and how many."""
+    tt = ctx.trackers[t]
+    ids, model = tt.handoff(tt.ids)
+    return Handoff(stream=ctx.stream, frame=frame, tile=t, ids=ids,
+                   model=pack_model(model) if model is not None else None).encode(), len(ids)
 
 
 def _adopt(ctx: _Context, f: int, st) -> None:
@@ -439,11 +620,86 @@ def _adopt(ctx: _Context, f: int, st) -> None:
                 "from its checkpoint)")
 
 
+def _release(ctx: _Context, f: int, prev: int, moves) -> None:
+    """Tiles the State of ``prev`` moves to another worker from a frame <= ``f``: publish
+    the tile's region's models after ``prev`` (the hand-over checkpoint: the new worker
+    starts from exactly these) and stop serving it; this worker answered up to ``prev``."""
+    for m in moves:
+        if m.worker == ctx.worker or m.tile not in ctx.trackers or f < m.first:
+            continue
+        payload, n = _checkpoint_msg(ctx, m.tile, prev)
+        ctx.links.ckpts[m.tile].put(payload)
+        del ctx.trackers[m.tile]
+        ctx.resend.last.pop(m.tile, None)
+        ctx.links.release(m.tile)
+        with ctx.inbox.lock:
+            ctx.inbox.expect.pop(m.tile, None)
+        ctx.counters.released += 1
+        ctx.log(f"after frame {prev}: tile {m.tile} handed to worker {m.worker[:8]}, which "
+                f"answers from frame {m.first} ({n} models in the hand-over checkpoint)")
+
+
+def _take(ctx: _Context, f: int, prev: int, st, moves) -> bool:
+    """Tiles the State of ``prev`` moves here from a frame <= ``f``: adopt them from that
+    state and the hand-over checkpoint their last worker published after ``prev`` (if it
+    died first: its latest checkpoint, the others learnt from the crop). False if stopped."""
+    inbox = ctx.inbox
+    for m in moves:
+        t = m.tile
+        if m.worker != ctx.worker or t not in ctx.incoming or f < m.first or st is None:
+            continue
+        source = ctx.incoming[t].assign.source
+        if not _wait(lambda t=t: (t, f) in inbox.frames, f"crop of frame {f} of tile {t} "
+                     "(moving here)", ctx.wait_timeout, ctx.stop):
+            return False
+
+        def checkpoint_in(t=t) -> bool:
+            with inbox.lock:
+                h = inbox.checkpoints.get(t)
+            return h is not None and h.frame >= prev
+
+        exact = _wait_until(lambda s=source: checkpoint_in() or not ctx.links.alive(s),
+                            ctx.wait_timeout, ctx.stop) and checkpoint_in()
+        if ctx.stop():
+            return False
+        with inbox.lock:
+            h = inbox.checkpoints.get(t)
+        if h is None and ctx.incoming[t].assign.checkpoint:
+            try:
+                h = parse(ctx.incoming[t].assign.checkpoint, expect=Handoff)
+            except WireError as exc:
+                inbox.drops.drop(exc.category, f"checkpoint of tile {t}: {exc}")
+        if not exact:
+            why = "gone" if not ctx.links.alive(source) else "silent"
+            ctx.log(f"frame {f}: no hand-over checkpoint of tile {t} after frame {prev} "
+                    f"from worker {source[:8]} ({why}); models from "
+                    f"{f'its checkpoint of frame {h.frame}' if h else 'the crop'}")
+        ck = (h.ids, unpack_model(h.model) if h.model is not None else None) if h else None
+        fr = inbox.frames[(t, f)]
+        tt = TileTracker.resume(t, ctx.grid, ctx.config, st, inbox.pixels[(t, f)],
+                                tuple(fr.origin), ctx.size, ctx.halo, ck)
+        ctx.trackers[t] = tt
+        with inbox.lock:
+            inbox.expect[t] = (fr.width, fr.height, tuple(fr.rect))
+        for sub in ctx.links.subs.get(t, [])[1:]:  # its checkpoints: this worker's own now
+            sub.undeclare()
+        ctx.links.subs[t] = ctx.links.subs.get(t, [])[:1]
+        ctx.links.announce(t)
+        del ctx.incoming[t]
+        ctx.counters.taken += 1
+        ctx.log(f"frame {f}: took over tile {t} from worker {source[:8]} ({len(tt.ids)} "
+                f"targets, {tt.restored} models from "
+                f"{'the hand-over checkpoint' if exact else 'an older checkpoint'} of frame "
+                f"{h.frame if h else '-'})")
+    return True
+
+
 def _frame(ctx: _Context, f: int, prev: int) -> bool:
     """Track frame ``f`` (the last one tracked was ``prev``) on every tile served; False
     when stopped while waiting."""
     inbox, trackers, counters, stream = ctx.inbox, ctx.trackers, ctx.counters, ctx.stream
     st = None
+    moves = ()
     if prev >= 1:
         def state_in() -> bool:
             ctx.resend()  # a new merger (restarted) gets the answers again
@@ -452,6 +708,7 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
         if not _wait(state_in, f"state of frame {prev} from the merger", ctx.wait_timeout,
                      ctx.stop):
             return False
+        moves = inbox.states[prev].moves
         st = inbox.states[prev].dynamics()
         for t, tt in trackers.items():
             ids, model = tt.handoff(tt.apply(st))
@@ -463,7 +720,9 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
         want = set()
         for tt in trackers.values():
             want.update(int(i) for i in tt.needs_models(st))
-        dead = ctx.links.dead_tiles(ctx.grid.tiles) - set(trackers) - set(ctx.pending)
+        moving = {m.tile for m in moves if ctx.links.alive(m.worker)}  # handed over, not dead
+        dead = (ctx.links.dead_tiles(ctx.grid.tiles) - set(trackers) - set(ctx.pending)
+                - moving)
 
         def have() -> bool:
             got = set()
@@ -486,12 +745,12 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
         for tt in trackers.values():
             tt.admit(st, offers, relearn=relearn)
         if ctx.checkpoint_every and prev % ctx.checkpoint_every == 0:
-            for t, tt in trackers.items():  # the region's models, for a worker taking over
-                ids, model = tt.handoff(tt.ids)
-                ctx.links.ckpts[t].put(Handoff(stream=stream, frame=prev, tile=t, ids=ids,
-                                               model=pack_model(model) if model is not None
-                                               else None).encode())
+            for t in trackers:  # the region's models, for a worker taking over
+                ctx.links.ckpts[t].put(_checkpoint_msg(ctx, t, prev)[0])
+        _release(ctx, f, prev, moves)
     _adopt(ctx, f, st)
+    if not _take(ctx, f, prev, st, moves):
+        return False
     counters.last_solve = 0.0
     for t, tt in trackers.items():
         fr = inbox.frames[(t, f)]
