@@ -436,3 +436,67 @@ def test_worker_killed_its_tiles_move_to_the_other_and_ids_are_kept(tmp_path):
     assert took - killed <= 8  # within the credit window and a frame or two
     assert sorted(live.got) == list(range(frames))
     live.assert_on_truth(truth)  # on their people throughout (coasting while unserved)
+
+
+def _assert_equals_track(got: dict, folder: Path, seeds: Path, tmp: Path) -> float:
+    """Every Tracks message in ``got`` lists the ids of ``crowdtrack track``'s frame, each
+    within 0.5 px of its point there; returns the largest difference, px."""
+    ref = tmp / "track.csv"
+    r = _cli("track", str(folder), "--seeds", str(seeds), "--out", str(ref), "--quiet")
+    assert r.returncode == 0, r.stderr
+    want = read_tracks(ref)
+    worst = 0.0
+    for f, msg in got.items():
+        p = _points(want, f)
+        alive = msg.state != 3
+        assert sorted(p) == sorted(msg.ids[alive].tolist()), f"frame {f}"
+        for i, x, y in zip(msg.ids[alive], msg.x[alive], msg.y[alive], strict=True):
+            d = float(np.hypot(*(p[int(i)] - (x, y))))
+            assert d <= 0.5, f"frame {f} id {i}: {d:.3f} px"
+            worst = max(worst, d)
+    return worst
+
+
+@pytest.mark.slow
+def test_a_worker_added_mid_stream_takes_a_tile_and_the_tracks_equal_one_process(tmp_path):
+    """One worker serves both tiles of 1x2; a second one, started mid-stream without a tile,
+    gets tile 1: the first worker answers it up to the hand-over frame and checkpoints it,
+    the new one adopts it from the merger's state and that checkpoint and answers from
+    there. Within 10 frames of the decision; every frame, every id; the same tracks as one
+    uninterrupted process."""
+    import re
+
+    from crowdtrack.net.session import poll_until
+
+    frames = 120
+    truth = _walkers(frames, 1.0, 4)
+    folder, seeds = _scene(tmp_path, truth)
+    tiles = ["--stream", "rebalance", "--tiles", "1x2"]
+    with _Live(tmp_path, "rebalance", "merger", "w0", "w1", "ingest") as live:
+        live.start("merger", ["merger", *tiles])
+        live.start("w0", ["tracker", *tiles, "--tile", "0", "--tile", "1"])
+        # paced (offline: nothing dropped) so that the stream outlasts a process start
+        ingest = live.start("ingest", ["ingest", str(folder), *tiles, "--seeds", str(seeds),
+                                       "--margin", "120", "--rate", "15"])
+        assert poll_until(lambda: max(live.got, default=-1) >= 8, 90.0)
+        live.start("w1", ["tracker", *tiles])  # a spare
+        assert ingest.wait(180) == 0, live.log("ingest")
+    merger, w0, w1 = live.log("merger"), live.log("w0"), live.log("w1")
+    decided = re.search(r"rebalancing after frame (\d+): tile (\d+)", merger)
+    assert decided, merger
+    tile = int(decided.group(2))
+    took = re.search(rf"frame (\d+): took over tile {tile} from worker \S+ \((\d+) targets, "
+                     r"(\d+) models from the hand-over checkpoint", w1)
+    assert took, (merger, w0, w1)
+    released = re.search(rf"after frame (\d+): tile {tile} handed to worker", w0)
+    assert released, w0
+    first = int(took.group(1))
+    assert int(released.group(1)) == first - 1  # one owner per frame
+    assert int(took.group(2)) == int(took.group(3))  # every model from the checkpoint
+    assert first - int(decided.group(1)) <= 10, (merger, w1)
+    assert f"tile {tile} moved to worker" in merger, merger
+    assert "not the tile's worker" not in merger and " 0 target answers missing" in merger
+    assert sorted(live.got) == list(range(frames))
+    assert first < frames - 5  # mid-stream
+    worst = _assert_equals_track(live.got, folder, seeds, tmp_path)
+    print(f"hand-over at frame {first} (decided after {decided.group(1)}), worst {worst} px")
