@@ -41,9 +41,12 @@ def _crowd(frames=14, n=40, seed=0):
     return start[None] + np.arange(frames)[:, None, None] * vel[None]
 
 
-def _tiled_run(truth, grid, config, births=None, seeded=None):
+def _tiled_run(truth, grid, config, births=None, seeded=None, moves=None):
     """``truth`` ``(F, N, 2)``; the first ``seeded`` targets are seeds, the others are born
-    at the frames ``births`` gives (target index -> frame)."""
+    at the frames ``births`` gives (target index -> frame). ``moves`` (tile -> frame F):
+    that tile is handed over before frame F — rebuilt with :meth:`TileTracker.resume`
+    from the merged state of F - 1 and a checkpoint of its region after F - 1, as a
+    worker taking it over does."""
     n = truth.shape[1] if seeded is None else seeded
     births = births or {}
     seeds = Seeds(ids=np.arange(n) + 100, xy=truth[0, :n].copy(), wh=np.full((n, 2), SIZE))
@@ -62,6 +65,12 @@ def _tiled_run(truth, grid, config, births=None, seeded=None):
     out, handed = [], 0
     for f in range(1, truth.shape[0]):
         img = _frame(_visible(truth, f, n, births), f)
+        for t in [t for t, g in (moves or {}).items() if g == f]:
+            ids, model = tiles[t].handoff(tiles[t].ids)  # the hand-over checkpoint
+            ck = (ids, unpack_model(pack_model(model)))
+            tiles[t] = TileTracker.resume(t, grid, config, out[-1].state, *crop(img, t), size,
+                                          halo, ck)
+            assert tiles[t].restored == len(ids)
         answers = {tt.tile: tt.propose(*crop(img, tt.tile), f) for tt in tiles}
         new = [i for i, b in births.items() if b == f]
         born = (np.array(new, np.int64) + 100, truth[f, new], np.full((len(new), 2), SIZE))
@@ -116,6 +125,19 @@ def test_tiles_and_merger_reproduce_the_single_process_tracker():
         np.testing.assert_allclose(m.tracks.xy, r.xy, atol=1e-6)
         assert m.missing == 0 and m.foreign == 0
     assert handed > 0  # targets did move between regions, with their models
+
+
+def test_a_tile_handed_over_from_state_and_a_fresh_checkpoint_changes_nothing():
+    """Rebalancing: tiles rebuilt mid-run from the merged state and a checkpoint taken at
+    the hand-over frame give bit for bit the tracks of the uninterrupted tiles."""
+    truth = _crowd(frames=12, n=40, seed=5)
+    config = TrackerConfig()
+    _, plain, _ = _tiled_run(truth, Grid(W, H, 2, 2), config)
+    _, moved, _ = _tiled_run(truth, Grid(W, H, 2, 2), config, moves={1: 4, 2: 7, 3: 7})
+    for a, b in zip(plain, moved, strict=True):
+        np.testing.assert_array_equal(a.tracks.ids, b.tracks.ids)
+        np.testing.assert_array_equal(a.tracks.xy, b.tracks.xy)
+        np.testing.assert_array_equal(a.state["vel"], b.state["vel"])
 
 
 def test_merger_resolves_two_targets_of_two_tiles_driven_onto_one_spot():
