@@ -469,17 +469,17 @@ def _idle(ctx: _Context) -> int | None:
         ctx.send_ready()
         wanted = set(ctx.pending) | set(ctx.incoming)
         with inbox.lock:
-            firsts = {t: g for t, g in inbox.first_crop.items() if t in wanted}
+            have = sorted((g, t) for t, g in inbox.frames if t in wanted)
+            fr = inbox.frames[have[0][::-1]] if have else None
             newest = max(inbox.states, default=None)
-        if firsts:
-            t = min(firsts, key=firsts.get)
-            fr = inbox.frames.get((t, firsts[t]))
-            if fr is not None:
-                _check_crop(fr, ctx.grid_rc, ctx.config, ctx.size, ctx.halo)
-                if ctx.grid is None:
-                    ctx.grid = Grid(fr.width, fr.height, *ctx.grid_rc)
-                ctx.counters.state = "running"
-                return firsts[t]
+        if fr is not None:
+            _check_crop(fr, ctx.grid_rc, ctx.config, ctx.size, ctx.halo)
+            if ctx.grid is None:
+                ctx.grid = Grid(fr.width, fr.height, *ctx.grid_rc)
+            ctx.counters.state = "running"
+            # the loop goes on from a frame whose state is (or will be) here: states
+            # older than the newest were let go while idle
+            return max(fr.frame, newest if newest is not None else -1)
         if newest is not None:
             inbox.forget(newest)  # nothing to track: keep only what a hand-over may need
         time.sleep(0.005)
