@@ -477,8 +477,8 @@ def test_a_worker_added_mid_stream_takes_a_tile_and_the_tracks_equal_one_process
         live.start("w0", ["tracker", *tiles, "--tile", "0", "--tile", "1"])
         # paced (offline: nothing dropped) so that the stream outlasts a process start
         ingest = live.start("ingest", ["ingest", str(folder), *tiles, "--seeds", str(seeds),
-                                       "--margin", "120", "--rate", "15"])
-        assert poll_until(lambda: max(live.got, default=-1) >= 8, 90.0)
+                                       "--margin", "120", "--rate", "10"])
+        assert poll_until(lambda: max(live.got, default=-1) >= 3, 90.0)
         live.start("w1", ["tracker", *tiles])  # a spare
         assert ingest.wait(180) == 0, live.log("ingest")
     merger, w0, w1 = live.log("merger"), live.log("w0"), live.log("w1")
