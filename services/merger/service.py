@@ -145,10 +145,15 @@ class _Inbox:
     def take_ready(self, sample) -> None:
         """A worker holds the crops of a tile moving to it (for :class:`_Failover`)."""
         msg = self._parse(sample, (Ready,))
-        if msg is not None:
-            with self.lock:
-                if len(self.readies) < 1000:  # bounded; tick() empties it every loop
-                    self.readies.append(msg)
+        if msg is None:
+            return
+        with self.lock:
+            full = len(self.readies) >= 1000  # bounded; tick() empties it every loop
+            if not full:
+                self.readies.append(msg)
+        if full:
+            self.drops.drop("too many ready messages", f"{sample.key_expr}: from worker "
+                            f"{msg.worker[:8]}")
 
     def take(self, sample) -> None:
         payload = bytes(sample.payload)
