@@ -37,6 +37,12 @@ def _pipeline(args: argparse.Namespace) -> int:
     return run_pipeline_bench(args)
 
 
+def _births(args: argparse.Namespace) -> int:
+    from crowdtrack.bench.births import run_births_bench
+
+    return run_births_bench(args)
+
+
 def _capture(args: argparse.Namespace) -> int:
     from crowdtrack.bench.capture import run_capture
 
@@ -80,6 +86,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "blocks) to add to the comparison with exact")
     v.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     v.set_defaults(run=_solver)
+    b = targets.add_parser(
+        "births",
+        help="people entering: share tracked within 10 frames, false births per 1,000 frames",
+        description="Generate scenes where people walk in over time, track them from frame "
+        "0's people with the detector on and off, and score the births (docs/TRACKER.md).",
+    )
+    b.add_argument("scenes", nargs="*", help="scenes (default: crossing, concourse, marathon, "
+                   "grand-central)")
+    b.add_argument("--frames", type=int, default=200, help="frames per scene (default 200)")
+    b.add_argument("--seed", type=int, default=11, help="scene seed (default 11)")
+    b.add_argument("--out", help="keep the scenes in this folder")
+    b.add_argument("--json", help="also write the results as JSON to this path")
+    b.set_defaults(run=_births)
     t = targets.add_parser(
         "tracker",
         help="tracker accuracy and speed per scene; --ablation for the paper's Table 3",

@@ -6,10 +6,13 @@ exactly the same people:
 1. :class:`MotionPeaks` — pixels only. In the *entry zones* (a band along the
    image border, from ``inset`` to ``inset + border`` target sizes in from the
    edge, plus configured rectangles such as doors) it measures motion as the mean
-   absolute colour change between the frame and the one ``gap`` frames before,
-   averaged over a target-sized box, and returns the local maxima above
-   ``min_motion`` grey levels (:class:`Peaks`). A tile computes them on its crop
-   for the pixels it owns; the union over tiles is the full frame's set.
+   absolute colour change, relative to the brightness, between the frame and the one
+   ``gap`` frames before, averaged over a target-sized box, less the most of the
+   eight boxes one size away (a person is a blob of motion; a shadow moves a broad
+   area, camera jitter lights up long edges), and returns the local maxima where the
+   two exceed ``min_motion`` and half of it, grey levels (:class:`Peaks`). A tile
+   computes them on its crop for the pixels it owns; the union over tiles is the full
+   frame's set.
 2. :func:`births` and :func:`confirm` — positions only, on the whole stream's
    :class:`~crowdtrack.tracking.dynamics.Dynamics` (the single process's, or the
    merger's). A peak farther than ``clear`` target sizes from every live target
@@ -54,7 +57,8 @@ class Peaks:
 
     Attributes:
         xy: ``(P, 2)`` float64 peak positions (pixel centres), px, full-image coordinates.
-        strength: ``(P,)`` float64 mean absolute change around each, grey levels.
+        strength: ``(P,)`` float64 mean relative change over a target's box around
+            each, less the most of the eight boxes one size away, grey levels.
     """
 
     xy: np.ndarray
@@ -104,6 +108,21 @@ def _intersect(a: Rect, b: Rect) -> Rect | None:
     return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
 
 
+def _relative_change(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``|a - b|`` per pixel and channel relative to the brightness, as uint8 grey levels
+    at mid-grey (``255 |a - b| / (a + b)``): a lighting change (a gain) changes bright and
+    dark pixels alike, so a broad shadow moving over a bright floor beside a dark wall
+    is one even change, not a blob. Integer valued, so box sums are exact anywhere."""
+    a16, b16 = a.astype(np.int32), b.astype(np.int32)
+    num = np.abs(a16 - b16) * 255
+    den = np.maximum(a16 + b16, 160)  # dark pixels: no relative noise blow-up
+    return np.minimum((num + den // 2) // den, 255).astype(np.uint8)
+
+
+def _channel_mean(a: np.ndarray) -> np.ndarray:
+    return a.sum(axis=2) / 3.0 if a.ndim == 3 else a
+
+
 class MotionPeaks:
     """Stage 1: motion peaks in the entry zones, from consecutive frames or crops.
 
@@ -123,6 +142,7 @@ class MotionPeaks:
         self.width, self.height = (int(v) for v in image_size)
         self.area = area or (0, 0, self.width, self.height)
         self.box = max(int(round(size)) | 1, 3)  # odd box, about a target
+        self.shift = self.box  # the eight neighbouring boxes are this far, px
         self.radius = max(int(round(0.5 * size)), 1)  # peaks at least this far apart
         self.kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE,
                                                 (2 * self.radius + 1, 2 * self.radius + 1))
@@ -135,7 +155,21 @@ class MotionPeaks:
     def reach(self) -> int:
         """Pixels around a zone whose values a peak depends on (box and neighbourhood),
         twice over: computing on a zone grown by this is exact inside the zone."""
-        return 2 * (self.box // 2 + self.radius + 1)
+        return 2 * (self.shift + self.box // 2 + self.radius + 1)
+
+    def _around(self, energy: np.ndarray) -> np.ndarray:
+        """Per pixel the largest of ``energy`` at the eight points ``shift`` px away
+        (axes and diagonals; nothing moves beyond the image: 0 there — the computed
+        area reaches that far beyond the zones everywhere else)."""
+        k = self.shift
+        d = int(round(k / np.sqrt(2.0)))
+        pad = cv2.copyMakeBorder(energy.astype(np.float32), k, k, k, k, cv2.BORDER_CONSTANT,
+                                 value=0)
+        h, w = energy.shape
+        out = np.full(energy.shape, -np.inf, np.float32)
+        for dx, dy in ((k, 0), (-k, 0), (0, k), (0, -k), (d, d), (d, -d), (-d, d), (-d, -d)):
+            np.maximum(out, pad[k + dy:k + dy + h, k + dx:k + dx + w], out=out)
+        return out
 
     def reset(self) -> None:
         """Forget the past frames (the next :attr:`~DetectorConfig.gap` calls find none)."""
@@ -184,7 +218,7 @@ class MotionPeaks:
             return Peaks.empty()
         a = before[y0 - oy:y1 - oy, x0 - ox:x1 - ox]
         b = now[y0 - oy:y1 - oy, x0 - ox:x1 - ox]
-        diff = cv2.absdiff(a, b)
+        diff = _relative_change(a, b)
         r = self.config.explained * self.size
         if r > 0 and len(targets):
             near = ((targets[:, 0] > x0 - 2 * r) & (targets[:, 0] < x1 + 2 * r)
@@ -198,17 +232,20 @@ class MotionPeaks:
                     cv2.circle(keep, (int(cx), int(cy)), int(round(rr * (1 << shift))), 0, -1,
                                cv2.LINE_8, shift)
                 diff = cv2.bitwise_and(diff, diff, mask=keep)
-        energy = cv2.boxFilter(diff, cv2.CV_32F, (self.box, self.box),
-                               borderType=cv2.BORDER_REPLICATE)
-        energy = energy.sum(axis=2) / 3.0 if energy.ndim == 3 else energy
-        # only the zone's pixels compete; peaks must stand out over a target's radius
+        energy = _channel_mean(cv2.boxFilter(diff, cv2.CV_32F, (self.box, self.box),
+                                             borderType=cv2.BORDER_REPLICATE))
+        # a person is a blob of motion; a shadow moves broad areas and the jitter of the
+        # camera lights up long edges (walls, kerbs): what counts is the change over a
+        # target's box above the most over any of the eight boxes one size away
+        blob = (energy - self._around(energy)).astype(np.float32)
+        # peaks stand out over a target's radius (among all pixels, not just the zone's)
+        top = cv2.dilate(blob, self.kernel, borderType=cv2.BORDER_REPLICATE)
         inside = np.zeros(energy.shape, bool)
         inside[rect[1] - y0:rect[3] - y0, rect[0] - x0:rect[2] - x0] = True
-        energy = np.where(inside, energy, 0.0).astype(np.float32)
-        top = cv2.dilate(energy, self.kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0)
-        rows, cols = np.nonzero(inside & (energy >= top) & (energy >= self.config.min_motion))
+        m = self.config.min_motion
+        rows, cols = np.nonzero(inside & (blob >= top) & (energy >= m) & (blob >= 0.5 * m))
         xy = np.stack([cols + x0, rows + y0], axis=1).astype(np.float64)
-        return Peaks(xy, energy[rows, cols].astype(np.float64))
+        return Peaks(xy, blob[rows, cols].astype(np.float64))
 
 
 def next_ids(config: DetectorConfig, ever: set[int], k: int) -> np.ndarray:
@@ -253,10 +290,11 @@ def confirm(dyn: Dynamics, config: DetectorConfig, width: int, height: int) -> n
     A hit: appearance response at least ``lifecycle.min_score``, no other target within
     half a size, and no move towards the image border while inside the border band. A
     tentative target reaches ``confirm`` hits (active) only once it is seen whole —
-    its centre ``inset`` plus half a size in from the border — and has moved ``travel``
-    sizes from where it was born. It is dropped ``window`` frames after its birth
-    unless it is still making its way in (moved ``travel`` without getting nearer the
-    border: slow walkers take a while to come in whole), and at ``3 x window`` anyway;
+    its centre ``inset`` plus half a size in from the border — and is making its way:
+    ``travel`` sizes further in from the border than where it was born in the band (or
+    ``travel`` sizes from where it was born in an inner zone). It is dropped ``window``
+    frames after its birth unless it is making its way (slow walkers take a while to
+    come in whole), and at ``3 x window`` anyway;
     what is left inside of someone walking out, and clutter, never qualify."""
     tentative = dyn.tentative()
     if not tentative.any():
@@ -275,8 +313,11 @@ def confirm(dyn: Dynamics, config: DetectorConfig, width: int, height: int) -> n
     # where it was born: its oldest position in the history (a tentative target is young)
     hist = dyn.history[t]
     start = hist[np.arange(t.size), np.argmax(np.isfinite(hist[:, :, 0]), axis=1)]
-    making = ((np.linalg.norm(pos - start, axis=1) >= config.travel * dyn.size)
-              & (now_d >= _border_distance(start, width, height)))
+    start_d = _border_distance(start, width, height)
+    travel = config.travel * dyn.size
+    # born in the border band: it must come in; born in an inner zone: it must move
+    making = np.where(start_d < band, now_d - start_d >= travel,
+                      np.linalg.norm(pos - start, axis=1) >= travel)
     whole = now_d >= (config.inset + 0.5) * dyn.size
     hits = dyn.hits[t] + ok
     dyn.hits[t] = np.where(making & whole, hits, np.minimum(hits, config.confirm - 1))
