@@ -79,6 +79,29 @@ def _recv(sub, timeout: float):
         time.sleep(0.001)
 
 
+def _drain(sub, count: int | None = None, *, quiet: float = 0.5, timeout: float = 20.0,
+           keep=lambda s: True) -> list:
+    """The samples of ``sub`` (those ``keep`` accepts) once the sender is done: until
+    ``count`` of them have come, or (no count) none came for ``quiet`` s; at most
+    ``timeout`` s. A process that has exited may still have samples on the way."""
+    out = []
+    deadline = time.monotonic() + timeout
+    last = time.monotonic()
+    while time.monotonic() < deadline:
+        sample = sub.try_recv()
+        if sample is None:
+            if count is None and time.monotonic() - last > quiet:
+                break
+            time.sleep(0.001)
+            continue
+        last = time.monotonic()
+        if keep(sample):
+            out.append(sample)
+            if count is not None and len(out) >= count:
+                break
+    return out
+
+
 def _query(session, key: str, timeout: float) -> list:
     """The samples replied to a get on ``key``, retried until one comes or ``timeout`` s."""
     deadline = time.monotonic() + timeout
@@ -112,10 +135,8 @@ def test_ingest_publishes_exact_tile_crops(scene, video_frames, listener, encodi
         proc = _crowdtrack(*args)
         _, err = proc.communicate(timeout=60)
         assert proc.returncode == 0, err
-        samples = []
-        while (s := sub.try_recv()) is not None:
-            if "/status/" not in str(s.key_expr):  # ingest's health reports
-                samples.append((str(s.key_expr), parse(s.payload.to_bytes())))
+        samples = [(str(s.key_expr), parse(s.payload.to_bytes())) for s in _drain(
+            sub, keep=lambda s: "/status/" not in str(s.key_expr))]  # not health reports
     # seeds first (same priority as the frames: one queue), then every frame in order
     key, seeds = samples[0]
     assert key == keys.seeds(stream) and isinstance(seeds, Seeds)
@@ -198,9 +219,7 @@ def test_realtime_is_paced_and_drops_when_the_pipeline_is_behind(scene, listener
         proc = _crowdtrack("ingest", str(scene / "video.mp4"), "--stream", stream,
                            "--realtime", "--window", "2", "--connect", endpoint)
         _, err = proc.communicate(timeout=60)
-        got = []
-        while (s := frames.try_recv()) is not None:
-            got.append(parse(s.payload.to_bytes()))
+        got = [parse(s.payload.to_bytes()) for s in _drain(frames)]
     assert proc.returncode == 0, err
     # no tracks came: frames 0 and 1 go out (window 2), the rest is dropped and counted
     # ("late" too, when a loaded machine decodes a frame more than a period late)
@@ -257,9 +276,7 @@ def test_ingest_config_file_is_used(scene, tmp_path, listener):
         proc = _crowdtrack("ingest", str(scene / "video.mp4"), "--stream", "cfg",
                            "--config", str(config))
         _, err = proc.communicate(timeout=60)
-        msgs = []
-        while (s := sub.try_recv()) is not None:
-            msgs.append(parse(s.payload.to_bytes()))
+        msgs = [parse(s.payload.to_bytes()) for s in _drain(sub, 6)]
     assert proc.returncode == 0, err
     assert len(msgs) == 6 and {m.tile for m in msgs} == {0, 1} and msgs[0].margin == 4
 
@@ -277,9 +294,7 @@ def test_ingest_from_an_image_folder_in_process(video_frames, listener, tmp_path
     with declare_subscriber(session, keys.frames("folder"), capacity=16) as sub:
         assert main(["ingest", str(tmp_path), "--stream", "folder", "--no-wait",
                      "--connect", endpoint]) == 0
-        got = []
-        while (s := sub.try_recv()) is not None:
-            got.append(parse(s.payload.to_bytes()))
+        got = [parse(s.payload.to_bytes()) for s in _drain(sub, 4)]
     assert [m.frame for m in got] == [0, 1, 2, 3]
     for m in got:
         np.testing.assert_array_equal(m.pixels(), video_frames[m.frame])
