@@ -63,7 +63,7 @@ def _scene(tmp: Path, truth: np.ndarray) -> tuple[Path, Path]:
 @pytest.mark.slow
 def test_run_equals_track_on_a_generated_scene(tmp_path):
     scene = tmp_path / "scene"
-    r = _cli("synth", "concourse", "--out", str(scene), "--frames", "12", "--size", "640x400",
+    r = _cli("synth", "concourse", "--out", str(scene), "--frames", "40", "--size", "640x400",
              "--target-size", "12", "--people", "120")
     assert r.returncode == 0, r.stderr
     video = next(scene.glob("video.*"))
@@ -76,6 +76,11 @@ def test_run_equals_track_on_a_generated_scene(tmp_path):
     assert r.returncode == 0, r.stderr + r.stdout
     assert "frames/s" in r.stdout
     _assert_same(ref, out)
+    # people walked in: the detector (on by default) found them in the tiles as in one
+    # process, tentative first
+    t = read_tracks(out)
+    born = t.ids >= 1_000_000
+    assert born.any() and "tentative" in set(t.state[born].tolist())
 
 
 @pytest.mark.slow

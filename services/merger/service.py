@@ -62,6 +62,8 @@ class MergerCounters:
 
     frames: int = 0
     births: int = 0
+    detected: int = 0  # tentative targets the detector found
+    unconfirmed: int = 0  # of them, dropped without being confirmed
     failovers: int = 0  # tiles given to another worker (theirs died)
     rebalanced: int = 0  # tiles moved to a worker with fewer tiles (one that joined)
     skipped: int = 0  # frame indices never answered (live mode drops frames)
@@ -85,7 +87,8 @@ class MergerCounters:
         lat = np.asarray(list(self.latency)[-100:])
         return (self.state, self.frame, {
             "frames_out": self.frames, "skipped": self.skipped, "targets": self.targets,
-            "births": self.births, "failovers": self.failovers,
+            "births": self.births, "detected": self.detected,
+            "unconfirmed": self.unconfirmed, "failovers": self.failovers,
             "rebalanced": self.rebalanced,
             "missing_answers": self.missing, "conflicts": self.conflicts,
             "foreign": self.foreign, "dropped": dict(inbox.drops.counts),
@@ -97,6 +100,7 @@ class MergerCounters:
         lat = np.asarray(self.latency)
         return {
             "frames": self.frames, "skipped_frames": self.skipped, "births": self.births,
+            "detected": self.detected, "unconfirmed": self.unconfirmed,
             "missing_answers": self.missing,
             "conflicts_resolved": self.conflicts, "foreign_answers": self.foreign,
             "dropped": dict(self.dropped), "seconds": self.seconds,
@@ -115,7 +119,9 @@ class MergerCounters:
         lat = (f"latency p50 {s['latency_p50_ms']:.1f} ms, p99 {s['latency_p99_ms']:.1f} ms"
                if s["latency_p50_ms"] is not None else "no latency measured")
         return (f"{self.frames} frames merged ({s['fps']:.1f} frames/s), {lat}; "
-                f"{self.conflicts} border conflicts re-solved, {self.missing} target answers "
+                f"{self.detected} people detected entering ({self.unconfirmed} not "
+                f"confirmed), {self.conflicts} border conflicts re-solved, {self.missing} "
+                "target answers "
                 f"missing, {self.foreign} from a non-owner; dropped: {drops}")
 
 
@@ -673,6 +679,8 @@ def _serve(session, stream, grid_rc, config, inbox: _Inbox, tracks_pub, state_pu
         counters.frames += 1
         counters.missing += result.missing
         counters.conflicts += result.conflicts
+        counters.detected += result.detected
+        counters.unconfirmed += result.unconfirmed
         counters.foreign += result.foreign
         counters.seconds = time.monotonic() - t_start
         counters.skipped += f - last - 1

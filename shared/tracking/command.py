@@ -91,6 +91,7 @@ def run_tracker(
         "fps": len(rows) / max(seconds, 1e-9),
         "ended": ended,
         "lost": int(np.sum(last.state == "lost")),
+        "born": len(set(tracks.ids.tolist()) - set(seeds.ids.tolist())),
         "live": int(last.ids.size),
         "iterations_per_frame": iterations / max(len(rows) - 1, 1),
     }
@@ -122,7 +123,7 @@ def _run(args: argparse.Namespace) -> int:
     print(
         f"{args.out}: {s['frames']} frames, {s['targets']} targets, {s['fps']:.1f} frames/s "
         f"({1e3 * s['seconds'] / max(s['frames'] * s['targets'], 1):.3f} ms per target-frame), "
-        f"{s['live']} live at the end ({s['lost']} lost), {s['ended']} left the image",
+        f"{s['live']} live at the end ({s['lost']} lost), {s['born']} born, {s['ended']} ended",
         file=sys.stdout,
     )
     return 0

@@ -372,6 +372,7 @@ class MergeResult:
         foreign: answers from a tile that did not own the target (dropped).
         ended: the targets that ended in this frame, at their last positions.
         detected: new tentative targets the detector found in this frame.
+        unconfirmed: tentative targets dropped in this frame (never confirmed).
     """
 
     tracks: FrameTracks
@@ -381,6 +382,7 @@ class MergeResult:
     foreign: int = 0
     ended: FrameTracks | None = None
     detected: int = 0
+    unconfirmed: int = 0
 
 
 def _join(a: FrameTracks, b: FrameTracks) -> FrameTracks:
@@ -497,7 +499,7 @@ class TileMerger:
             d.born(*births)
             learn = np.concatenate([learn, np.zeros(len(births[0]), bool)])
             self.ever.update(int(i) for i in births[0])
-        detected = 0
+        detected = unconfirmed = 0
         if self.config.detector.enabled:
             drop, fresh, new, xy, wh = detect(
                 d, Peaks.union([a.peaks for a in answers.values()]), self.config.detector,
@@ -508,6 +510,7 @@ class TileMerger:
                     score=d.score[drop], state=np.full(int(drop.sum()), "ended"),
                     ended=d.ids[drop]))
                 ended = np.concatenate([ended, d.ids[drop]])
+                unconfirmed = int(drop.sum())
                 d.keep(np.flatnonzero(~drop))
                 learn, fresh = learn[~drop], fresh[~drop]
             if len(new):
@@ -525,7 +528,7 @@ class TileMerger:
                              score=d.score.copy(), state=d.states(), ended=ended)
         return MergeResult(tracks=tracks, state=state, missing=int((~answered).sum()),
                            conflicts=conflicts, foreign=foreign, ended=gone,
-                           detected=detected)
+                           detected=detected, unconfirmed=unconfirmed)
 
     def _resolve(self, pos, score, owner, cands) -> int:
         """Targets of different owners closer than the conflict distance: re-solve them
