@@ -262,7 +262,7 @@ def _border_distance(xy: np.ndarray, width: int, height: int) -> np.ndarray:
 
 def recentre(dyn: Dynamics, peaks: Peaks, config: DetectorConfig, width: int,
              height: int) -> np.ndarray:
-    """Move each tentative target of ``dyn`` onto the strongest motion peak within one
+    """Move each tentative target of ``dyn`` onto the nearest motion peak within half a
     target size (in place: ``pos`` and the newest ``history`` entry), inside the
     ``width x height`` image. Someone detected while still coming in is first seen by
     the part inside; as more of them comes in, their motion's centre moves to theirs.
@@ -271,15 +271,13 @@ def recentre(dyn: Dynamics, peaks: Peaks, config: DetectorConfig, width: int,
     t = np.flatnonzero(dyn.tentative())
     if not t.size or not len(peaks):
         return moved
-    tree = cKDTree(peaks.xy)
-    for i, near in zip(t, tree.query_ball_point(dyn.pos[t], dyn.size), strict=True):
-        if not near:
-            continue
-        best = near[int(np.argmax(peaks.strength[near]))]
-        new = np.clip(peaks.xy[best], 0.0, [width - 1.0, height - 1.0])
-        moved[i] = True
-        dyn.pos[i] = new
-        dyn.history[i, -1] = new
+    d, best = cKDTree(peaks.xy).query(dyn.pos[t], k=1)
+    near = d <= 0.5 * dyn.size
+    t, best = t[near], best[near]
+    new = np.clip(peaks.xy[best], 0.0, [width - 1.0, height - 1.0])
+    moved[t] = True
+    dyn.pos[t] = new
+    dyn.history[t, -1] = new
     return moved
 
 
