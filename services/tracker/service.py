@@ -123,34 +123,44 @@ class _Inbox:
         self.worker = ""
 
     def take(self, sample, want: type) -> None:
-        with self.lock:
-            self._take(sample, want)
-
-    def _take(self, sample, want: type) -> None:
+        """Parse and decode ``sample`` on the calling (zenoh) thread, outside the lock (a
+        2 MB crop takes milliseconds to decode; the frame loop must not wait on it), then
+        file it under the lock."""
         msg = self.drops.accept(bytes(sample.payload), sample.key_expr, self.stream, (want,))
         if msg is None:
             return
+        pixels = None
         if isinstance(msg, Frame):
-            if (msg.tile, msg.frame) in self.frames:
+            with self.lock:
+                known = self.expect.get(msg.tile)
+                again = (msg.tile, msg.frame) in self.frames
+            if again:
                 self.drops.drop("duplicate", f"{sample.key_expr}: frame {msg.frame} again")
                 return
-            want = self.expect.get(msg.tile)
-            if want is not None and (msg.width, msg.height, tuple(msg.rect)) != want:
+            if known is not None and (msg.width, msg.height, tuple(msg.rect)) != known:
                 self.drops.drop("wrong size", f"{sample.key_expr}: frame {msg.frame} is a "
                                 f"{msg.width}x{msg.height} image cut at {tuple(msg.rect)}, "
-                                f"this stream's tile is {want}")
+                                f"this stream's tile is {known}")
                 return
-            try:  # decode here, on zenoh's thread: a corrupt image is dropped, not fatal
+            try:  # a corrupt image is dropped, not fatal
                 pixels = msg.pixels()
             except WireError as exc:
                 self.drops.drop(exc.category, f"{sample.key_expr}: frame {msg.frame}: {exc}")
+                return
+        with self.lock:
+            self._file(msg, pixels, str(sample.key_expr))
+
+    def _file(self, msg, pixels: np.ndarray | None, key: str) -> None:
+        if isinstance(msg, Frame):
+            if (msg.tile, msg.frame) in self.frames:  # the same crop twice, concurrently
+                self.drops.drop("duplicate", f"{key}: frame {msg.frame} again")
                 return
             self.frames[(msg.tile, msg.frame)] = msg
             self.pixels[(msg.tile, msg.frame)] = pixels
             self.first_crop.setdefault(msg.tile, msg.frame)
         elif isinstance(msg, State):
             self.states[msg.frame] = msg
-        elif isinstance(msg, Handoff) and "/checkpoint/" in str(sample.key_expr):
+        elif isinstance(msg, Handoff) and "/checkpoint/" in key:
             old = self.checkpoints.get(msg.tile)
             if old is None or msg.frame >= old.frame:
                 self.checkpoints[msg.tile] = msg
