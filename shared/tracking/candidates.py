@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-__all__ = ["Candidates", "linear_cost_map", "select_candidates"]
+__all__ = ["Candidates", "linear_cost_map", "select_candidates", "subpixel_shift"]
 
 
 @dataclass(frozen=True)
@@ -177,3 +177,22 @@ def select_candidates(
     return Candidates(offset=offset, pos=pos, cost=cost[target, rows, cols],
                       score=response[target, rows, cols].astype(np.float64),
                       sizes=first.sum(axis=1).astype(np.int64))
+
+
+def subpixel_shift(response: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """``(N, 2)`` parabolic sub-pixel shift of the response peak at ``offset`` (col, row)."""
+    n, w, _ = response.shape
+    col = np.clip(offset[:, 0], 1, w - 2)
+    row = np.clip(offset[:, 1], 1, w - 2)
+    i = np.arange(n)
+    centre = response[i, row, col]
+
+    def shift(lo, hi):
+        den = lo - 2.0 * centre + hi
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = np.where(den < 0, 0.5 * (lo - hi) / den, 0.0)
+        return np.clip(s, -0.5, 0.5)
+
+    dx = shift(response[i, row, col - 1], response[i, row, col + 1])
+    dy = shift(response[i, row - 1, col], response[i, row + 1, col])
+    return np.stack([dx, dy], axis=1)

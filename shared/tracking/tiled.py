@@ -38,12 +38,13 @@ from crowdtrack.bqp import solve_bqp
 from crowdtrack.io.tables import Seeds
 from crowdtrack.tiling import Grid
 from crowdtrack.tracking.appearance import KCF, NCC
+from crowdtrack.tracking.candidates import subpixel_shift
 from crowdtrack.tracking.config import TrackerConfig
 from crowdtrack.tracking.dynamics import PER_TARGET, Dynamics
 from crowdtrack.tracking.entries import MotionPeaks, Peaks, detect
 from crowdtrack.tracking.pairwise import pair_matrix, proximity_pairs
 from crowdtrack.tracking.patches import fft_size
-from crowdtrack.tracking.tracker import FrameTracks, Tracker, _subpixel
+from crowdtrack.tracking.tracker import FrameTracks, Tracker
 
 __all__ = ["MergeResult", "TileAnswer", "TileMerger", "TileTracker", "crop_margin",
            "halo_width", "stream_size"]
@@ -248,7 +249,7 @@ class TileTracker:
                                    zip(cand.starts[b], sizes, strict=True)])
             refined = cand.pos[rows].astype(np.float64)
             if self.config.candidates.subpixel:
-                refined = refined + _subpixel(p.response[cand.block_of[rows]],
+                refined = refined + subpixel_shift(p.response[cand.block_of[rows]],
                                               cand.offset[rows])
             extra = dict(border=d.ids[b], sizes=sizes, cand_pos=refined,
                          cand_cost=cand.cost[rows], cand_score=cand.score[rows])

@@ -35,7 +35,12 @@ import scipy.sparse as sp
 from crowdtrack.bqp import solve_bqp
 from crowdtrack.io.tables import Seeds
 from crowdtrack.tracking.appearance import KCF, NCC
-from crowdtrack.tracking.candidates import Candidates, linear_cost_map, select_candidates
+from crowdtrack.tracking.candidates import (
+    Candidates,
+    linear_cost_map,
+    select_candidates,
+    subpixel_shift,
+)
 from crowdtrack.tracking.config import TrackerConfig
 from crowdtrack.tracking.dynamics import Dynamics
 from crowdtrack.tracking.entries import MotionPeaks, Peaks, detect
@@ -257,7 +262,7 @@ class Tracker:
         pick = cand.starts + result.choice
         new = cand.pos[pick].copy()
         if c.subpixel:
-            new += _subpixel(response, cand.offset[pick])
+            new += subpixel_shift(response, cand.offset[pick])
         return Proposal(pos=new, score=cand.score[pick], candidates=cand,
                         choice=result.choice, iterations=result.iterations,
                         objective=result.objective, response=response)
@@ -379,22 +384,3 @@ class Tracker:
         fresh = ok & ~same
         if fresh.any():
             self.model.update(Cut(feats, pos - off, self.window), fresh, rate=a.learning_rate)
-
-
-def _subpixel(response: np.ndarray, offset: np.ndarray) -> np.ndarray:
-    """``(N, 2)`` parabolic sub-pixel shift of the response peak at ``offset`` (col, row)."""
-    n, w, _ = response.shape
-    col = np.clip(offset[:, 0], 1, w - 2)
-    row = np.clip(offset[:, 1], 1, w - 2)
-    i = np.arange(n)
-    centre = response[i, row, col]
-
-    def shift(lo, hi):
-        den = lo - 2.0 * centre + hi
-        with np.errstate(divide="ignore", invalid="ignore"):
-            s = np.where(den < 0, 0.5 * (lo - hi) / den, 0.0)
-        return np.clip(s, -0.5, 0.5)
-
-    dx = shift(response[i, row, col - 1], response[i, row, col + 1])
-    dy = shift(response[i, row - 1, col], response[i, row + 1, col])
-    return np.stack([dx, dy], axis=1)
