@@ -90,3 +90,13 @@ def test_missing_real_data_is_one_line(tmp_path, capsys, monkeypatch):
     assert main(["synth", "grand-central", "--frames", "2", "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err.strip()
     assert "CROWDTRACK_DATA" in err and "\n" not in err
+
+
+def test_a_one_frame_scene_has_its_people(tmp_path):
+    """One frame has no camera jitter to normalise (it used to throw everyone out)."""
+    out = tmp_path / "one"
+    assert main(["synth", "crossing", "--out", str(out), "--frames", "1",
+                 "--size", "480x320"]) == 0
+    gt = read_ground_truth(out / "gt.csv")
+    assert len(gt) > 100 and set(gt.frame.tolist()) == {0}
+    assert len(read_seeds(out / "seeds.csv").ids) == len(gt)

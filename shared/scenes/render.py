@@ -213,7 +213,9 @@ class Renderer:
         walk = np.cumsum(rng.normal(0, 1, (f, 2)), axis=0)
         walk -= np.linspace(0, 1, f)[:, None] * walk[-1:]  # pinned random walk: bounded
         walk = cv2.GaussianBlur(walk.astype(np.float64), (1, 9), 0) if f >= 9 else walk
-        scale = walk.std(axis=0, keepdims=True) + 1e-9
+        spread = walk.std(axis=0, keepdims=True)
+        # one frame has no jitter (its walk has no spread to normalise: it was 1e9 px)
+        scale = np.where(spread > 1e-9, spread + 1e-9, np.inf)
         self.jitter = (walk / scale * self.style.jitter_px).astype(np.float64).reshape(f, 2)
         self._noise_bank = [
             rng.normal(0, self.style.noise_sigma, (self.height, self.width, 3)).astype(np.float32)
