@@ -109,18 +109,22 @@ def _intersect(a: Rect, b: Rect) -> Rect | None:
 
 
 def _relative_change(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``|a - b|`` per pixel and channel relative to the brightness, as uint8 grey levels
-    at mid-grey (``255 |a - b| / (a + b)``): a lighting change (a gain) changes bright and
-    dark pixels alike, so a broad shadow moving over a bright floor beside a dark wall
-    is one even change, not a blob. Integer valued, so box sums are exact anywhere."""
-    a16, b16 = a.astype(np.int32), b.astype(np.int32)
-    num = np.abs(a16 - b16) * 255
-    den = np.maximum(a16 + b16, 160)  # dark pixels: no relative noise blow-up
-    return np.minimum((num + den // 2) // den, 255).astype(np.uint8)
-
-
-def _channel_mean(a: np.ndarray) -> np.ndarray:
-    return a.sum(axis=2) / 3.0 if a.ndim == 3 else a
+    """``(H, W)`` uint16: the sum over the colour channels of ``|a - b|`` relative to the
+    brightness, each as uint8 grey levels at mid-grey (``255 |a - b| / max(a + b,
+    160)``): a lighting change (a gain) changes bright and dark pixels alike, so a broad
+    shadow over a bright floor beside a dark wall is one even change, not a blob (below
+    80 grey levels the change stays absolute: no relative noise in the dark). Integer
+    valued, so box sums are exact anywhere."""
+    diff = cv2.absdiff(a, b)
+    both = cv2.max(cv2.add(a, b, dtype=cv2.CV_16U), 160)
+    rel = cv2.divide(diff.astype(np.uint16), both, scale=255, dtype=cv2.CV_8U)
+    if rel.ndim == 2:
+        return rel.astype(np.uint16)
+    parts = cv2.split(rel)
+    total = parts[0].astype(np.uint16)
+    for c in parts[1:]:
+        total = cv2.add(total, c, dtype=cv2.CV_16U)
+    return total
 
 
 class MotionPeaks:
@@ -144,7 +148,8 @@ class MotionPeaks:
         self.box = max(int(round(size)) | 1, 3)  # odd box, about a target
         self.shift = self.box  # the eight neighbouring boxes are this far, px
         self.radius = max(int(round(0.5 * size)), 1)  # peaks at least this far apart
-        self.kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE,
+        # a square neighbourhood: separable, so the maximum filter is cheap
+        self.kernel = cv2.getStructuringElement(cv2.MORPH_RECT,
                                                 (2 * self.radius + 1, 2 * self.radius + 1))
         self.rects = [r for r in (_intersect(z, self.area)
                                   for z in entry_rects(config, size, self.width, self.height))
@@ -153,9 +158,10 @@ class MotionPeaks:
 
     @property
     def reach(self) -> int:
-        """Pixels around a zone whose values a peak depends on (box and neighbourhood),
-        twice over: computing on a zone grown by this is exact inside the zone."""
-        return 2 * (self.shift + self.box // 2 + self.radius + 1)
+        """Pixels around a zone whose values a peak depends on (the neighbourhood of the
+        peak, the eight boxes around it and their half width): computing on a zone grown
+        by this is exact inside the zone."""
+        return self.radius + self.shift + self.box // 2 + 1
 
     def _around(self, energy: np.ndarray) -> np.ndarray:
         """Per pixel the largest of ``energy`` at the eight points ``shift`` px away
@@ -232,8 +238,9 @@ class MotionPeaks:
                     cv2.circle(keep, (int(cx), int(cy)), int(round(rr * (1 << shift))), 0, -1,
                                cv2.LINE_8, shift)
                 diff = cv2.bitwise_and(diff, diff, mask=keep)
-        energy = _channel_mean(cv2.boxFilter(diff, cv2.CV_32F, (self.box, self.box),
-                                             borderType=cv2.BORDER_REPLICATE))
+        channels = a.shape[2] if a.ndim == 3 else 1
+        energy = cv2.boxFilter(diff, cv2.CV_32F, (self.box, self.box),
+                               borderType=cv2.BORDER_REPLICATE) / channels
         # a person is a blob of motion; a shadow moves broad areas and the jitter of the
         # camera lights up long edges (walls, kerbs): what counts is the change over a
         # target's box above the most over any of the eight boxes one size away
