@@ -37,6 +37,12 @@ def _pipeline(args: argparse.Namespace) -> int:
     return run_pipeline_bench(args)
 
 
+def _failover(args: argparse.Namespace) -> int:
+    from crowdtrack.bench.failover import run_failover_bench
+
+    return run_failover_bench(args)
+
+
 def _capture(args: argparse.Namespace) -> int:
     from crowdtrack.bench.capture import run_capture
 
@@ -179,3 +185,31 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     pl.add_argument("--seed", type=int, default=0, help="scene seed (default 0)")
     pl.add_argument("--json", help="also write the results as JSON to this path")
     pl.set_defaults(run=_pipeline)
+    fo = targets.add_parser(
+        "failover",
+        help="kill -9 a worker, kill -9 and restart the merger: recovery, ids, accuracy",
+        description="Generate a scene, run it through merger + 2 tracker workers + ingest "
+        "(real processes over zenoh on loopback) uninterrupted, with one worker killed "
+        "(SIGKILL) mid-stream, and with the merger killed and restarted from its checkpoint; "
+        "tabulate frames until the dead worker's tiles are answered again, the stream's gap, "
+        "ids kept, acc@15 against the ground truth and the share of the uninterrupted run's "
+        "points within 0.5/2/15 px (docs/LIFECYCLE.md).",
+    )
+    fo.add_argument("--scene", default="concourse", help="simulated preset (default concourse)")
+    fo.add_argument("--size", default="1280x720", metavar="WxH",
+                    help="image size, px (default 1280x720)")
+    fo.add_argument("--people", type=int, default=300,
+                    help="people in the image at once (default 300)")
+    fo.add_argument("--frames", type=int, default=240, help="frames (default 240)")
+    fo.add_argument("--tiles", default="1x2", metavar="RxC", help="tiling (default 1x2)")
+    fo.add_argument("--kill-at", type=int, default=80, metavar="F",
+                    help="kill once the track stream has reached frame F (default 80)")
+    fo.add_argument("--births", choices=("gt", "none"), default="gt",
+                    help="gt: a births file of every person arriving after frame 0, at its "
+                    "first in-image frame (default); none: the seeds only")
+    fo.add_argument("--timeout", type=float, default=900.0, metavar="S",
+                    help="give up on a scenario after S seconds (default 900)")
+    fo.add_argument("--seed", type=int, default=0, help="scene seed (default 0)")
+    fo.add_argument("--out", help="keep the scene and every process's log in this folder")
+    fo.add_argument("--json", help="also write the results as JSON to this path")
+    fo.set_defaults(run=_failover)
