@@ -43,6 +43,12 @@ def _failover(args: argparse.Namespace) -> int:
     return run_failover_bench(args)
 
 
+def _soak(args: argparse.Namespace) -> int:
+    from crowdtrack.bench.soak import run_soak
+
+    return run_soak(args)
+
+
 def _capture(args: argparse.Namespace) -> int:
     from crowdtrack.bench.capture import run_capture
 
@@ -213,3 +219,42 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     fo.add_argument("--out", help="keep the scene and every process's log in this folder")
     fo.add_argument("--json", help="also write the results as JSON to this path")
     fo.set_defaults(run=_failover)
+    so = targets.add_parser(
+        "soak",
+        help="an hour of a generated crowd through real processes: memory, alive, ids",
+        description="Generate a long scene with steady arrivals and departures (bounded "
+        "memory, reused when the parameters match), stream it with ingest --realtime through "
+        "tracker workers and a merger on loopback, and report every process's resident memory "
+        "(start, every --sample-every s, end), targets alive over time against the people in "
+        "the image, ids re-issued (must be 0), ids on more than one person, dropped frames "
+        "(docs/LIFECYCLE.md). A benchmark, not a test: --minutes 2 for a smoke run.",
+    )
+    so.add_argument("--minutes", type=float, default=60.0,
+                    help="minutes of scene (= of wall time in realtime mode; default 60)")
+    so.add_argument("--frames", type=int, help="frames of scene (overrides --minutes)")
+    so.add_argument("--scene", default="crossing", help="simulated preset (default crossing)")
+    so.add_argument("--size", default="640x360", metavar="WxH", help="image size (default "
+                    "640x360)")
+    so.add_argument("--people", type=int, default=80,
+                    help="people in the image at once (default 80)")
+    so.add_argument("--target-size", type=float, default=14.0, metavar="PX",
+                    help="people's size, px (default 14)")
+    so.add_argument("--fps", type=float, default=10.0, help="scene frames per second "
+                    "(default 10)")
+    so.add_argument("--tiles", default="1x2", metavar="RxC", help="tiling (default 1x2)")
+    so.add_argument("--workers", type=int, default=2, help="tracker workers (default 2)")
+    so.add_argument("--births-from-gt", action="store_true",
+                    help="give ingest the scene's births.csv (every arriving person at its "
+                    "first in-image frame); default: the system's default births")
+    so.add_argument("--offline", action="store_true",
+                    help="ingest offline (as fast as the pipeline goes, nothing dropped) "
+                    "instead of --realtime")
+    so.add_argument("--sample-every", type=float, default=10.0, metavar="S",
+                    help="seconds between memory samples (default 10)")
+    so.add_argument("--start-timeout", type=float, default=180.0, metavar="S",
+                    help="give up when frame 0's tracks have not arrived after S s (default 180)")
+    so.add_argument("--seed", type=int, default=0, help="scene seed (default 0)")
+    so.add_argument("--work", help="folder for the scene (reused), the logs, merger.json and "
+                    "stream.npz (default: a temporary folder)")
+    so.add_argument("--json", help="also write the results as JSON to this path")
+    so.set_defaults(run=_soak)
