@@ -73,7 +73,9 @@ class StreamRecorder:
         with self._lock:
             parts = list(self._parts)
         if not parts:
-            return {k: np.zeros(0) for k in ("frame", "id", "x", "y", "state")}
+            return {"frame": np.zeros(0, np.int64), "id": np.zeros(0, np.int64),
+                    "x": np.zeros(0, np.float32), "y": np.zeros(0, np.float32),
+                    "state": np.zeros(0, np.uint8)}
         cols = [np.concatenate([p[i] for p in parts]) for i in range(5)]
         order = np.lexsort((cols[1], cols[0]))
         return dict(zip(("frame", "id", "x", "y", "state"), (c[order] for c in cols),
@@ -235,6 +237,7 @@ def run_soak(args: argparse.Namespace) -> int:
                          else [])]
         rec = StreamRecorder()
         samples: list[dict] = []
+        errors: list[str] = []
         t0 = time.monotonic()
         births = "births.csv (--births-from-gt)" if args.births_from_gt else "system default"
         print(f"soak: {frames} frames ({frames / args.fps / 60:.1f} min of scene), "
@@ -261,10 +264,11 @@ def run_soak(args: argparse.Namespace) -> int:
             while ingest.poll() is None:
                 with contextlib.suppress(subprocess.TimeoutExpired):  # time to sample
                     ingest.wait(max(0.0, next_t - time.monotonic()))
-                for n, pr in p.procs.items():
-                    if n != "ingest" and pr.poll() is not None:
-                        raise CrowdtrackError(f"{n} exited with {pr.returncode} during the "
-                                              f"soak: {p.log(n)[-600:]}")
+                dead = [n for n, pr in p.procs.items() if n != "ingest" and pr.poll() is not None]
+                if dead:  # stop here, but report what was measured up to now
+                    errors.append(f"{dead[0]} exited with {p.procs[dead[0]].returncode} during "
+                                  f"the soak: {p.log(dead[0])[-600:]}")
+                    break
                 if time.monotonic() >= next_t:
                     sample("periodic")
                     next_t += args.sample_every
@@ -289,15 +293,18 @@ def run_soak(args: argparse.Namespace) -> int:
                     pr.send_signal(signal.SIGTERM)
         wall = time.monotonic() - t0
         ingest_log = (work / "ingest.log").read_text(errors="replace")
-        if ingest.returncode != 0:
-            raise CrowdtrackError(f"ingest exited with {ingest.returncode}: {ingest_log[-600:]}")
+        if ingest.poll() not in (0, None):
+            errors.append(f"ingest exited with {ingest.returncode}: {ingest_log[-600:]}")
         arrays = rec.arrays()
         np.savez_compressed(work / "stream.npz", **arrays)
         report = _analyse(args, work, scene, frames, workers, arrays, samples, wall,
                           ingest_log, status)
+        report["errors"] = errors
     _print(report)
     if args.json:
         write_json(Path(args.json), report)
+    if errors:
+        raise CrowdtrackError("; ".join(errors))
     return 0
 
 
