@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from drawn import people_frame
 
+from crowdtrack.bench.procs import Mesh
 from crowdtrack.io.tables import read_tracks
 
 SIZE = 12.0
@@ -115,35 +116,15 @@ def _spawn(args: list[str], log: Path) -> subprocess.Popen:
                             stdout=log.open("w"), stderr=subprocess.STDOUT)
 
 
-class _Mesh:
-    """Free loopback ports for named peers; every peer listens on its own and connects to
-    all the others (explicit endpoints, multicast scouting off)."""
-
-    def __init__(self, *names: str) -> None:
-        from crowdtrack.net.session import free_port
-
-        self.ports = {n: free_port() for n in names}
-
-    def args(self, name: str) -> list[str]:
-        out = ["--mode", "peer", "--listen", f"tcp/127.0.0.1:{self.ports[name]}"]
-        for other, port in self.ports.items():
-            if other != name:
-                out += ["--connect", f"tcp/127.0.0.1:{port}"]
-        return out
+class _Mesh(Mesh):
+    """The benchmarks' loopback mesh (:class:`crowdtrack.bench.procs.Mesh`) plus a session
+    for the test's own peer."""
 
     def session(self, name: str):
         """An open zenoh session for the peer ``name`` (a context manager)."""
-        import json
-
         import zenoh
 
-        conf = zenoh.Config()
-        conf.insert_json5("mode", '"peer"')
-        conf.insert_json5("scouting/multicast/enabled", "false")
-        conf.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{self.ports[name]}"]))
-        conf.insert_json5("connect/endpoints", json.dumps(
-            [f"tcp/127.0.0.1:{p}" for n, p in self.ports.items() if n != name]))
-        return zenoh.open(conf)
+        return zenoh.open(self.config(name))
 
 
 @pytest.mark.slow
