@@ -394,6 +394,55 @@ def test_merger_killed_and_restarted_resumes_from_its_checkpoint(tmp_path):
 
 
 @pytest.mark.slow
+def test_births_put_while_the_merger_is_down_are_not_lost(tmp_path):
+    """People appear one a frame (a births file, published by ingest as seeds messages);
+    the merger is killed and restarted mid-way: the births it had not merged — held in
+    the dead merger's inbox or put while none ran — come again from ingest (its seeds
+    queryable answers ``?after=F``), and every one of them is tracked."""
+    from crowdtrack.net.session import poll_until
+
+    frames, first, n_born = 36, 6, 14
+    t = np.arange(frames, dtype=float)
+    walk = _walkers(frames, 1.5, 2)
+    born_at = {2 + k: first + k for k in range(n_born)}  # person -> the frame it appears
+    xs = 60.0 + 26.0 * np.arange(n_born)
+    still = np.stack([np.stack([np.full(frames, x), np.full(frames, 40.0 + 10 * (k % 3))
+                                + 0.5 * t], axis=1) for k, x in enumerate(xs)], axis=1)
+    truth = np.concatenate([walk, still], axis=1)
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for f in range(frames):
+        shown = [i for i in range(truth.shape[1]) if born_at.get(i, 0) <= f]
+        cv2.imwrite(str(folder / f"{f:04d}.png"), _draw(truth[f, shown], f))
+    seeds = tmp_path / "seeds.csv"
+    seeds.write_text("id,x,y,w,h\n" + "".join(f"{i},{x},{y},{SIZE},{SIZE}\n"
+                                             for i, (x, y) in enumerate(truth[0, :2])))
+    births = tmp_path / "births.csv"
+    births.write_text("frame,id,x,y,w,h\n" + "".join(
+        f"{g},{i},{truth[g, i, 0]},{truth[g, i, 1]},{SIZE},{SIZE}\n"
+        for i, g in born_at.items()))
+    tiles = ["--stream", "rebirth", "--tiles", "1x2"]
+    merger = ["merger", *tiles, "--checkpoint", str(tmp_path / "merger.ckpt")]
+    with _Live(tmp_path, "rebirth", "merger", "tracker", "ingest") as live:
+        live.start("merger", merger)
+        live.start("tracker", ["tracker", *tiles, "--tile", "0", "--tile", "1"])
+        ingest = live.start("ingest", ["ingest", str(folder), *tiles, "--seeds", str(seeds),
+                                       "--births", str(births), "--margin", "120"])
+        assert poll_until(lambda: max(live.got, default=-1) >= 10, 90.0)
+        live.procs["merger"].kill()  # kill -9: the births of frames after its last are gone
+        live.procs["merger"].wait(10)
+        live.start("merger", merger)
+        assert ingest.wait(120) == 0, live.log("ingest")
+    assert "resuming from" in live.log("merger")
+    assert sorted(live.got) == list(range(frames))
+    last = live.got[frames - 1]
+    alive = set(last.ids[last.state != 3].tolist())
+    assert set(born_at) <= alive, f"births lost: {sorted(set(born_at) - alive)}"
+    for i, g in born_at.items():  # each from the frame it was seen in
+        assert i in live.got[g].ids and i not in live.got[g - 1].ids
+
+
+@pytest.mark.slow
 def test_worker_killed_its_tiles_move_to_the_other_and_ids_are_kept(tmp_path):
     """Two workers on 1x2 tiles; kill -9 the one serving tile 1 mid-stream: the merger
     gives tile 1 to the other worker with its last checkpoint, within a few frames; every

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+import threading
 import time
 from contextlib import ExitStack
 from dataclasses import dataclass
@@ -153,10 +154,26 @@ def run_ingest(source: str, stream: str, config: IngestConfig, *,
             seeds_key = keys.seeds(stream)
             seeds_pub = stack.enter_context(qos.declare_publisher(session, seeds_key, qos.SEEDS))
 
+            held: dict[int, bytes] = {}  # births published, by frame, until long merged
+            held_lock = threading.Lock()
+
             def answer(query) -> None:
+                # the frame-0 seeds; with ``?after=F`` (a merger resuming after frame F)
+                # also the births of later frames published so far: put while no merger
+                # ran, they would be lost
+                after_text = query.parameters.get("after")
                 with query:
                     if seeds_payload:
                         query.reply(seeds_key, seeds_payload)
+                    if after_text is not None:
+                        try:
+                            after_frame = int(after_text)
+                        except ValueError:
+                            return
+                        with held_lock:
+                            replay = [b for g, b in sorted(held.items()) if g > after_frame]
+                        for b in replay:
+                            query.reply(seeds_key, b)
 
             stack.enter_context(session.declare_queryable(seeds_key, answer))
         merger = (stack.enter_context(Presence(session, keys.alive_any(stream, "merger")))
@@ -174,8 +191,14 @@ def run_ingest(source: str, stream: str, config: IngestConfig, *,
                 def after(f: int) -> None:  # births seen in frame f, right after it
                     ids, xy, wh = born.at(f)
                     if ids.size:
-                        seeds_pub.put(Seeds(stream=stream, frame=f, ids=ids, x=xy[:, 0],
-                                            y=xy[:, 1], w=wh[:, 0], h=wh[:, 1]).encode())
+                        payload = Seeds(stream=stream, frame=f, ids=ids, x=xy[:, 0],
+                                        y=xy[:, 1], w=wh[:, 0], h=wh[:, 1]).encode()
+                        with held_lock:  # kept for a resuming merger (bounded: see below)
+                            held[f] = payload
+                        seeds_pub.put(payload)
+                    with held_lock:  # merged long ago (tracks seen): no merger resumes there
+                        for g in [g for g in held if g < credit.seen - _HELD_FRAMES]:
+                            held.pop(g)
             _publish(video, stream, info, plan, config, publishers, credit, counters, log,
                      after=after)
         finally:
@@ -185,6 +208,10 @@ def run_ingest(source: str, stream: str, config: IngestConfig, *,
                     f"{keys.tracks(stream)}, the first: {text}")
             log(counters.line(stream))
     return counters
+
+
+#: births are kept for a resuming merger until tracks this many frames later were seen
+_HELD_FRAMES = 64
 
 
 def _wait_ready(merger: Presence | None, publishers, config: IngestConfig, log) -> None:

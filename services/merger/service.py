@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import zenoh
 
 from crowdtrack.errors import CrowdtrackError, InputError
 from crowdtrack.io.tables import Seeds as SeedTable
@@ -132,11 +133,17 @@ class _Inbox:
         self.proposals: dict[int, dict[int, Proposals]] = {}
         self.seeds: Seeds | None = None
         self.births: list[Seeds] = []
+        self._births_seen: set[tuple] = set()  # (frame, ids) of births messages taken
         self.checkpoints: dict[int, bytes] = {}  # tile -> its latest checkpoint (bytes)
         self.readies: list[Ready] = []  # workers ready to take a tile moving to them
         self.accepts = None  # (frame, tile, worker) -> bool: whose answers count (_Failover)
         self.drops = Drops(f"{keys.ROOT}/{stream}/...", log)
         self.sizes: Counter = Counter()
+
+    def forget_births_before(self, frame: int) -> None:
+        """Forget which births messages of frames before ``frame`` were taken (call with
+        the lock held)."""
+        self._births_seen = {k for k in self._births_seen if k[0] >= frame}
 
     def _parse(self, sample, kinds: tuple[type, ...]):
         """The sample's message if it is one of ``kinds`` of this stream, else None."""
@@ -177,7 +184,10 @@ class _Inbox:
                 if self.seeds is None:
                     self.seeds = msg
             elif isinstance(msg, Seeds):  # births at run time: seen in frame msg.frame
-                self.births.append(msg)
+                key = (msg.frame, tuple(msg.ids.tolist()))
+                if key not in self._births_seen:  # the same births live and replayed: once
+                    self._births_seen.add(key)
+                    self.births.append(msg)
             else:
                 self.proposals.setdefault(msg.frame, {})[msg.tile] = msg
                 self.sizes[msg.tile] += len(payload)
@@ -202,6 +212,8 @@ def _births_for(inbox: _Inbox, merger: TileMerger, frame: int, counters, log):
     with inbox.lock:
         due = [m for m in inbox.births if m.frame <= frame]
         inbox.births = [m for m in inbox.births if m.frame > frame]
+        # a replay only repeats births after a checkpoint: older keys can go (bounded)
+        inbox.forget_births_before(frame - 64)
     if not due:
         return None
     for m in due:
@@ -607,6 +619,23 @@ def _serve(session, stream, grid_rc, config, inbox: _Inbox, tracks_pub, state_pu
         state_pub.put(payload)  # for workers that wait for it; applied state is ignored
         log(f"resuming from {checkpoint} after frame {last} ({len(merger.dyn)} targets)")
         seeds = None
+        # births put while no merger ran (or held by the one that died): ingest keeps
+        # them and answers them again; its queryable may take a moment to be reachable
+        deadline = time.monotonic() + 10.0
+        answered = False
+        while not answered and time.monotonic() < deadline and not stop():
+            # every reply counts: they share one key, which zenoh would otherwise
+            # consolidate to the latest
+            for reply in session.get(f"{keys.seeds(stream)}?after={last}", timeout=0.5,
+                                     consolidation=zenoh.ConsolidationMode.NONE):
+                if reply.ok is not None:
+                    answered = True
+                    inbox.take(reply.ok)
+        with inbox.lock:
+            held = sum(len(m.ids) for m in inbox.births)
+        log(f"births after frame {last} from ingest: {held}" if answered else
+            "no answer from ingest's seeds queryable: births put while no merger ran "
+            "(if any) are lost")
     else:
         while inbox.seeds is None:
             if stop():
