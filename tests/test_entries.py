@@ -167,3 +167,29 @@ def test_tiles_find_the_same_people_as_one_process():
         np.testing.assert_array_equal(np.sort(m.tracks.ended), np.sort(r.ended))
     assert detected >= len(coming) - 1
     assert (merger.dyn.ids >= FIRST).sum() >= len(coming) - 1
+
+
+def test_a_configured_entry_zone_finds_people_coming_out_of_a_door():
+    """Someone steps out of a door in the middle of the image: found inside a configured
+    zone, not without one (the border band is far away)."""
+    frames = 30
+    walker = _walk((150, 100), (1.5, 0.2), frames)
+    seeded = _walk((60, 150), (0.5, 0.0), frames)
+    door = 8  # the person appears at this frame
+
+    def run(zones):
+        cfg = TrackerConfig().model_copy(update={"detector": DetectorConfig(zones=zones)})
+        seeds = Seeds(ids=np.array([0]), xy=seeded[:1].copy(), wh=np.full((1, 2), SIZE))
+        tracker = Tracker(seeds, people_frame([seeded[0]], (H, W), size=SIZE), cfg)
+        out = []
+        for f in range(1, frames):
+            pts = [seeded[f]] + ([walker[f]] if f >= door else [])
+            out.append(tracker.step(people_frame(pts, (H, W), size=SIZE, seed=f)))
+        return out
+
+    rows = run([(130.0, 80.0, 190.0, 120.0)])
+    last = rows[-1]
+    new = [i for i, s in zip(last.ids, last.state, strict=True) if i >= FIRST and s == "active"]
+    assert len(new) == 1
+    assert np.linalg.norm(last.xy[list(last.ids).index(new[0])] - walker[-1]) < 3.0
+    assert {int(i) for r in run([]) for i in r.ids} == {0}
