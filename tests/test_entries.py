@@ -151,7 +151,8 @@ def test_tiles_find_the_same_people_as_one_process():
     single = Tracker(seeds, draw[0], config)
     detected = 0
     for f in range(1, frames):
-        answers = {tt.tile: tt.propose(*crop(draw[f], tt.tile), f) for tt in tiles}
+        # answers in the reverse order of the tiles: the order they arrive in is not fixed
+        answers = {tt.tile: tt.propose(*crop(draw[f], tt.tile), f) for tt in reversed(tiles)}
         m = merger.merge(answers)
         offers = []
         for tt in tiles:

@@ -35,7 +35,7 @@ def _one(name: str, opts: dict, frames: int, seed: int, work: Path, detect: bool
     from crowdtrack.tracking.command import run_tracker
     from crowdtrack.tracking.config import load_config
 
-    d = work / f"{name}-{seed}"
+    d = work / f"{name}-{seed}-{frames}"
     if not (d / "gt.csv").exists():
         synthesize(argparse.Namespace(scene=name, out=d, people=None, frames=frames,
                                       size=opts["size"], target_size=None, fps=None,

@@ -10,8 +10,9 @@ frame). An *entering* person is a ground-truth id absent from frame 0; it is
 *tracked within W frames* when a true born track of its own is matched with it
 at some frame no later than ``W`` frames after its first ground-truth frame.
 Only people who stay in the image for at least ``W + 1`` frames are counted.
-Born tracks that never left the ``tentative`` state (the detector dropped them)
-are left out when the tracks carry states; they are counted apart.
+Born tracks that were never ``active`` or ``lost`` (the detector dropped them
+tentative) are left out when the tracks carry states; they are counted apart. Only
+the frames up to the last one tracked are scored.
 """
 
 from __future__ import annotations
@@ -97,13 +98,17 @@ def birth_metrics(gt: GroundTruth, tracks: Tracks, seed_ids: np.ndarray, *,
                   threshold: float = 15.0, within: int = 10) -> BirthResult:
     """Births of ``tracks`` against ``gt`` (see the module docstring); ``seed_ids`` are
     the targets given at frame 0."""
+    if len(tracks.frame):  # only the frames tracked
+        keep = gt.frame <= tracks.frame.max()
+        gt = GroundTruth(frame=gt.frame[keep], ids=gt.ids[keep], xy=gt.xy[keep],
+                         wh=gt.wh[keep])
     frames = np.unique(gt.frame)
     seeds = set(np.asarray(seed_ids).tolist())
     mf, mg, mt = _matches(gt, tracks, threshold, frames)
     # born tracks, and which of them were ever confirmed
     born_all = sorted(set(tracks.ids.tolist()) - seeds)
     if tracks.state is not None:
-        sure = set(tracks.ids[np.asarray(tracks.state) != "tentative"].tolist())
+        sure = set(tracks.ids[np.isin(np.asarray(tracks.state), ("active", "lost"))].tolist())
     else:
         sure = set(born_all)
     born = [i for i in born_all if i in sure]

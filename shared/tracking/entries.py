@@ -76,7 +76,13 @@ class Peaks:
         if not parts:
             return cls.empty()
         return cls(np.concatenate([p.xy for p in parts]).reshape(-1, 2),
-                   np.concatenate([p.strength for p in parts]))
+                   np.concatenate([p.strength for p in parts])).ordered()
+
+    def ordered(self) -> Peaks:
+        """The same peaks in raster order (by y, then x): an order that does not depend
+        on how the image was cut into tiles or in which order their answers came."""
+        order = np.lexsort((self.xy[:, 0], self.xy[:, 1]))
+        return Peaks(self.xy[order], self.strength[order])
 
     def __len__(self) -> int:
         return len(self.strength)
@@ -208,8 +214,7 @@ class MotionPeaks:
         peaks = Peaks.union(found)
         if len(peaks) > 1:  # a pixel in two overlapping zones: once
             _, first = np.unique(peaks.xy, axis=0, return_index=True)
-            first = np.sort(first)
-            peaks = Peaks(peaks.xy[first], peaks.strength[first])
+            peaks = Peaks(peaks.xy[first], peaks.strength[first]).ordered()
         return peaks
 
     def _zone(self, rect: Rect, before: np.ndarray, now: np.ndarray,
@@ -344,7 +349,8 @@ def births(pos: np.ndarray, wh: np.ndarray, size: float, peaks: Peaks,
     if not len(peaks):
         return none
     clear = config.clear * size
-    order = np.argsort(-peaks.strength, kind="stable")
+    # strongest first; ties in raster order (the same in one process and in tiles)
+    order = np.lexsort((peaks.xy[:, 0], peaks.xy[:, 1], -peaks.strength))
     xy = peaks.xy[order]
     if len(pos):
         d, _ = cKDTree(pos).query(xy, k=1)

@@ -328,7 +328,8 @@ class TileTracker:
             b = at[born]
             t.birth(np.asarray(state["ids"])[b], np.asarray(state["pos"])[b],
                     np.asarray(state["wh"])[b])
-            t.dyn.hits[-len(b):] = np.asarray(state["hits"])[b]
+            if "hits" in state:
+                t.dyn.hits[-len(b):] = np.asarray(state["hits"])[b]
             new = new[~born]
             if not new.size:
                 return
@@ -353,9 +354,17 @@ class TileTracker:
 
 
 def _subset(state: Mapping[str, np.ndarray], at: np.ndarray) -> dict[str, np.ndarray]:
-    out = {k: np.asarray(state[k])[at] for k in PER_TARGET}
+    out = {k: np.asarray(state[k])[at] for k in PER_TARGET if k in state}
+    if "hits" not in out:  # a state from before the detector: everyone confirmed
+        out["hits"] = np.full(len(np.asarray(at).reshape(-1)), _confirmed(state), np.int64)
     out.update(edges=state["edges"], edge_len=state["edge_len"], frame=state["frame"])
     return out
+
+
+def _confirmed(state: Mapping[str, np.ndarray]) -> int:
+    """The ``hits`` of a confirmed target, for states that carry none: large enough for
+    any ``detector.confirm``."""
+    return 1 << 30
 
 
 @dataclass(frozen=True)
