@@ -78,12 +78,19 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int, tiles: str,
     if workers < 1:
         raise InputError(f"--workers {workers}: need at least one worker")
     rows, cols = parse_tiles(tiles)
-    cfg = load_config(config)
+    cfg = load_config(config, no_detect=no_detect)
     seed_table = read_seeds(seeds)
+    from crowdtrack.tracking.entries import user_id_problem
+
+    checks = [("--seeds", seed_table.ids)]
     if births:
         from crowdtrack.io.tables import read_births
 
-        read_births(births)  # a bad file fails here, in one line
+        checks.append(("--births", read_births(births).ids))  # a bad file fails here
+    for what, ids in checks:
+        problem = user_id_problem(cfg.detector, ids)
+        if problem:
+            raise InputError(f"{what}: {problem}")
     info, _ = open_video(video)
     check_seeds(seed_table, info.width, info.height, Path(seeds))
     Grid(info.width, info.height, rows, cols)  # the tiles fit the image

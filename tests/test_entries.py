@@ -194,3 +194,33 @@ def test_a_configured_entry_zone_finds_people_coming_out_of_a_door():
     assert len(new) == 1
     assert np.linalg.norm(last.xy[list(last.ids).index(new[0])] - walker[-1]) < 3.0
     assert {int(i) for r in run([]) for i in r.ids} == {0}
+
+
+def test_detector_ids_come_from_a_counter_and_users_ids_stay_below_it(tmp_path, capsys):
+    """Detected ids are numbered from first_id (nothing remembered per id); a seed or a
+    birth in that range is refused in one line, or accepted with the detector off."""
+    from crowdtrack.cli import main
+
+    frames = 24
+    truth = np.stack([_walk((150, 100), (0.5, 0.0), frames),
+                      _walk((-8, 60), (1.5, 0.0), frames)], axis=1)
+    rows, _ = _run(truth, seeded=1)
+    born = sorted({int(i) for r in rows for i in r.ids} - {0})
+    assert born and born[0] == FIRST and born == list(range(FIRST, FIRST + len(born)))
+    tracker = Tracker(Seeds(ids=np.array([0]), xy=truth[0, :1], wh=np.full((1, 2), SIZE)),
+                      people_frame(truth[0, :1], (H, W), size=SIZE), TrackerConfig())
+    assert tracker.ever == {0} and tracker.next_id == FIRST
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    import cv2
+
+    for f in range(3):
+        cv2.imwrite(str(folder / f"{f:04d}.png"), people_frame(truth[f], (H, W), size=SIZE))
+    seeds = tmp_path / "seeds.csv"
+    seeds.write_text(f"id,x,y,w,h\n{FIRST + 5},150,100,{SIZE},{SIZE}\n")
+    out = tmp_path / "t.csv"
+    assert main(["track", str(folder), "--seeds", str(seeds), "--out", str(out),
+                 "--quiet"]) == 2
+    assert "in the detector's range" in capsys.readouterr().err
+    assert main(["track", str(folder), "--seeds", str(seeds), "--out", str(out), "--quiet",
+                 "--no-detect"]) == 0

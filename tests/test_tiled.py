@@ -223,3 +223,6 @@ def test_merger_refuses_reused_ids_and_births_outside_the_image():
     merger.merge({}, births=ok)
     assert merger.check_births(np.array([7]), np.array([[5.0, 5]]), np.ones((1, 2)))[1] == \
         {"reused id": 1}
+    first = config.detector.first_id  # the detector's ids are not the users' to give
+    assert merger.check_births(np.array([first + 3]), np.array([[5.0, 5]]),
+                               np.ones((1, 2)))[1] == {"id in the detector's range": 1}

@@ -579,12 +579,20 @@ class _Failover:
                  f"({load[busiest]} tiles) to worker {idlest[:8]} ({load[idlest]} tiles)")
 
 
+_EVER: dict[int, np.ndarray] = {}  # len(ever) -> its sorted array: re-sorted on change only
+
+
 def _save_checkpoint(path: Path, frame: int, state_payload: bytes, merger: TileMerger) -> None:
-    """Atomically: the frame, its State message, the ids used, the grid and size."""
+    """Atomically: the frame, its State message, the users' ids used, the detector's next
+    id, the grid and size."""
+    ever = _EVER.get(len(merger.ever))
+    if ever is None:
+        _EVER.clear()
+        ever = _EVER[len(merger.ever)] = np.array(sorted(merger.ever), np.int64)
     tmp = path.with_name(path.name + ".tmp")
     with tmp.open("wb") as fh:
         np.savez(fh, frame=np.int64(frame), state=np.frombuffer(state_payload, np.uint8),
-                 ever=np.array(sorted(merger.ever), np.int64),
+                 ever=ever, next_id=np.int64(merger.next_id),
                  grid=np.array([merger.grid.width, merger.grid.height], np.int64),
                  size=np.float64(merger.size))
     os.replace(tmp, path)
@@ -596,6 +604,7 @@ def _load_checkpoint(path: Path, config, grid_rc, stream: str):
         with np.load(path) as z:
             frame, payload = int(z["frame"]), z["state"].tobytes()
             ever, (width, height), size = z["ever"], z["grid"].tolist(), float(z["size"])
+            next_id = int(z["next_id"]) if "next_id" in z.files else None  # older: derived
         st = parse(payload, expect=State)
     except (OSError, KeyError, ValueError) as exc:
         raise InputError(f"{path}: not a merger checkpoint ({exc}); remove it to start "
@@ -603,7 +612,8 @@ def _load_checkpoint(path: Path, config, grid_rc, stream: str):
     if st.stream != stream:
         raise InputError(f"{path}: a checkpoint of stream {st.stream!r}, not {stream!r}")
     grid = Grid(int(width), int(height), *grid_rc)
-    return frame, payload, TileMerger.restored(st.dynamics(), config, grid, size, ever)
+    return frame, payload, TileMerger.restored(st.dynamics(), config, grid, size, ever,
+                                               next_id)
 
 
 def _serve(session, stream, grid_rc, config, inbox: _Inbox, tracks_pub, state_pub, counters,
@@ -685,7 +695,10 @@ def _serve(session, stream, grid_rc, config, inbox: _Inbox, tracks_pub, state_pu
         if merger is None:
             p = next(iter(got.values()))
             grid = Grid(p.width, p.height, *grid_rc)
-            merger = TileMerger(seeds, config, grid, stream_size(seeds))
+            try:
+                merger = TileMerger(seeds, config, grid, stream_size(seeds))
+            except ValueError as exc:  # seeds in the detector's id range
+                raise InputError(f"stream {stream}: {exc}") from None
         born = _births_for(inbox, merger, f, counters, log)
         result = merger.merge({t: _answer(p) for t, p in got.items()}, frame=f, births=born)
         ts = next(iter(got.values())).ts

@@ -51,6 +51,7 @@ def run_tracker(
 
     ``births``: targets appearing later (each seen in its ``frame``, tracked from the
     next). ``on_problem`` is passed to :class:`~crowdtrack.tracking.tracker.Tracker`."""
+    from crowdtrack.tracking.entries import user_id_problem
     from crowdtrack.tracking.tracker import Tracker
 
     info, stream = open_video(video)
@@ -58,8 +59,11 @@ def run_tracker(
     total = frames or info.frames
     t0 = time.perf_counter()
     first = next(stream)
-    tracker = Tracker(seeds, first, config, on_problem=on_problem,
-                      reserved=set(births.ids.tolist()) if births is not None else None)
+    for what, ids in (("--seeds", seeds.ids), ("--births", births.ids if births else [])):
+        problem = user_id_problem(config.detector, ids)
+        if problem:
+            raise InputError(f"{what}: {problem}")
+    tracker = Tracker(seeds, first, config, on_problem=on_problem)
     rows = [tracker.current()]
     ended = 0
     iterations = 0

@@ -29,9 +29,11 @@ in always changes the pixels, and everyone already tracked is excluded by
 position. Static clutter (head-like floor marks, bags) never moves, and a peak
 that does not keep moving with its target is never confirmed.
 
-Detected targets take ids from ``detector.first_id`` upwards (after the largest
-id the stream has used, if that is higher), so they never collide with the ids
-users give in seeds files and messages below it; ids are never reused.
+Detected targets take ids from ``detector.first_id`` upwards, from a counter that
+only goes up (and travels in the merger's checkpoint); ids users give in seeds
+files and messages must lie below it (:func:`user_id_problem`), so the two never
+collide and no id is ever reused — without remembering every id of a stream that
+runs for days.
 """
 
 from __future__ import annotations
@@ -45,8 +47,8 @@ from scipy.spatial import cKDTree
 from crowdtrack.tracking.config import DetectorConfig
 from crowdtrack.tracking.dynamics import Dynamics
 
-__all__ = ["MotionPeaks", "Peaks", "births", "confirm", "detect", "entry_rects", "next_ids",
-           "recentre"]
+__all__ = ["MotionPeaks", "Peaks", "births", "confirm", "detect", "entry_rects", "recentre",
+           "user_id_problem"]
 
 Rect = tuple[int, int, int, int]  # x0, y0, x1, y1 px, half-open
 
@@ -260,11 +262,15 @@ class MotionPeaks:
         return Peaks(xy, blob[rows, cols].astype(np.float64))
 
 
-def next_ids(config: DetectorConfig, ever: set[int], k: int) -> np.ndarray:
-    """``(k,)`` ids for new detected targets: from ``first_id`` or after the largest id
-    in ``ever`` (every id the stream has used), whichever is higher."""
-    start = max(config.first_id, max(ever, default=-1) + 1)
-    return np.arange(start, start + k, dtype=np.int64)
+def user_id_problem(config: DetectorConfig, ids: np.ndarray) -> str | None:
+    """Why ``ids`` given by a user (seeds, births) cannot be used while the detector is
+    on — ids from ``first_id`` up are the detector's — or None."""
+    ids = np.asarray(ids, np.int64).reshape(-1)
+    if not config.enabled or not ids.size or ids.max() < config.first_id:
+        return None
+    return (f"id {int(ids.max())} is in the detector's range (ids from [detector] first_id "
+            f"= {config.first_id} up are given to people it finds entering); give seeds and "
+            "births smaller ids, raise first_id, or switch the detector off (--no-detect)")
 
 
 def _border_distance(xy: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -372,7 +378,7 @@ def births(pos: np.ndarray, wh: np.ndarray, size: float, peaks: Peaks,
 
 
 def detect(dyn: Dynamics, peaks: Peaks, config: DetectorConfig, width: int, height: int,
-           ever: set[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+           next_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """One frame's detector stage 2 on the stream's targets, after the frame and its
     explicit births: re-centres the tentative targets (:func:`recentre`), counts their
     hits (:func:`confirm`), then finds the
@@ -380,9 +386,10 @@ def detect(dyn: Dynamics, peaks: Peaks, config: DetectorConfig, width: int, heig
 
     Returns ``drop`` ``(N,)`` bool (tentative targets that end now), ``fresh`` ``(N,)``
     bool (tentative targets re-centred: :func:`recentre`), and the new targets' ``ids``
-    ``(K,)`` (:func:`next_ids` over ``ever``), ``xy`` ``(K, 2)`` and ``wh`` ``(K, 2)``
-    px. ``dyn`` is changed in its tentative targets' ``hits`` and positions."""
+    ``(K,)`` (``next_id`` and up: the caller's counter of detector ids, which never go
+    back), ``xy`` ``(K, 2)`` and ``wh`` ``(K, 2)`` px. ``dyn`` is changed in its
+    tentative targets' ``hits`` and positions."""
     fresh = recentre(dyn, peaks, config, width, height)
     drop = confirm(dyn, config, width, height)
     xy, wh = births(dyn.pos[~drop], dyn.wh[~drop], dyn.size, peaks, config)
-    return drop, fresh, next_ids(config, ever, len(xy)), xy, wh
+    return drop, fresh, np.arange(next_id, next_id + len(xy), dtype=np.int64), xy, wh

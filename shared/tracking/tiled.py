@@ -41,7 +41,7 @@ from crowdtrack.tracking.appearance import KCF, NCC
 from crowdtrack.tracking.candidates import subpixel_shift
 from crowdtrack.tracking.config import TrackerConfig
 from crowdtrack.tracking.dynamics import PER_TARGET, Dynamics
-from crowdtrack.tracking.entries import MotionPeaks, Peaks, detect
+from crowdtrack.tracking.entries import MotionPeaks, Peaks, detect, user_id_problem
 from crowdtrack.tracking.pairwise import pair_matrix, proximity_pairs
 from crowdtrack.tracking.patches import fft_size
 from crowdtrack.tracking.tracker import FrameTracks, Tracker
@@ -326,10 +326,13 @@ class TileTracker:
         born = np.asarray(state["age"])[at] == 0  # born on this frame: nobody has a model
         if born.any():
             b = at[born]
-            t.birth(np.asarray(state["ids"])[b], np.asarray(state["pos"])[b],
-                    np.asarray(state["wh"])[b])
-            if "hits" in state:
-                t.dyn.hits[-len(b):] = np.asarray(state["hits"])[b]
+            tent = (np.asarray(state["hits"])[b] < self.config.detector.confirm
+                    if "hits" in state else np.zeros(b.size, bool))
+            # users' births, then the detector's (the merger's order)
+            for mine, tentative in ((~tent, False), (tent, True)):
+                if mine.any():
+                    t.birth(np.asarray(state["ids"])[b[mine]], np.asarray(state["pos"])[b[mine]],
+                            np.asarray(state["wh"])[b[mine]], tentative=tentative)
             new = new[~born]
             if not new.size:
                 return
@@ -426,18 +429,25 @@ class TileMerger:
             self.dyn.rebuild_groups()
         self.conflict = (config.proximity.sigma if conflict_distance is None
                          else conflict_distance) * self.size
-        self.ever = set(int(i) for i in self.dyn.ids)  # every id of the stream so far
+        problem = user_id_problem(config.detector, seeds.ids)
+        if problem:
+            raise ValueError(f"seeds: {problem}")
+        self.ever = set(int(i) for i in self.dyn.ids)  # users' ids of the stream so far
+        self.next_id = config.detector.first_id  # the next detected target's id
 
     def check_births(self, ids: np.ndarray, xy: np.ndarray, wh: np.ndarray
                      ) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], dict[str, int]]:
-        """The births that may happen: ids never used on this stream, inside the image,
-        with positive finite boxes. Returns them and the count of each reason for refusal
-        (``reused id``, ``outside the image``, ``bad box``)."""
+        """The births that may happen: ids never used on this stream (and below the
+        detector's range while it is on), inside the image, with positive finite boxes.
+        Returns them and the count of each reason for refusal (``reused id``, ``id in the
+        detector's range``, ``outside the image``, ``bad box``)."""
         ids = np.asarray(ids, np.int64).reshape(-1)
         xy = np.asarray(xy, float).reshape(-1, 2)
         wh = np.asarray(wh, float).reshape(-1, 2)
         g = self.grid
-        reused = np.array([int(i) in self.ever for i in ids], bool)
+        det = self.config.detector
+        ranged = (ids >= det.first_id) if det.enabled else np.zeros(ids.size, bool)
+        reused = np.array([int(i) in self.ever for i in ids], bool) & ~ranged
         if ids.size:  # a repeat within the message: the first one counts
             _, first = np.unique(ids, return_index=True)
             rep = np.ones(ids.size, bool)
@@ -446,22 +456,31 @@ class TileMerger:
         inside = (np.isfinite(xy).all(axis=1) & (xy[:, 0] >= 0) & (xy[:, 1] >= 0)
                   & (xy[:, 0] < g.width) & (xy[:, 1] < g.height))
         box = np.isfinite(wh).all(axis=1) & (wh > 0).all(axis=1)
-        ok = ~reused & inside & box
+        reused &= ~ranged
+        bad_id = reused | ranged
+        ok = ~bad_id & inside & box
         refused = {"reused id": int(reused.sum()),
-                   "outside the image": int((~reused & ~inside).sum()),
-                   "bad box": int((~reused & inside & ~box).sum())}
+                   "id in the detector's range": int(ranged.sum()),
+                   "outside the image": int((~bad_id & ~inside).sum()),
+                   "bad box": int((~bad_id & inside & ~box).sum())}
         return (ids[ok], xy[ok], wh[ok]), {k: v for k, v in refused.items() if v}
 
     @classmethod
     def restored(cls, state: Mapping[str, np.ndarray], config: TrackerConfig, grid: Grid,
-                 size: float, ever: np.ndarray) -> TileMerger:
+                 size: float, ever: np.ndarray, next_id: int | None = None) -> TileMerger:
         """A merger resuming after the frame of ``state`` (:meth:`Dynamics.state` arrays,
-        as in a State message), with ``ever`` the ids the stream has used."""
+        as in a State message), with ``ever`` the users' ids the stream has used and
+        ``next_id`` the detector's next id (default: after every id of ``ever`` and
+        ``state``, from ``first_id``)."""
         ids, xy, wh = (np.asarray(state[k]) for k in ("ids", "pos", "wh"))
-        merger = cls(Seeds(ids=ids, xy=xy.reshape(-1, 2), wh=wh.reshape(-1, 2)), config,
-                     grid, size)
+        merger = cls(Seeds(ids=ids[:0], xy=xy.reshape(-1, 2)[:0], wh=wh.reshape(-1, 2)[:0]),
+                     config, grid, size)
         merger.dyn.load(state)
-        merger.ever = set(int(i) for i in ever) | set(int(i) for i in ids)
+        everyone = set(int(i) for i in ever) | set(int(i) for i in ids)
+        first = config.detector.first_id
+        merger.ever = {i for i in everyone if i < first} if config.detector.enabled else everyone
+        merger.next_id = (int(next_id) if next_id is not None
+                          else max([first, *(i + 1 for i in everyone)]))
         return merger
 
     def owners(self) -> np.ndarray:
@@ -513,7 +532,8 @@ class TileMerger:
         if self.config.detector.enabled:
             drop, fresh, new, xy, wh = detect(
                 d, Peaks.union([a.peaks for a in answers.values()]), self.config.detector,
-                self.grid.width, self.grid.height, self.ever)
+                self.grid.width, self.grid.height, self.next_id)
+            self.next_id += len(new)
             if drop.any():
                 gone = _join(gone, FrameTracks(
                     frame=d.frame, ids=d.ids[drop], xy=d.pos[drop], wh=d.wh[drop],
@@ -527,7 +547,6 @@ class TileMerger:
                 d.born(new, xy, wh, tentative=True)
                 learn = np.concatenate([learn, np.zeros(len(new), bool)])
                 fresh = np.concatenate([fresh, np.zeros(len(new), bool)])
-                self.ever.update(int(i) for i in new)
                 detected = len(new)
         else:
             fresh = np.zeros(len(d), bool)

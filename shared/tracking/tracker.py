@@ -43,7 +43,7 @@ from crowdtrack.tracking.candidates import (
 )
 from crowdtrack.tracking.config import TrackerConfig
 from crowdtrack.tracking.dynamics import Dynamics
-from crowdtrack.tracking.entries import MotionPeaks, Peaks, detect
+from crowdtrack.tracking.entries import MotionPeaks, Peaks, detect, user_id_problem
 from crowdtrack.tracking.pairwise import group_pairs, pair_matrix, proximity_pairs
 from crowdtrack.tracking.patches import Cut, features, fft_size
 
@@ -122,8 +122,10 @@ class Tracker:
             tile workers pass the stream's, so every tile scales alike).
         detector: find people entering the image in :meth:`step` (default:
             ``config.detector.enabled``; the tile workers find them in their own crops).
-        reserved: ids that will be given later (a births file): detected targets do
-            not take them.
+
+    Ids: seeds and births carry their users' ids, below ``detector.first_id`` while the
+    detector is on (ValueError otherwise); detected targets are numbered from
+    ``first_id`` by a counter (:attr:`next_id`). :attr:`ever` holds the users' ids.
     """
 
     def __init__(
@@ -138,7 +140,6 @@ class Tracker:
         image_size: tuple[int, int] | None = None,
         size: float | None = None,
         detector: bool | None = None,
-        reserved: set[int] | None = None,
     ) -> None:
         self.config = config
         self.on_problem = on_problem
@@ -151,12 +152,15 @@ class Tracker:
         self._origin = np.rint(self.dyn.pos).astype(np.int64)  # last search windows' centres
         feats = features(first_frame)
         self._feats = (feats, np.asarray(origin, np.int64))  # the last frame's, and origin
-        self.ever = set(int(i) for i in self.dyn.ids)  # every id this tracker has used
+        problem = user_id_problem(config.detector, seeds.ids)
+        if problem:
+            raise ValueError(f"seeds: {problem}")
+        self.ever = set(int(i) for i in self.dyn.ids)  # users' ids this tracker has used
+        self.next_id = config.detector.first_id  # the next detected target's id
         if len(self.dyn):
             self.model.init(Cut(feats, self.dyn.pos - np.asarray(origin, float), self.window))
         if len(self.dyn) >= 2:
             self.dyn.rebuild_groups()
-        self.reserved = set(reserved or ())
         on = config.detector.enabled if detector is None else detector
         self.detector = (MotionPeaks(config.detector, self.size, (self.width, self.height))
                          if on else None)
@@ -218,7 +222,8 @@ class Tracker:
         targets (:func:`crowdtrack.tracking.entries.detect`). Returns the ended ids."""
         cfg = self.config.detector
         drop, fresh, ids, xy, wh = detect(self.dyn, peaks, cfg, self.width, self.height,
-                                          self.ever | self.reserved)
+                                          self.next_id)
+        self.next_id += len(ids)
         self.learn_afresh(fresh)
         ended = self.dyn.ids[drop]
         if drop.any():
@@ -310,9 +315,9 @@ class Tracker:
               tentative: bool = False) -> None:
         """New targets seen at ``xy`` ``(K, 2)`` px (boxes ``wh``) in the last frame tracked
         (or the first frame): their models learn from that frame's pixels and they join
-        the joint problem from the next frame; ``tentative`` for detected ones. ValueError
-        for an id in use or used before (ids are never reused) or a position outside the
-        image."""
+        the joint problem from the next frame; ``tentative`` for detected ones (ids from
+        the detector's counter). ValueError for a user's id in use or used before (ids are
+        never reused) or in the detector's range, or a position outside the image."""
         ids = np.asarray(ids, np.int64).reshape(-1)
         xy = np.asarray(xy, np.float64).reshape(-1, 2)
         wh = np.asarray(wh, np.float64).reshape(-1, 2)
@@ -322,6 +327,9 @@ class Tracker:
         if again or len(set(ids.tolist())) != ids.size:
             raise ValueError(f"birth: ids {again[:5] or 'repeated'} are or were in use; ids "
                              "are never reused")
+        problem = None if tentative else user_id_problem(self.config.detector, ids)
+        if problem:
+            raise ValueError(f"birth: {problem}")
         out = (xy[:, 0] < 0) | (xy[:, 1] < 0) | (xy[:, 0] >= self.width) | (xy[:, 1] >= self.height)
         if out.any() or not np.isfinite(xy).all():
             raise ValueError(f"birth: id {ids[np.flatnonzero(out)[0]] if out.any() else '?'} "
@@ -329,7 +337,14 @@ class Tracker:
         self._learn_new(xy)
         self.dyn.born(ids, xy, wh, tentative=tentative)
         self._origin = np.concatenate([self._origin, np.rint(xy).astype(np.int64)])
-        self.ever.update(int(i) for i in ids)
+        self._remember(ids)
+
+    def _remember(self, ids) -> None:
+        """Add users' ids to :attr:`ever` (detector ids come from a counter: unique
+        without being remembered, which keeps a days-long stream's memory flat)."""
+        first = self.config.detector.first_id if self.config.detector.enabled else None
+        self.ever.update(int(i) for i in np.asarray(ids).reshape(-1)
+                         if first is None or i < first)
 
     def learn_afresh(self, which: np.ndarray) -> None:
         """Replace the appearance models of the targets in ``which`` ``(N,)`` bool with
@@ -359,7 +374,7 @@ class Tracker:
         lost: learnt again from the last frame's pixels at their positions."""
         self._learn_new(np.asarray(state["pos"], np.float64).reshape(-1, 2))
         self.add(state)
-        self.ever.update(int(i) for i in np.asarray(state["ids"]))
+        self._remember(state["ids"])
 
     def add(self, state) -> None:
         """Append targets (per-target arrays as in :meth:`Dynamics.state`) whose models
