@@ -211,16 +211,24 @@ def test_ingest_gives_up_without_a_merger(scene, listener):
     assert "crowdtrack/lonely/alive/merger/*" in last and "Traceback" not in err
 
 
-def test_realtime_is_paced_and_drops_when_the_pipeline_is_behind(scene, listener):
+def test_realtime_is_paced_and_drops_when_the_pipeline_is_behind(scene, listener, tmp_path):
     session, endpoint = listener
     stream = "live"
+    births = tmp_path / "births.csv"  # one birth a frame from frame 3 (frames that drop)
+    births.write_text("frame,id,x,y,w,h\n" + "".join(f"{f},{100 + f},50,50,8,8\n"
+                                                    for f in range(3, 10)))
     with declare_subscriber(session, keys.frames(stream), capacity=64) as frames, \
+            declare_subscriber(session, keys.seeds(stream), capacity=64) as seeds, \
             declare_token(session, keys.alive(stream, "merger", "test")):
         proc = _crowdtrack("ingest", str(scene / "video.mp4"), "--stream", stream,
-                           "--realtime", "--window", "2", "--connect", endpoint)
+                           "--realtime", "--window", "2", "--connect", endpoint,
+                           "--births", str(births))
         _, err = proc.communicate(timeout=60)
         got = [parse(s.payload.to_bytes()) for s in _drain(frames)]
+        born = [parse(s.payload.to_bytes()) for s in _drain(seeds, 7)]
     assert proc.returncode == 0, err
+    # a dropped frame's births are still published (the merger applies them late)
+    assert sorted(m.frame for m in born) == list(range(3, 10))
     # no tracks came: frames 0 and 1 go out (window 2), the rest is dropped and counted
     # ("late" too, when a loaded machine decodes a frame more than a period late)
     frames_got = [m.frame for m in got]

@@ -257,9 +257,13 @@ def _publish(video, stream: str, info, plan: IngestPlan, config: IngestConfig, p
                     time.sleep(due - now)
                 elif now - due > period:
                     counters.late += 1
+                    if after is not None:  # its births still count: born at the next merge
+                        after(f)
                     continue
             if not credit.allows_live():
                 counters.behind += 1
+                if after is not None:
+                    after(f)
                 continue
         else:
             if config.rate is not None and now < t_start + f / config.rate:
