@@ -90,14 +90,18 @@ class Dynamics:
         in, so it can centre them on theirs): ``(2M, 2)`` px, where each is predicted next
         and where it was then (where it was born, if later), and ``(2M,)`` bool: which
         are :meth:`young`."""
-        h = self.history[~self.tentative()]
-        back = h[:, -min(gap, h.shape[1])]
-        oldest = h[np.arange(len(h)), np.argmax(np.isfinite(h[:, :, 0]), axis=1)]
-        back = np.where(np.isfinite(back), back, oldest)
         sure = ~self.tentative()
+        back = self.history[sure, -min(gap, self.history.shape[1])]
+        back = np.where(np.isfinite(back), back, self.oldest()[sure])
         young = self.young()[sure]
         return (np.concatenate([self.predicted()[sure], back]).reshape(-1, 2),
                 np.concatenate([young, young]))
+
+    def oldest(self) -> np.ndarray:
+        """``(N, 2)`` px: each target's oldest position in the history (where it was
+        born, for one younger than the history)."""
+        h = self.history
+        return h[np.arange(len(h)), np.argmax(np.isfinite(h[:, :, 0]), axis=1)]
 
     def young(self) -> np.ndarray:
         """``(N,)`` bool: targets born less than twice ``detector.window`` frames ago

@@ -185,10 +185,6 @@ class MotionPeaks:
             np.maximum(out, pad[k + dy:k + dy + h, k + dx:k + dx + w], out=out)
         return out
 
-    def reset(self) -> None:
-        """Forget the past frames (the next :attr:`~DetectorConfig.gap` calls find none)."""
-        self._past.clear()
-
     def __call__(self, frame_bgr: np.ndarray, origin: tuple[int, int] = (0, 0),
                  targets: np.ndarray | None = None, young: np.ndarray | None = None) -> Peaks:
         """Peaks of ``frame_bgr`` ``(H, W, 3)`` uint8 (a crop whose top-left pixel is at
@@ -326,9 +322,7 @@ def confirm(dyn: Dynamics, config: DetectorConfig, width: int, height: int) -> n
     now_d = _border_distance(pos, width, height)
     before_d = _border_distance(np.where(np.isfinite(prev), prev, pos), width, height)
     ok &= ~((now_d < before_d) & (np.minimum(now_d, before_d) < band))
-    # where it was born: its oldest position in the history (a tentative target is young)
-    hist = dyn.history[t]
-    start = hist[np.arange(t.size), np.argmax(np.isfinite(hist[:, :, 0]), axis=1)]
+    start = dyn.oldest()[t]  # where it was born (a tentative target is young)
     start_d = _border_distance(start, width, height)
     travel = config.travel * dyn.size
     # born in the border band: it must come in; born in an inner zone: it must move

@@ -359,15 +359,14 @@ class TileTracker:
 def _subset(state: Mapping[str, np.ndarray], at: np.ndarray) -> dict[str, np.ndarray]:
     out = {k: np.asarray(state[k])[at] for k in PER_TARGET if k in state}
     if "hits" not in out:  # a state from before the detector: everyone confirmed
-        out["hits"] = np.full(len(np.asarray(at).reshape(-1)), _confirmed(state), np.int64)
+        out["hits"] = np.full(len(np.asarray(at).reshape(-1)), _CONFIRMED, np.int64)
     out.update(edges=state["edges"], edge_len=state["edge_len"], frame=state["frame"])
     return out
 
 
-def _confirmed(state: Mapping[str, np.ndarray]) -> int:
-    """The ``hits`` of a confirmed target, for states that carry none: large enough for
-    any ``detector.confirm``."""
-    return 1 << 30
+#: the ``hits`` of a confirmed target, for states that carry none: above any
+#: ``detector.confirm``
+_CONFIRMED = 1 << 30
 
 
 @dataclass(frozen=True)
