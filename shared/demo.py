@@ -12,18 +12,22 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
-
-from crowdtrack.eval import evaluate, format_summary
-from crowdtrack.io.tables import Seeds, Tracks, read_ground_truth, read_seeds, write_tracks
 from crowdtrack.progress import Progress
+
+if TYPE_CHECKING:
+    from crowdtrack.io.tables import Seeds, Tracks
 
 __all__ = ["add_parser", "static_baseline"]
 
 
 def static_baseline(seeds: Seeds, frames: int) -> Tracks:
     """Tracks that hold every seed at its frame-0 position for ``frames`` frames."""
+    import numpy as np
+
+    from crowdtrack.io.tables import Tracks
+
     n = len(seeds)
     f = np.repeat(np.arange(frames, dtype=np.int64), n)
     return Tracks(
@@ -36,6 +40,8 @@ def static_baseline(seeds: Seeds, frames: int) -> Tracks:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from crowdtrack.eval import evaluate, format_summary
+    from crowdtrack.io.tables import read_ground_truth, read_seeds, write_tracks
     from crowdtrack.scenes.command import synthesize
 
     out: Path = args.out

@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 from crowdtrack.errors import CrowdtrackError, InputError
-from crowdtrack.tracking.config import NO_DETECT_HELP
+from crowdtrack.tracking.names import NO_DETECT_HELP
 
 __all__ = ["add_parser", "run_pipeline"]
 

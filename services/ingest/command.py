@@ -4,15 +4,16 @@ from __future__ import annotations
 
 import argparse
 
-from crowdtrack.ingest.config import load_ingest_config, validate_config
-from crowdtrack.net.options import add_zenoh_arguments, options_from_args
-from crowdtrack.wire.image import ENCODINGS
+from crowdtrack.encodings import ENCODINGS
+from crowdtrack.net.flags import add_zenoh_arguments
 
 __all__ = ["add_parser"]
 
 
 def _run(args: argparse.Namespace) -> int:
+    from crowdtrack.ingest.config import load_ingest_config, validate_config
     from crowdtrack.ingest.service import run_ingest
+    from crowdtrack.net.options import options_from_args
     from crowdtrack.shutdown import Shutdown
 
     base = load_ingest_config(args.config)

@@ -4,14 +4,15 @@ from __future__ import annotations
 
 import argparse
 
-from crowdtrack.net.options import add_zenoh_arguments, options_from_args
-from crowdtrack.tracking.config import NO_DETECT_HELP
+from crowdtrack.net.flags import add_zenoh_arguments
+from crowdtrack.tracking.names import NO_DETECT_HELP
 
 __all__ = ["add_parser"]
 
 
 def _run(args: argparse.Namespace) -> int:
     from crowdtrack.merger.service import run_merger
+    from crowdtrack.net.options import options_from_args
     from crowdtrack.shutdown import Shutdown
     from crowdtrack.tracking.config import load_config
 

@@ -61,6 +61,12 @@ def _capture(args: argparse.Namespace) -> int:
     return run_capture(args)
 
 
+def _wire(args: argparse.Namespace) -> int:
+    from crowdtrack.bench.wire import run_wire
+
+    return run_wire(args)
+
+
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``bench`` and its targets."""
     p = sub.add_parser(
@@ -128,16 +134,22 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--json", help="also write the results as JSON to this path")
     t.add_argument("--plot", help="accuracy-vs-threshold PNG of the default configuration")
     t.set_defaults(run=_tracker)
-    from crowdtrack.bench.speed import parse_targets
+    from crowdtrack.bench.speed import parse_scenes, parse_targets
 
     sp = targets.add_parser(
         "speed",
         help="ms per target-frame and frames/s vs targets, side by side with OpenCV's KCF",
-        description="Generate 1920x1080 stadium scenes with 100, 300, 1,000 and 2,500 seeded "
-        "16 px targets, track each with crowdtrack and with one cv2.legacy.TrackerKCF per "
-        "target (in its own venv: scripts/baseline-env), evaluate both (acc@15) and tabulate "
-        "cost per target-frame, frames/s and the speed ratio (docs/SPEED.md).",
+        description="Generate 1920x1080 stadium and crossing scenes with 100, 300, 1,000 and "
+        "2,500 seeded 16 px targets, track each with crowdtrack and with one "
+        "cv2.legacy.TrackerKCF per target (in its own venv: scripts/baseline-env), evaluate "
+        "both (acc@15) and tabulate cost per target-frame, frames/s (tracking only and end to "
+        "end) and the speed ratio (docs/SPEED.md). --stages, --scaling and --fft-floor add "
+        "measurements (with --fft-floor alone only it runs).",
     )
+    sp.add_argument("--scene", type=parse_scenes, action="append", metavar="NAME[,NAME]",
+                    help="stadium (queues at gates, ~0.5 px/frame) and/or crossing (two "
+                    "streams through each other, ~1.3 m/s, ~2 px/frame); repeatable or a "
+                    "comma list (default both)")
     sp.add_argument("--targets", type=parse_targets, metavar="N,N,...",
                     help="seeded targets per scene (default 100,300,1000,2500)")
     sp.add_argument("--frames", type=int, help="frames crowdtrack tracks (default 100)")
@@ -152,6 +164,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     sp.add_argument("--seed", type=int, default=0, help="scene seed (default 0)")
     sp.add_argument("--quick", action="store_true",
                     help="tiny 640x360 scenes with 20 and 40 targets, 4 frames (for tests)")
+    sp.add_argument("--stages", action="store_true",
+                    help="also profile one crowdtrack run per scene and size: wall ms per "
+                    "frame in decode, features, appearance, candidates, pairs, solve, "
+                    "detector, dynamics and other")
+    sp.add_argument("--scaling", action="store_true",
+                    help="also measure crowdtrack's cost per target at a fixed density "
+                    "(300..5,000 people, ~480/Mpx, the image growing) and at a fixed count "
+                    "(1,000 people at 1x, 2x, 4x density) on the first --scene (default "
+                    "crossing); --frames applies (default 30)")
+    sp.add_argument("--plot", metavar="PNG",
+                    help="with --scaling: draw cost per target against people and density")
+    sp.add_argument("--fft-floor", action="store_true",
+                    help="also measure this machine's scipy.fft rfft2/irfft2 throughput on "
+                    "float32 batches like the tracker's (us per transform, GFLOP/s)")
     sp.add_argument("--out", help="keep the scenes and both trackers' tracks in this folder")
     sp.add_argument("--json", help="also write the results as JSON to this path")
     sp.set_defaults(run=_speed)
@@ -173,8 +199,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="share of frames an instance is taken from (default 0.6)")
     c.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     c.set_defaults(run=_capture)
-    from crowdtrack.bench.wire import run_wire
-
     wi = targets.add_parser(
         "wire",
         help="frame encodings on the wire: size, encode/decode time, zenoh latency",
@@ -192,7 +216,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     wi.add_argument("--no-transport", action="store_true",
                     help="codec numbers only (no zenoh measurement)")
     wi.add_argument("--json", help="also write the results as JSON to this path")
-    wi.set_defaults(run=run_wire)
+    wi.set_defaults(run=_wire)
     pl = targets.add_parser(
         "pipeline",
         help="crowdtrack run vs crowdtrack track: equivalence, frames/s, latency, bytes",

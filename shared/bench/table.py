@@ -9,8 +9,6 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-import numpy as np
-
 __all__ = ["format_table", "machine", "write_json"]
 
 
@@ -41,6 +39,8 @@ def format_table(headers: Sequence[str], rows: Sequence[Sequence[object]]) -> st
 def machine() -> dict:
     """What the numbers were measured on."""
     import os
+
+    import numpy as np
 
     return {
         "python": sys.version.split()[0],

@@ -6,6 +6,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from crowdtrack.bqp._problem import Problem
+from crowdtrack.native import block_graph, pair_moves
 
 __all__ = ["LocalSearch", "improve", "round_blocks"]
 
@@ -17,20 +18,23 @@ def round_blocks(problem: Problem, x: np.ndarray) -> np.ndarray:
 
 def _structure(problem: Problem) -> tuple[sp.csr_matrix | np.ndarray, sp.csr_matrix]:
     """One pass over Q's nonzeros: ``(Q_w, graph)`` — Q restricted to pairs inside one
-    block (dense when Q is), and the ``(B, B)`` CSR pattern of coupled blocks."""
+    block (dense when Q is), and the ``(B, B)`` CSR pattern of coupled blocks (compiled,
+    :func:`crowdtrack.native.block_graph`)."""
     Q = problem.Q if sp.issparse(problem.Q) else sp.csr_matrix(problem.Q)
-    rows = np.repeat(np.arange(Q.shape[0]), np.diff(Q.indptr))
-    br, bc = problem.block_of[rows], problem.block_of[Q.indices]
-    same = br == bc
-    if sp.issparse(problem.Q):
-        within = sp.csr_matrix((Q.data[same], (rows[same], Q.indices[same])), shape=Q.shape)
-    else:
+    gptr, gidx, within_count = block_graph(Q.indptr, Q.indices, Q.data, problem.block_of,
+                                           problem.starts, problem.sizes)
+    graph = sp.csr_matrix((np.ones(gidx.size), gidx, gptr),
+                          shape=(problem.blocks, problem.blocks))
+    graph.has_sorted_indices = True
+    if not sp.issparse(problem.Q):
         b = problem.block_of
         within = np.where(b[:, None] == b[None, :], problem.Q, 0.0)
-    keep = ~same & (Q.data != 0)
-    graph = sp.csr_matrix((np.ones(int(keep.sum())), (br[keep], bc[keep])),
-                          shape=(problem.blocks, problem.blocks))
-    graph.sum_duplicates()
+    elif within_count:
+        rows = np.repeat(np.arange(Q.shape[0]), np.diff(Q.indptr))
+        same = problem.block_of[rows] == problem.block_of[Q.indices]
+        within = sp.csr_matrix((Q.data[same], (rows[same], Q.indices[same])), shape=Q.shape)
+    else:
+        within = sp.csr_matrix(Q.shape)
     return within, graph
 
 
@@ -64,23 +68,10 @@ def _pair_round(problem, choice, a, graph, edges, k):
     keep = pos < k
     top[problem.block_of[order[keep]], pos[keep]] = order[keep]
     ea, eb = edges[:, 0], edges[:, 1]
-    ta, tb = top[ea], top[eb]  # (E, k) labels tried
-    ka, kb = choice[ea][:, None], choice[eb][:, None]
-    ja = np.repeat(ta, k, axis=1)  # (E, k*k) every combination
-    jb = np.tile(tb, (1, k))
-    Q = problem.Q
-
-    def q(r: np.ndarray, c: np.ndarray) -> np.ndarray:
-        r, c = np.broadcast_arrays(r, c)
-        return np.asarray(Q[r.ravel(), c.ravel()]).reshape(r.shape)
-
-    # f change of moving both: single deltas plus 2 (e_ja - e_ka)' Q (e_jb - e_kb)
-    cross = (q(ja, jb) - np.repeat(q(ta, kb), k, axis=1) - np.tile(q(ka, tb), (1, k))
-             + q(ka, kb))
-    delta = (a[ja] - a[ka]) + (a[jb] - a[kb]) + 2.0 * cross
-    best = np.argmin(delta, axis=1)
-    gain = -delta[np.arange(edges.shape[0]), best]
-    scale = np.abs(a[ka[:, 0]]) + np.abs(a[kb[:, 0]]) + 1.0
+    # every label pair of each edge, compiled (crowdtrack.native.pair_moves): f changes by
+    # the two single deltas plus 2 (e_ja - e_ka)' Q (e_jb - e_kb)
+    best_a, best_b, gain = pair_moves(problem.Q, a, choice, top, edges)
+    scale = np.abs(a[choice[ea]]) + np.abs(a[choice[eb]]) + 1.0
     good = np.flatnonzero(gain > 1e-12 * scale)
     if not good.size:
         return choice, 0
@@ -88,8 +79,8 @@ def _pair_round(problem, choice, a, graph, edges, k):
     rank[np.lexsort((good, gain[good]))] = np.arange(good.size)
     take = good[_independent(rank, [ea[good], eb[good]], graph)]
     choice = choice.copy()
-    choice[ea[take]] = ja[take, best[take]]
-    choice[eb[take]] = jb[take, best[take]]
+    choice[ea[take]] = best_a[take]
+    choice[eb[take]] = best_b[take]
     return choice, int(take.size)
 
 
@@ -106,8 +97,11 @@ class LocalSearch:
         self.Qw, self.graph = _structure(problem)
         upper = sp.triu(self.graph, k=1).tocoo()
         self.edges = np.stack([upper.row, upper.col], axis=1).astype(np.int64)
-        if not sp.issparse(Q) and self.edges.size:
-            problem = Problem(Q=sp.csr_matrix(Q), c=problem.c, sizes=problem.sizes,
+        if (not sp.issparse(Q) or not Q.has_canonical_format) and self.edges.size:
+            # pair moves look entries up by binary search: sorted, no duplicates
+            Qc = sp.csr_matrix(Q, copy=True)
+            Qc.sum_duplicates()
+            problem = Problem(Q=Qc, c=problem.c, sizes=problem.sizes,
                               starts=problem.starts, block_of=problem.block_of)
         self.problem = problem
         self.pair_labels = pair_labels

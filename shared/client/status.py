@@ -5,17 +5,14 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from typing import TYPE_CHECKING
 
 from crowdtrack.errors import InputError
-from crowdtrack.net.options import add_zenoh_arguments, options_from_args
-from crowdtrack.net.qos import declare_subscriber
-from crowdtrack.net.session import open_session
+from crowdtrack.net.flags import add_zenoh_arguments
 from crowdtrack.shutdown import Shutdown
-from crowdtrack.wire import keys
-from crowdtrack.wire.codec import WireError
-from crowdtrack.wire.drops import Drops
-from crowdtrack.wire.messages import parse
-from crowdtrack.wire.status import Status
+
+if TYPE_CHECKING:
+    from crowdtrack.wire.status import Status
 
 __all__ = ["add_parser", "format_status", "run_status"]
 
@@ -56,6 +53,15 @@ def format_status(reports: dict[tuple[str, str], Status], now: float | None = No
 
 def run_status(args: argparse.Namespace) -> int:
     """Collect the stream's Status reports; print the table every ``--interval`` s (or once)."""
+    from crowdtrack.net.options import options_from_args
+    from crowdtrack.net.qos import declare_subscriber
+    from crowdtrack.net.session import open_session
+    from crowdtrack.wire import keys
+    from crowdtrack.wire.codec import WireError
+    from crowdtrack.wire.drops import Drops
+    from crowdtrack.wire.messages import parse
+    from crowdtrack.wire.status import Status
+
     stream = keys.check_stream(args.stream)
     if args.interval <= 0:
         raise InputError(f"--interval: {args.interval:g} must be > 0")

@@ -15,23 +15,28 @@ import sys
 import time
 from contextlib import ExitStack
 from pathlib import Path
-from typing import TextIO
-
-import numpy as np
+from typing import TYPE_CHECKING, Any, TextIO
 
 from crowdtrack.errors import InputError
-from crowdtrack.net.options import add_zenoh_arguments, options_from_args
-from crowdtrack.net.qos import declare_subscriber
-from crowdtrack.net.session import open_session
+from crowdtrack.net.flags import add_zenoh_arguments
 from crowdtrack.shutdown import Shutdown
-from crowdtrack.wire import keys
-from crowdtrack.wire.codec import WireError
-from crowdtrack.wire.drops import Drops
-from crowdtrack.wire.messages import Tracks, parse
+
+if TYPE_CHECKING:
+    from crowdtrack.wire.drops import Drops
+    from crowdtrack.wire.messages import Tracks
 
 __all__ = ["Drops", "TracksWriter", "add_parser", "run_subscribe", "summary_line"]
 
 _CSV_FMT = "%d,%d,%.3f,%.3f,%.2f,%.2f,%.4f,%s\n"
+
+
+def __getattr__(name: str) -> Any:
+    # Drops is re-exported, loaded on first use: crowdtrack.wire needs msgpack and numpy
+    if name == "Drops":
+        from crowdtrack.wire.drops import Drops
+
+        return Drops
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _log(text: str) -> None:
@@ -40,6 +45,8 @@ def _log(text: str) -> None:
 
 def summary_line(msg: Tracks, now: float | None = None) -> str:
     """One line about a Tracks message: frame, time, targets by state, latency."""
+    import numpy as np
+
     now = time.time() if now is None else now
     names, counts = np.unique(msg.state_names(), return_counts=True)
     states = ", ".join(f"{n} {s}" for s, n in zip(names, counts, strict=True))
@@ -75,6 +82,8 @@ class TracksWriter:
 
     def write(self, msg: Tracks) -> None:
         """Append one frame's rows."""
+        import numpy as np
+
         names = msg.state_names()
         if self._csv is not None:
             order = np.argsort(msg.ids, kind="stable")
@@ -94,6 +103,14 @@ class TracksWriter:
 
 def run_subscribe(args: argparse.Namespace) -> int:
     """The ``subscribe`` command: receive until N frames, the idle timeout, or a signal."""
+    from crowdtrack.net.options import options_from_args
+    from crowdtrack.net.qos import declare_subscriber
+    from crowdtrack.net.session import open_session
+    from crowdtrack.wire import keys
+    from crowdtrack.wire.codec import WireError
+    from crowdtrack.wire.drops import Drops
+    from crowdtrack.wire.messages import Tracks, parse
+
     stream = keys.check_stream(args.stream)
     if args.frames is not None and args.frames < 1:
         raise InputError(f"--frames: {args.frames} must be >= 1")

@@ -1,4 +1,8 @@
-"""Decoding video (files, image folders, anything OpenCV opens) frame by frame."""
+"""Decoding video (files, image folders, anything OpenCV opens) frame by frame.
+
+OpenCV is imported when a video is opened, not with this module (command-line
+parsers import it).
+"""
 
 from __future__ import annotations
 
@@ -6,11 +10,12 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-
-import cv2
-import numpy as np
+from typing import TYPE_CHECKING
 
 from crowdtrack.errors import InputError
+
+if TYPE_CHECKING:
+    import numpy as np
 
 __all__ = ["VideoInfo", "open_timed_video", "open_video"]
 
@@ -41,6 +46,8 @@ class _Folder:
         self.i = 0
 
     def read(self):
+        import cv2
+
         while self.i < len(self.paths):
             img = cv2.imread(str(self.paths[self.i]), cv2.IMREAD_COLOR)
             self.i += 1
@@ -54,6 +61,8 @@ class _Folder:
 
 def _open(source: str | Path):
     """``(info, capture, first frame, live)``; InputError naming the source if unusable."""
+    import cv2
+
     text = str(source)
     p = Path(text)
     live = text.isdigit() or ("://" in text and not text.startswith("file://"))
@@ -125,6 +134,8 @@ def open_timed_video(source: str | Path) -> tuple[VideoInfo, Iterator[tuple[floa
     image folders, and the wall-clock capture time (``time.time()``) for cameras
     and network streams (``live`` sources: a digit string or a non-file URL).
     """
+    import cv2
+
     info, cap, first, live = _open(source)
     position = isinstance(cap, cv2.VideoCapture) and not live
 

@@ -1,27 +1,56 @@
 """crowdtrack's zenoh layer: options and flags, sessions, QoS per key, liveliness.
 
 The one shared module that imports zenoh; ``crowdtrack.wire`` (messages, keys)
-is transport-free.
+is transport-free. The names below are loaded on first use, so that importing
+:mod:`crowdtrack.net.flags` (the command-line flags) does not load zenoh.
 """
 
-from crowdtrack.net.options import (
-    DEFAULT_ROUTER,
-    ZenohOptions,
-    add_zenoh_arguments,
-    options_from_args,
-)
-from crowdtrack.net.presence import Presence, declare_token
-from crowdtrack.net.qos import (
-    FRAMES_LIVE,
-    FRAMES_OFFLINE,
-    SEEDS,
-    TRACKS_LIVE,
-    TRACKS_OFFLINE,
-    QoS,
-    declare_publisher,
-    declare_subscriber,
-)
-from crowdtrack.net.session import free_port, open_session, poll_until, zenoh_config, zenoh_error
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from crowdtrack.net.options import (
+        DEFAULT_ROUTER,
+        ZenohOptions,
+        add_zenoh_arguments,
+        options_from_args,
+    )
+    from crowdtrack.net.presence import Presence, declare_token
+    from crowdtrack.net.qos import (
+        FRAMES_LIVE,
+        FRAMES_OFFLINE,
+        SEEDS,
+        TRACKS_LIVE,
+        TRACKS_OFFLINE,
+        QoS,
+        declare_publisher,
+        declare_subscriber,
+    )
+    from crowdtrack.net.session import (
+        free_port,
+        open_session,
+        poll_until,
+        zenoh_config,
+        zenoh_error,
+    )
+
+_EXPORTS = {
+    "crowdtrack.net.options": (
+        "DEFAULT_ROUTER", "ZenohOptions", "add_zenoh_arguments", "options_from_args",
+    ),
+    "crowdtrack.net.presence": ("Presence", "declare_token"),
+    "crowdtrack.net.qos": (
+        "FRAMES_LIVE", "FRAMES_OFFLINE", "SEEDS", "TRACKS_LIVE", "TRACKS_OFFLINE", "QoS",
+        "declare_publisher", "declare_subscriber",
+    ),
+    "crowdtrack.net.session": (
+        "free_port", "open_session", "poll_until", "zenoh_config", "zenoh_error",
+    ),
+}
+_WHERE = {name: module for module, names in _EXPORTS.items() for name in names}
+_SUBMODULES = ("options", "presence", "qos", "session")
 
 __all__ = [
     "DEFAULT_ROUTER",
@@ -44,3 +73,18 @@ __all__ = [
     "zenoh_config",
     "zenoh_error",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _WHERE:
+        value = getattr(importlib.import_module(_WHERE[name]), name)
+    elif name in _SUBMODULES:
+        value = importlib.import_module(f"{__name__}.{name}")
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__, *_SUBMODULES})

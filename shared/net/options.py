@@ -17,11 +17,9 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from crowdtrack.errors import InputError
+from crowdtrack.net.flags import DEFAULT_ROUTER, add_zenoh_arguments
 
 __all__ = ["DEFAULT_ROUTER", "ZenohOptions", "add_zenoh_arguments", "options_from_args"]
-
-#: Where a process connects when it is given neither endpoints nor a config file.
-DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
 
 
 class _Model(BaseModel):
@@ -58,25 +56,6 @@ class ZenohOptions(_Model):
     @classmethod
     def _endpoints(cls, v: tuple[str, ...]) -> tuple[str, ...]:
         return tuple(_check_endpoint(e) for e in v)
-
-
-def add_zenoh_arguments(parser: argparse.ArgumentParser, *, mode: bool = True) -> None:
-    """Add ``--connect``, ``--listen``, ``--mode`` (not with ``mode=False``), ``--zenoh-config``."""
-    g = parser.add_argument_group(
-        "zenoh", "How this process joins the zenoh network. Multicast scouting is off: give "
-        "endpoints (one process --listen, the others --connect to it), or run `crowdtrack "
-        f"router` and let every process connect to it ({DEFAULT_ROUTER} when no endpoint "
-        "or config file is given).")
-    g.add_argument("--connect", action="append", metavar="ENDPOINT", default=None,
-                   help="connect to this zenoh endpoint, e.g. tcp/10.0.0.5:7447 (repeatable)")
-    g.add_argument("--listen", action="append", metavar="ENDPOINT", default=None,
-                   help="listen on this zenoh endpoint, e.g. tcp/0.0.0.0:7447 (repeatable)")
-    if mode:
-        g.add_argument("--mode", choices=("peer", "client", "router"), default=None,
-                       help="zenoh session mode (default peer)")
-    g.add_argument("--zenoh-config", metavar="FILE", default=None,
-                   help="zenoh JSON5 configuration file (TLS, access control, ...), loaded "
-                   "first; the flags above override it")
 
 
 def options_from_args(args: argparse.Namespace, base: ZenohOptions | None = None) -> ZenohOptions:

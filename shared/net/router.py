@@ -5,8 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from crowdtrack.net.options import add_zenoh_arguments, options_from_args
-from crowdtrack.net.session import open_session, zenoh_config
+from crowdtrack.net.flags import add_zenoh_arguments
 from crowdtrack.shutdown import Shutdown
 
 __all__ = ["add_parser", "listen_endpoints"]
@@ -21,6 +20,9 @@ def listen_endpoints(conf) -> list[str]:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from crowdtrack.net.options import options_from_args
+    from crowdtrack.net.session import open_session, zenoh_config
+
     opts = options_from_args(args).model_copy(update={"mode": "router"})
     listen = listen_endpoints(zenoh_config(opts))
     with Shutdown() as stop, open_session(opts) as session:

@@ -5,21 +5,46 @@
 - :mod:`crowdtrack.scenes.pets` — the real PETS 2009 S2.L1 video as a scene directory;
 - :mod:`crowdtrack.scenes.render` — top-down rendering that is hard the way real crowds are;
 - :mod:`crowdtrack.scenes.scene` — scene directories (video, gt.csv, seeds.csv, scene.json).
+
+The names below are loaded on first use (they need numpy, scipy and OpenCV);
+:mod:`crowdtrack.scenes.names` has the scene names without them.
 """
 
-from crowdtrack.scenes.crowd import PRESETS, layout, simulate
-from crowdtrack.scenes.motion import Motion
-from crowdtrack.scenes.pets import pets2009_ground_truth, pets2009_scene
-from crowdtrack.scenes.presets import Layout, Preset
-from crowdtrack.scenes.realdata import (
-    UCY_SCENES,
-    grand_central_background,
-    grand_central_motion,
-    ucy_background,
-    ucy_motion,
-)
-from crowdtrack.scenes.render import Renderer, RenderStyle
-from crowdtrack.scenes.scene import SceneFiles, find_scene, write_scene
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from crowdtrack.scenes.crowd import PRESETS, layout, simulate
+    from crowdtrack.scenes.motion import Motion
+    from crowdtrack.scenes.pets import pets2009_ground_truth, pets2009_scene
+    from crowdtrack.scenes.presets import Layout, Preset
+    from crowdtrack.scenes.realdata import (
+        UCY_SCENES,
+        grand_central_background,
+        grand_central_motion,
+        ucy_background,
+        ucy_motion,
+    )
+    from crowdtrack.scenes.render import Renderer, RenderStyle
+    from crowdtrack.scenes.scene import SceneFiles, find_scene, write_scene
+
+_EXPORTS = {
+    "crowdtrack.scenes.crowd": ("PRESETS", "layout", "simulate"),
+    "crowdtrack.scenes.motion": ("Motion",),
+    "crowdtrack.scenes.pets": ("pets2009_ground_truth", "pets2009_scene"),
+    "crowdtrack.scenes.presets": ("Layout", "Preset"),
+    "crowdtrack.scenes.realdata": (
+        "UCY_SCENES", "grand_central_background", "grand_central_motion", "ucy_background",
+        "ucy_motion",
+    ),
+    "crowdtrack.scenes.render": ("Renderer", "RenderStyle"),
+    "crowdtrack.scenes.scene": ("SceneFiles", "find_scene", "write_scene"),
+}
+_WHERE = {name: module for module, names in _EXPORTS.items() for name in names}
+# what the package imported eagerly before
+_SUBMODULES = ("crowd", "motion", "pets", "presets", "realdata", "render", "scene")
 
 __all__ = [
     "PRESETS",
@@ -41,3 +66,18 @@ __all__ = [
     "ucy_motion",
     "write_scene",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _WHERE:
+        value = getattr(importlib.import_module(_WHERE[name]), name)
+    elif name in _SUBMODULES:
+        value = importlib.import_module(f"{__name__}.{name}")
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__, *_SUBMODULES})

@@ -5,22 +5,18 @@ from __future__ import annotations
 import argparse
 from dataclasses import replace
 from pathlib import Path
-
-import cv2
-import numpy as np
+from typing import TYPE_CHECKING
 
 from crowdtrack.errors import InputError
 from crowdtrack.progress import Progress
-from crowdtrack.scenes.motion import Motion
+from crowdtrack.scenes.names import PRESET_NAMES, REAL_SCENES
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from crowdtrack.scenes.motion import Motion
 
 __all__ = ["REAL_SCENES", "add_parser", "synthesize"]
-
-#: Real-motion scenes: name -> (native width, native height, default target size px).
-REAL_SCENES = {
-    "grand-central": (1920, 1080, 16.0),
-    "ucy-students03": (720, 576, 20.0),
-    "ucy-zara01": (720, 576, 22.0),
-}
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -35,6 +31,8 @@ def _size(text: str) -> tuple[int, int]:
 
 def _scaled(motion: Motion, sx: float, sy: float) -> Motion:
     """``motion`` in an image scaled by ``sx, sy`` (sizes scale by their mean)."""
+    import numpy as np
+
     return replace(
         motion,
         pos=motion.pos * np.array([sx, sy]),
@@ -43,6 +41,8 @@ def _scaled(motion: Motion, sx: float, sy: float) -> Motion:
 
 
 def _real_motion(scene: str, args: argparse.Namespace) -> tuple[Motion, np.ndarray, int, int]:
+    import cv2
+
     from crowdtrack.scenes import realdata
 
     w0, h0, default_size = REAL_SCENES[scene]
@@ -131,15 +131,13 @@ def _run_data(args: argparse.Namespace) -> int:
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``synth`` and ``data``."""
-    from crowdtrack.scenes.crowd import PRESETS
-
-    names = sorted(PRESETS) + sorted(REAL_SCENES)
+    names = sorted(PRESET_NAMES) + sorted(REAL_SCENES)
     p = sub.add_parser(
         "synth",
         help="generate a crowd scene: video, ground truth and seeds",
         description=(
             "Generate a crowd scene directory (video.mp4, gt.csv, seeds.csv, scene.json). "
-            f"Simulated presets: {', '.join(sorted(PRESETS))}. Real-motion scenes (real "
+            f"Simulated presets: {', '.join(sorted(PRESET_NAMES))}. Real-motion scenes (real "
             f"trajectories rendered on real backgrounds): {', '.join(sorted(REAL_SCENES))}. "
             "Options left out take the scene's default. Same seed, same bytes."
         ),

@@ -67,6 +67,15 @@ import cv2
 import numpy as np
 import scipy.fft as sfft
 
+from crowdtrack.native import (
+    auto_power,
+    blend_model,
+    cross_power,
+    cut_windowed,
+    gauss_arg,
+    model_norms,
+    window_patches,
+)
 from crowdtrack.tracking.patches import Cut
 
 __all__ = ["KCF", "NCC"]
@@ -222,9 +231,14 @@ class _Batched:
         if n == 0:
             return
         size = int(np.clip(_CHUNK_BYTES // max(per_target, 1), 16, 1024))
+        k = _workers(self.workers)
+        if k > 1:  # a multiple of the threads, about equal: none waits for the last one
+            count = -(-n // size)
+            count = -(-count // k) * k
+            size = max(8, -(-n // count))
         bounds = list(range(0, n, size)) + [n]
         chunks = [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
-        k = min(_workers(self.workers), len(chunks))
+        k = min(k, len(chunks))
         if k <= 1:
             for sl in chunks:
                 job(sl)
@@ -419,57 +433,58 @@ class KCF(_Batched):
 
     # ------------------------------------------------------------------ internals
 
-    def _prepare(self, patches: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Windowed zero-mean features ``(n, C, W, W)`` float32 and their |.|^2 ``(n,)``."""
-        x = _channels_first(patches)
-        x *= self.cos_window
-        flat = x.reshape(x.shape[0], -1)
-        return x, np.einsum("nk,nk->n", flat, flat)
+    @property
+    def _scale(self) -> float:
+        """``1 / (sigma^2 W^2 C)``: the Gaussian kernel's distance scale."""
+        return 1.0 / (self.sigma**2 * self.window**2 * self.channels)
 
-    def _kernel(self, xfc: np.ndarray, xx: np.ndarray, zf: np.ndarray,
-                zz: np.ndarray) -> np.ndarray:
-        """Spectrum ``(n, W, W // 2 + 1)`` of the kernel correlation k^{xz}."""
-        cross = _channel_dot(zf, xfc)  # spectrum of the cross-correlation of x and z
+    def _prepare(self, patches, sl: slice | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Windowed zero-mean features ``(n, C, W, W)`` float32 and their |.|^2 ``(n,)`` of
+        the patches at ``sl`` (a :class:`Cut`: cut straight from its image, compiled)."""
+        w = self.window
+        if isinstance(patches, Cut):
+            c = patches.centres[sl]
+            img = patches.image
+            cx = np.floor(np.clip(c[:, 0], -w, img.shape[1] + w) + 0.5).astype(np.int64)
+            cy = np.floor(np.clip(c[:, 1], -w, img.shape[0] + w) + 0.5).astype(np.int64)
+            return cut_windowed(img, cx, cy, self.cos_window)
+        return window_patches(patches[sl], self.cos_window)
+
+    def _respond_spectra(self, zf: np.ndarray, zz: np.ndarray, sl) -> np.ndarray:
+        """Responses ``(n, W, W)`` of the models at ``sl`` on spectra ``zf`` (norms ``zz``)."""
+        cross = cross_power(zf, self._xfc[sl])
         if self.kernel == "linear":
             cross *= np.float32(1.0 / (self.window**2 * self.channels))
-            return cross
-        return self._gauss(self._ifft(cross), xx, zz)
-
-    def _gauss(self, xz: np.ndarray, xx: np.ndarray, zz: np.ndarray) -> np.ndarray:
-        d = xz
-        d *= np.float32(2.0 / (self.sigma**2 * self.window**2 * self.channels))
-        d -= ((xx + zz) * np.float32(1.0 / (self.sigma**2 * self.window**2 * self.channels)))[
-            :, None, None]
-        # exponent in [-80, 0]: max(0, distance) as in the paper, and no denormals
-        # (exp(-80) ~ 2e-35), which would slow the FFTs after it tenfold
-        np.clip(d, -80.0, 0.0, out=d)
-        np.exp(d, out=d)
-        return self._fft(d)
-
-    def _train(self, patches: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """conj(x^) ``(n, C, W, W//2+1)`` and alpha^ ``(n, W, W//2+1)`` of new patches."""
-        x, xx = self._prepare(patches)
-        return self._train_spectra(self._fft(x), xx)
-
-    def _train_spectra(self, xfc: np.ndarray, xx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """As :meth:`_train`, from x^ ``(n, C, W, W//2+1)`` (overwritten by its conjugate)
-        and |x|^2 ``(n,)`` of the windowed features."""
-        power = _channel_dot(xfc.real, xfc.real)
-        power += _channel_dot(xfc.imag, xfc.imag)
-        if self.kernel == "linear":
-            kf = power
-            kf *= np.float32(1.0 / (self.window**2 * self.channels))
+            kzf = cross
         else:
-            kf = self._gauss(self._ifft(power), xx, xx).real
+            xz = self._ifft(cross)
+            gauss_arg(xz, self._xx[sl], zz, self._scale)
+            kzf = self._fft(np.exp(xz, out=xz))
+        kzf *= self.alphaf[sl]
+        return self._ifft(kzf)
+
+    def _train_spectra(self, zf: np.ndarray, zz: np.ndarray) -> np.ndarray:
+        """alpha^ ``(n, W, W//2+1)`` float32 of new patches with spectra ``zf``
+        ``(n, C, W, W//2+1)`` and squared norms ``zz`` ``(n,)``."""
+        power = auto_power(zf)
+        if self.kernel == "linear":
+            kf = power.real * np.float32(1.0 / (self.window**2 * self.channels))
+        else:
+            kzz = self._ifft(power)
+            gauss_arg(kzz, zz, zz, self._scale)
+            kf = np.ascontiguousarray(self._fft(np.exp(kzz, out=kzz)).real)
         kf += np.float32(self.lam)
-        np.conjugate(xfc, out=xfc)
-        return xfc, np.divide(self.yf, kf, out=kf)
+        return np.divide(self.yf, kf, out=kf)
 
     def _norms(self, xfc: np.ndarray) -> np.ndarray:
         """|x|^2 ``(n,)`` float32 of the model, from its half spectrum by Parseval."""
-        n = xfc.shape[0]
-        power = xfc.real**2 + xfc.imag**2  # (n, C, W, W//2+1)
-        return (power.reshape(n, -1, power.shape[-1]) @ self._parseval).sum(axis=1)
+        return model_norms(np.ascontiguousarray(xfc, np.complex64), self._parseval)
+
+    def _blend_in(self, rows: np.ndarray, zf: np.ndarray, zz: np.ndarray,
+                  rates: np.ndarray) -> None:
+        """Blend models trained on spectra ``zf`` into the targets at ``rows`` ``(k,)``."""
+        alphaf = self._train_spectra(zf, zz)
+        blend_model(self._xfc, self.alphaf, self._xx, rows, zf, alphaf, rates, self._parseval)
 
     # ------------------------------------------------------------------ interface
 
@@ -479,13 +494,14 @@ class KCF(_Batched):
         n, w = p.shape[0], self.window
         self.channels = int(p.shape[3])
         self._last = None
-        self._xfc = np.empty((n, self.channels, w, w // 2 + 1), np.complex64)
-        self.alphaf = np.empty((n, w, w // 2 + 1), np.float32)
-        self._xx = np.empty(n, np.float32)
+        self._xfc = np.zeros((n, self.channels, w, w // 2 + 1), np.complex64)
+        self.alphaf = np.zeros((n, w, w // 2 + 1), np.float32)
+        self._xx = np.zeros(n, np.float32)
 
         def job(sl: slice) -> None:
-            self._xfc[sl], self.alphaf[sl] = self._train(p[sl])
-            self._xx[sl] = self._norms(self._xfc[sl])  # as from_state: exact round trips
+            z, zz = self._prepare(p, sl)
+            rows = np.arange(sl.start, sl.stop)
+            self._blend_in(rows, self._fft(z), zz, np.ones(rows.size, np.float32))
 
         self._parallel(job, n, self._bytes())
 
@@ -500,13 +516,11 @@ class KCF(_Batched):
         zzs = np.empty(n, np.float32) if keep else None
 
         def job(sl: slice) -> None:
-            z, zz = self._prepare(p[sl])
+            z, zz = self._prepare(p, sl)
             zf = self._fft(z)
             if keep:
                 zfs[sl], zzs[sl] = zf, zz
-            kzf = self._kernel(self._xfc[sl], self._xx[sl], zf, zz)
-            kzf *= self.alphaf[sl]
-            out[sl] = self._ifft(kzf)
+            out[sl] = self._respond_spectra(zf, zz, sl)
 
         self._parallel(job, n, self._bytes())
         self._last = {"zf": zfs, "zz": zzs} if keep else None
@@ -522,9 +536,7 @@ class KCF(_Batched):
 
         def job(sl: slice) -> None:
             rows = idx[sl]
-            xfc, alphaf = self._train_spectra(last["zf"][rows], last["zz"][rows])
-            self._xx[rows] = self._norms(_blend(self._xfc, rows, xfc, r[sl]))
-            _blend(self.alphaf, rows, alphaf, r[sl])
+            self._blend_in(rows, last["zf"][rows], last["zz"][rows], r[sl])
 
         self._parallel(job, idx.size, self._bytes())
 
@@ -540,13 +552,11 @@ class KCF(_Batched):
         idx, r = _rates(mask, self.rate if rate is None else rate, len(self))
         if not idx.size:
             return
-        every = idx.size == len(self)
 
         def job(sl: slice) -> None:
-            rows = sl if every else idx[sl]
-            xfc, alphaf = self._train(p[rows])
-            self._xx[rows] = self._norms(_blend(self._xfc, rows, xfc, r[sl]))
-            _blend(self.alphaf, rows, alphaf, r[sl])
+            rows = idx[sl]
+            z, zz = self._prepare(p, rows)
+            self._blend_in(rows, self._fft(z), zz, r[sl])
 
         self._parallel(job, idx.size, self._bytes())
 

@@ -19,7 +19,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-__all__ = ["Candidates", "linear_cost_map", "select_candidates", "subpixel_shift"]
+from crowdtrack import native
+
+__all__ = ["Candidates", "candidates", "linear_cost_map", "select_candidates", "subpixel_shift"]
 
 
 @dataclass(frozen=True)
@@ -63,6 +65,42 @@ def _axis_costs(origin: np.ndarray, target: np.ndarray, window: int, weight,
     dx = origin[:, 0, None] + grid[None, :] - target[:, 0, None]
     dy = origin[:, 1, None] + grid[None, :] - target[:, 1, None]
     return scale * dx**2, scale * dy**2
+
+
+def _axis_parts(n: int, w: int, origin, predicted, neighbour_predicted, motion, neighbourhood):
+    """``(N, W)`` row and column parts of the motion terms (see :func:`linear_cost_map`)."""
+    cols, rows = np.zeros((n, w)), np.zeros((n, w))
+    for target, term in [(predicted, motion), (neighbour_predicted, neighbourhood)]:
+        if term is not None and target is not None:
+            cx, cy = _axis_costs(origin, target, w, term[0], term[1])
+            cols += cx
+            rows += cy
+    return rows, cols
+
+
+def candidates(
+    response: np.ndarray, origin: np.ndarray, predicted: np.ndarray,
+    neighbour_predicted: np.ndarray | None, radius: np.ndarray, *,
+    motion: tuple[float, np.ndarray] | None, neighbourhood: tuple[float, np.ndarray] | None,
+    stride: int, speedup: bool, extrema: int, samples_step: int,
+) -> Candidates:
+    """:func:`select_candidates` on :func:`linear_cost_map` in one step; with the speed-up,
+    one compiled pass that never builds the ``(N, W, W)`` cost map (the same
+    candidates and costs)."""
+    n, w, _ = response.shape
+    if not speedup:
+        cost = linear_cost_map(response, origin, predicted, neighbour_predicted,
+                               motion=motion, neighbourhood=neighbourhood)
+        return select_candidates(cost, response, origin, radius, stride=stride, speedup=False,
+                                 extrema=extrema, samples_step=samples_step)
+    rows, cols = _axis_parts(n, w, origin, predicted, neighbour_predicted, motion,
+                             neighbourhood)
+    r = np.clip(np.floor(radius).astype(np.int64), 1, w // 2 - 1)
+    offset, cost, score, sizes = native.select_candidates(response, rows, cols, r, extrema,
+                                                          samples_step)
+    target = np.repeat(np.arange(n), sizes)
+    pos = origin[target].astype(np.float64) + (offset - w // 2)
+    return Candidates(offset=offset, pos=pos, cost=cost, score=score, sizes=sizes)
 
 
 def linear_cost_map(

@@ -6,20 +6,26 @@ import argparse
 import sys
 import time
 from pathlib import Path
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from crowdtrack.errors import InputError
-from crowdtrack.io.tables import Births, Seeds, Tracks, read_births, read_seeds, write_tracks
 from crowdtrack.io.video import open_video
 from crowdtrack.progress import Progress
-from crowdtrack.tracking.config import NO_DETECT_HELP, TERMS, TrackerConfig, load_config
+from crowdtrack.tracking.names import NO_DETECT_HELP, TERMS
+
+if TYPE_CHECKING:
+    from crowdtrack.io.tables import Births, Seeds, Tracks
+    from crowdtrack.tracking.config import TrackerConfig
 
 __all__ = ["add_parser", "check_seeds", "run_tracker", "tracks_table"]
 
 
 def tracks_table(rows) -> Tracks:
     """One :class:`Tracks` table from per-frame ``FrameTracks`` rows, in order."""
+    import numpy as np
+
+    from crowdtrack.io.tables import Tracks
+
     return Tracks(
         frame=np.concatenate([np.full(r.ids.size, r.frame, np.int64) for r in rows]),
         ids=np.concatenate([r.ids for r in rows]),
@@ -32,6 +38,8 @@ def tracks_table(rows) -> Tracks:
 
 def check_seeds(seeds: Seeds, width: int, height: int, path: Path) -> None:
     """Every seed's centre must lie inside the ``width x height`` image."""
+    import numpy as np
+
     x, y = seeds.xy[:, 0], seeds.xy[:, 1]
     out = np.flatnonzero((x < 0) | (y < 0) | (x >= width) | (y >= height))
     if out.size:
@@ -51,7 +59,11 @@ def run_tracker(
 
     ``births``: targets appearing later (each seen in its ``frame``, tracked from the
     next). ``on_problem`` is passed to :class:`~crowdtrack.tracking.tracker.Tracker`."""
+    import numpy as np
+
+    from crowdtrack.io.ahead import read_ahead
     from crowdtrack.tracking.entries import user_id_problem
+    from crowdtrack.tracking.patches import features
     from crowdtrack.tracking.tracker import Tracker
 
     info, stream = open_video(video)
@@ -67,24 +79,31 @@ def run_tracker(
     rows = [tracker.current()]
     ended = 0
     iterations = 0
-    for f, img in enumerate(stream, start=1):
-        if frames is not None and f >= frames:
-            break
-        if img.shape[:2] != (info.height, info.width):
-            raise InputError(f"{video}: frame {f} is {img.shape[1]}x{img.shape[0]}, the video "
-                             f"started at {info.width}x{info.height}")
-        now = births.at(f) if births is not None and (births.frame == f).any() else None
-        try:
-            out = tracker.step(img, now)
-        except ValueError as exc:
-            if now is None:
-                raise
-            raise InputError(f"births at frame {f}: {exc}") from None
-        rows.append(out)
-        ended += out.ended.size
-        iterations += out.iterations
-        if progress is not None and total:
-            progress(f + 1, total)
+    # the next frames are decoded and their features computed on a thread meanwhile
+    # (compute.threads = 1: everything on this thread, one stage after the other)
+    ahead = (read_ahead(stream, features) if config.compute.threads != 1
+             else ((img, None) for img in stream))
+    try:
+        for f, (img, feats) in enumerate(ahead, start=1):
+            if frames is not None and f >= frames:
+                break
+            if img.shape[:2] != (info.height, info.width):
+                raise InputError(f"{video}: frame {f} is {img.shape[1]}x{img.shape[0]}, the video "
+                                 f"started at {info.width}x{info.height}")
+            now = births.at(f) if births is not None and (births.frame == f).any() else None
+            try:
+                out = tracker.step(img, now, feats=feats)
+            except ValueError as exc:
+                if now is None:
+                    raise
+                raise InputError(f"births at frame {f}: {exc}") from None
+            rows.append(out)
+            ended += out.ended.size
+            iterations += out.iterations
+            if progress is not None and total:
+                progress(f + 1, total)
+    finally:
+        ahead.close()
     seconds = time.perf_counter() - t0
     tracks = tracks_table(rows)
     last = rows[-1]
@@ -103,6 +122,9 @@ def run_tracker(
 
 
 def _run(args: argparse.Namespace) -> int:
+    from crowdtrack.io.tables import read_births, read_seeds, write_tracks
+    from crowdtrack.tracking.config import load_config
+
     config = load_config(args.config, no_detect=args.no_detect)
     if args.print_config:
         print(config.to_toml())

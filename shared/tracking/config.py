@@ -16,11 +16,13 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from crowdtrack.errors import InputError
 from crowdtrack.io.configfile import load_model
+from crowdtrack.tracking.names import NO_DETECT_HELP, TERMS
 
 __all__ = [
     "TERMS",
     "AppearanceConfig",
     "CandidateConfig",
+    "ComputeConfig",
     "DetectorConfig",
     "GroupConfig",
     "LifecycleConfig",
@@ -33,8 +35,6 @@ __all__ = [
     "load_config",
 ]
 
-#: The objective's terms, as named on the command line (``--terms``).
-TERMS = ("appearance", "motion", "neighbourhood", "proximity", "group")
 
 
 class _Model(BaseModel):
@@ -50,7 +50,9 @@ class AppearanceConfig(_Model):
     padding: float = Field(1.0, ge=0.5, le=4.0, description="context around the target in "
                            "the filter window, in target sizes (window = (1 + padding) x size; "
                            "in a dense crowd more context is mostly neighbours: 1.0 measured "
-                           "more accurate than 1.5 on every dense scene and 20% faster)")
+                           "more accurate than 1.5 on every dense scene and 20% faster; 0.5 is "
+                           "1.8x cheaper again and more accurate on generated crowds, but loses "
+                           "the real PETS 2009 walkers: docs/SPEED.md)")
     sigma: float = Field(0.2, gt=0.0, le=2.0, description="KCF Gaussian kernel width, in units "
                          "of the features' root-mean-square difference per element (Henriques "
                          "et al. use 0.2 on raw pixels; narrower kernels give real video's "
@@ -200,6 +202,16 @@ class DetectorConfig(_Model):
                           "ids below it")
 
 
+class ComputeConfig(_Model):
+    """How the work of a frame uses the machine (no effect on the tracks)."""
+
+    threads: int = Field(0, ge=0, le=256, description="threads for the appearance models' "
+                         "batches of targets (FFTs and compiled kernels release the GIL; 0: "
+                         "one per core); besides them the next frame is decoded and its "
+                         "features computed on a thread, and the detector's pixel stage runs "
+                         "on another; 1: everything on one thread, stage after stage")
+
+
 class TrackerConfig(_Model):
     """Everything the tracker needs; TOML sections are the field names."""
 
@@ -218,6 +230,8 @@ class TrackerConfig(_Model):
                                        description="lost and ended targets")
     detector: DetectorConfig = Field(default_factory=DetectorConfig,
                                      description="births of people entering the image")
+    compute: ComputeConfig = Field(default_factory=ComputeConfig,
+                                   description="threads (speed only, same tracks)")
 
     def with_terms(self, terms: set[str]) -> TrackerConfig:
         """A copy with exactly ``terms`` (names of :data:`TERMS`) switched on; the
@@ -263,8 +277,3 @@ def load_config(path: str | Path | None, *, no_detect: bool = False) -> TrackerC
         config = config.model_copy(update={
             "detector": config.detector.model_copy(update={"enabled": False})})
     return config
-
-
-#: help of every command's ``--no-detect``
-NO_DETECT_HELP = ("do not detect people entering the image (track only seeded and born "
-                  "targets; the same as [detector] enabled = false)")

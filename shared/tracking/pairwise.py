@@ -15,7 +15,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-__all__ = ["pair_matrix", "proximity_pairs", "group_pairs"]
+from crowdtrack.native import pair_rows
+
+__all__ = ["candidate_pairs", "pair_matrix", "proximity_pairs", "group_pairs"]
 
 _KEEP = 1e-3  # group rewards below this are left out
 
@@ -81,4 +83,79 @@ def pair_matrix(n: int, parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) 
         (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)
     )
     Q.sum_duplicates()
+    return Q
+
+
+# --------------------------------------------------------------------------- compiled
+
+
+def _near_targets(origin: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
+    """CSR ``(ptr (N+1,), index)`` of the other targets within Chebyshev distance ``reach``
+    of each target's ``origin`` ``(N, 2)``, each row sorted."""
+    n = origin.shape[0]
+    pairs = cKDTree(origin).query_pairs(reach, p=np.inf, output_type="ndarray")
+    a = np.concatenate([pairs[:, 0], pairs[:, 1]])
+    b = np.concatenate([pairs[:, 1], pairs[:, 0]])
+    order = np.lexsort((b, a))
+    ptr = np.zeros(n + 1, np.int64)
+    np.cumsum(np.bincount(a, minlength=n), out=ptr[1:])
+    return ptr, b[order].astype(np.int64)
+
+
+def candidate_pairs(
+    pos: np.ndarray, sizes: np.ndarray, origin: np.ndarray, reach: float, *,
+    proximity: tuple[float, float, float, np.ndarray | None, float] | None,
+    group: tuple[np.ndarray, np.ndarray, float, float] | None,
+) -> sp.csr_matrix:
+    """``Q = P - G`` over every candidate in one compiled pass (the same numbers as
+    :func:`pair_matrix` of :func:`proximity_pairs` and :func:`group_pairs`, without a
+    k-d tree over all candidates, a COO triple list or a sort).
+
+    Args:
+        pos: ``(M, 2)`` candidate positions px, target after target.
+        sizes: ``(N,)`` candidates per target.
+        origin: ``(N, 2)`` px, a point per target that each of its candidates lies within
+            ``reach / 2 - cutoff * sigma / 2`` of (Chebyshev); targets farther apart than
+            ``reach`` have no proximity pair.
+        reach: px, see ``origin``.
+        proximity: ``(sigma px, cutoff, weight, anchor (N, 2) or None, keep_close)``, or
+            None when the term is off (see :func:`proximity_pairs`).
+        group: ``(edges (E, 2) target indices, length (E,) px, sigma px, weight)``, or None
+            (see :func:`group_pairs`).
+    """
+    pos = np.ascontiguousarray(pos, np.float64).reshape(-1, 2)
+    sizes = np.ascontiguousarray(sizes, np.int64)
+    n, m = sizes.size, pos.shape[0]
+    starts = (np.cumsum(sizes) - sizes).astype(np.int64)
+    origin = np.ascontiguousarray(origin, np.float64).reshape(-1, 2)
+    if proximity is not None and n > 1:
+        near_ptr, near = _near_targets(origin, float(reach))
+    else:
+        near_ptr, near = np.zeros(n + 1, np.int64), np.zeros(0, np.int64)
+    if group is not None and len(group[0]):
+        edges = np.asarray(group[0], np.int64).reshape(-1, 2)
+        a = np.concatenate([edges[:, 0], edges[:, 1]])
+        order = np.lexsort((np.concatenate([edges[:, 1], edges[:, 0]]), a))
+        edge_to = np.concatenate([edges[:, 1], edges[:, 0]])[order]
+        edge_len = np.concatenate([group[1], group[1]]).astype(np.float64)[order]
+        edge_ptr = np.concatenate([[0], np.cumsum(np.bincount(a, minlength=n))]).astype(np.int64)
+        g_sigma, g_weight = float(group[2]), float(group[3])
+    else:
+        edge_to, edge_len = np.zeros(0, np.int64), np.zeros(0)
+        edge_ptr = np.zeros(n + 1, np.int64)
+        g_sigma, g_weight = 1.0, 0.0
+    if proximity is not None:
+        sigma, cutoff, weight, anchor, keep_close = proximity
+        anchor = (np.zeros((n, 2)) if anchor is None
+                  else np.ascontiguousarray(anchor, np.float64).reshape(-1, 2))
+        keep_close = float(keep_close) if proximity[3] is not None else 0.0
+    else:
+        sigma, cutoff, weight, anchor, keep_close = 1.0, 0.0, 0.0, np.zeros((n, 2)), 0.0
+    indptr, indices, data = pair_rows(
+        pos, starts, sizes, near_ptr, near, edge_ptr, edge_to, edge_len, anchor,
+        prox=proximity is not None, sigma=float(sigma), cutoff=float(cutoff),
+        weight=float(weight), keep_close=keep_close, group=group is not None and len(edge_to) > 0,
+        g_sigma=g_sigma, g_weight=g_weight, keep_min=_KEEP)
+    Q = sp.csr_matrix((data, indices, indptr), shape=(m, m))
+    Q.has_sorted_indices = True
     return Q

@@ -27,6 +27,7 @@ active again once their response recovers).
 from __future__ import annotations
 
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,16 +36,11 @@ import scipy.sparse as sp
 from crowdtrack.bqp import solve_bqp
 from crowdtrack.io.tables import Seeds
 from crowdtrack.tracking.appearance import KCF, NCC
-from crowdtrack.tracking.candidates import (
-    Candidates,
-    linear_cost_map,
-    select_candidates,
-    subpixel_shift,
-)
+from crowdtrack.tracking.candidates import Candidates, candidates, subpixel_shift
 from crowdtrack.tracking.config import TrackerConfig
 from crowdtrack.tracking.dynamics import Dynamics
 from crowdtrack.tracking.entries import MotionPeaks, Peaks, detect, user_id_problem
-from crowdtrack.tracking.pairwise import group_pairs, pair_matrix, proximity_pairs
+from crowdtrack.tracking.pairwise import candidate_pairs
 from crowdtrack.tracking.patches import Cut, features, fft_size
 
 __all__ = ["FrameTracks", "Proposal", "Tracker", "make_model"]
@@ -97,12 +93,33 @@ class Proposal:
     objective: float
     response: np.ndarray
 
+_POOL: list[ThreadPoolExecutor] = []
+
+
+class _Done:
+    """A result already there, shaped like a future's."""
+
+    def __init__(self, value) -> None:
+        self._value = value
+
+    def result(self):
+        return self._value
+
+
+def _detector_pool() -> ThreadPoolExecutor:
+    """The thread the detector's pixel stage runs on (one for the process)."""
+    if not _POOL:
+        _POOL.append(ThreadPoolExecutor(1, thread_name_prefix="detector"))
+    return _POOL[0]
+
+
 def make_model(config: TrackerConfig, window: int, size: float) -> KCF | NCC:
     """The appearance model the configuration asks for."""
     a = config.appearance
+    threads = config.compute.threads or -1  # 0: every core
     if a.model == "kcf":
-        return KCF(window, size, sigma=a.sigma)
-    return NCC(window, size)
+        return KCF(window, size, sigma=a.sigma, workers=threads)
+    return NCC(window, size, workers=threads)
 
 
 class Tracker:
@@ -196,19 +213,32 @@ class Tracker:
     # ------------------------------------------------------------------ one frame
 
     def step(self, frame_bgr: np.ndarray,
-             births: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> FrameTracks:
+             births: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None, *,
+             feats: np.ndarray | None = None) -> FrameTracks:
         """Track every target into the next frame, add ``births`` ``(ids (K,), xy (K, 2),
         wh (K, 2))`` seen in it (:meth:`birth`), then the people the detector finds
-        entering (:meth:`detect`); returns the live targets."""
-        peaks = (self.detector(frame_bgr, (0, 0), *self.dyn.footprints(self.detector.config.gap))
-                 if self.detector is not None else None)
-        if not len(self.dyn):  # nobody to track; births may still come from this frame
-            self.keep_features(frame_bgr)
-            self.dyn.frame += 1
-            out = self.current()
-        else:
-            p = self.propose(frame_bgr)
-            out = self.commit(p.pos, p.score, p.iterations)
+        entering (:meth:`detect`); returns the live targets. ``feats``: the frame's
+        :func:`~crowdtrack.tracking.patches.features`, if already computed.
+
+        The detector's pixel stage runs on a thread beside the tracking (OpenCV releases
+        the GIL); its decisions come after, as before."""
+        job = None
+        if self.detector is not None:
+            fp = self.dyn.footprints(self.detector.config.gap)
+            if self.config.compute.threads == 1:  # one thread: the stages in turn
+                job = _Done(self.detector(frame_bgr, (0, 0), *fp))
+            else:
+                job = _detector_pool().submit(self.detector, frame_bgr, (0, 0), *fp)
+        try:
+            if not len(self.dyn):  # nobody to track; births may still come from this frame
+                self.keep_features(frame_bgr, feats=feats)
+                self.dyn.frame += 1
+                out = self.current()
+            else:
+                p = self.propose(frame_bgr, feats=feats)
+                out = self.commit(p.pos, p.score, p.iterations)
+        finally:
+            peaks = job.result() if job is not None else None
         if births is not None and len(births[0]):
             self.birth(*births)
         ended = out.ended
@@ -232,12 +262,14 @@ class Tracker:
             self.birth(ids, xy, wh, tentative=True)
         return ended
 
-    def propose(self, frame_bgr: np.ndarray, origin: tuple[int, int] = (0, 0)) -> Proposal:
+    def propose(self, frame_bgr: np.ndarray, origin: tuple[int, int] = (0, 0), *,
+                feats: np.ndarray | None = None) -> Proposal:
         """Steps 1-4 for every target on the next frame (or its crop at ``origin``):
-        where each would go. Nothing changes but the features kept for :meth:`learn`."""
+        where each would go. Nothing changes but the features kept for :meth:`learn`.
+        ``feats``: the frame's features, if already computed."""
         cfg, d = self.config, self.dyn
         off = np.asarray(origin, np.int64)
-        feats = features(frame_bgr)
+        feats = features(frame_bgr) if feats is None else feats
         self._feats = (feats, off)
         predicted = d.predicted()
         origin_px = np.rint(predicted).astype(np.int64)
@@ -246,17 +278,14 @@ class Tracker:
         size = d.wh.mean(axis=1)
         nb_pred = d.neighbour_prediction() if cfg.neighbourhood.enabled else None
         known = d.motion_known()
-        cost = linear_cost_map(
-            response, origin_px, predicted, nb_pred,
+        c = cfg.candidates
+        cand = candidates(
+            response, origin_px, predicted, nb_pred, c.radius * size,
             motion=((cfg.motion.weight * known, cfg.motion.sigma * size)
                     if cfg.motion.enabled else None),
             neighbourhood=((cfg.neighbourhood.weight * known, cfg.neighbourhood.sigma * size)
                            if cfg.neighbourhood.enabled else None),
-        )
-        c = cfg.candidates
-        cand = select_candidates(cost, response, origin_px, c.radius * size, stride=c.stride,
-                                 speedup=c.speedup, extrema=c.extrema,
-                                 samples_step=c.samples_step)
+            stride=c.stride, speedup=c.speedup, extrema=c.extrema, samples_step=c.samples_step)
         Q = self.pair_matrix(cand)
         s = cfg.solver
         result = solve_bqp(Q, cand.cost, cand.sizes, method=s.method, eps=s.eps,
@@ -272,24 +301,32 @@ class Tracker:
                         choice=result.choice, iterations=result.iterations,
                         objective=result.objective, response=response)
 
-    def keep_features(self, frame_bgr: np.ndarray, origin: tuple[int, int] = (0, 0)) -> None:
+    def keep_features(self, frame_bgr: np.ndarray, origin: tuple[int, int] = (0, 0), *,
+                      feats: np.ndarray | None = None) -> None:
         """Keep the features of a frame (or its crop at ``origin``) that has no targets to
         track: targets born in it learn from them."""
-        self._feats = (features(frame_bgr), np.asarray(origin, np.int64))
+        self._feats = (features(frame_bgr) if feats is None else feats,
+                       np.asarray(origin, np.int64))
 
     def pair_matrix(self, cand: Candidates) -> sp.csr_matrix:
-        """``Q = P - G`` over the candidates of this tracker's targets."""
+        """``Q = P - G`` over the candidates of this tracker's targets (one compiled pass,
+        :func:`~crowdtrack.tracking.pairwise.candidate_pairs`)."""
         cfg, d = self.config, self.dyn
-        parts = []
-        if cfg.proximity.enabled and len(d) > 1:
-            parts.append(proximity_pairs(cand.pos, cand.block_of, cfg.proximity.sigma * self.size,
-                                         cfg.proximity.cutoff, cfg.proximity.weight,
-                                         anchor=d.pos, keep_close=cfg.proximity.keep_close))
-        if cfg.group.enabled and d.edges.size:
+        p, g = cfg.proximity, cfg.group
+        prox = None
+        if p.enabled and len(d) > 1:
+            prox = (p.sigma * self.size, p.cutoff, p.weight, d.pos, p.keep_close)
+        group = None
+        if g.enabled and d.edges.size:
             edges, length = d.edge_index()
-            parts.append(group_pairs(cand.pos, cand.sizes, edges, length,
-                                     cfg.group.sigma * self.size, cfg.group.weight))
-        return pair_matrix(cand.cost.size, parts)
+            group = (edges, length, g.sigma * self.size, g.weight)
+        # every candidate lies within the search radius (Chebyshev) of its window centre
+        half = self.window // 2
+        r = float(np.clip(np.floor(cfg.candidates.radius * d.wh.mean(axis=1)), 1, half - 1).max()
+                  if len(d) else 1.0)
+        reach = 2.0 * r + p.cutoff * p.sigma * self.size
+        return candidate_pairs(cand.pos, cand.sizes, self._origin, reach, proximity=prox,
+                               group=group)
 
     def commit(self, pos: np.ndarray, score: np.ndarray, iterations: int = 0) -> FrameTracks:
         """Step 5: move the targets to ``pos`` ``(N, 2)`` with responses ``score``; end

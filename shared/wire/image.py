@@ -20,11 +20,11 @@ import zlib
 
 import numpy as np
 
+from crowdtrack.encodings import ENCODINGS
 from crowdtrack.wire.codec import WireError
 
 __all__ = ["ENCODINGS", "LOSSLESS", "decode_image", "default_level", "encode_image"]
 
-ENCODINGS = ("raw", "zlib", "png", "jpeg")
 LOSSLESS = frozenset({"raw", "zlib", "png"})
 _LEVELS = {"zlib": (1, 0, 9), "png": (1, 0, 9), "jpeg": (95, 0, 100)}  # default, min, max
 

@@ -1,0 +1,502 @@
+/* Compiled kernels of the tracker's hot loops, called through ctypes
+ * (crowdtrack/native.py), which releases the GIL for each call.
+ *
+ * Plain C99 on raw C-contiguous buffers; the caller checks shapes and dtypes.
+ * Built by setuptools with -O3 -ffp-contract=off (no FMA contraction, no fast-math:
+ * every process on a machine computes the same bits, so the tile workers reproduce
+ * the single process exactly). Hot functions are compiled for AVX-512, AVX2 and the
+ * baseline (target_clones); the loader picks one per machine.
+ *
+ * Not a Python module (no Python.h, no PyInit): setuptools builds it as an extension
+ * only to compile and place it; native.py finds the file and loads it with ctypes.
+ *
+ * Conventions: N targets, C channels, W window side (even), H = W / 2 + 1,
+ * complex numbers as interleaved float pairs (numpy complex64).
+ */
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__)
+#define HOT __attribute__((target_clones("avx512f", "avx2", "default")))
+#else
+#define HOT
+#endif
+
+typedef int64_t i64;
+
+#define MAXW 256
+#define MAXC 8
+
+/* ------------------------------------------------------------------ patches */
+
+static inline void cut_one(const float *image, i64 hi, i64 wi, const i64 nc, i64 cx, i64 cy,
+                           i64 w, const float *hann, float *out, float *norm) {
+    const i64 half = w / 2, x0 = cx - half;
+    const int inside = x0 >= 0 && x0 + w <= wi;
+    float buf[MAXW * MAXC];
+    float rs[MAXC][MAXW];
+    float sq[MAXW];
+    for (i64 c = 0; c < nc; c++)
+        for (i64 v = 0; v < w; v++) rs[c][v] = 0.0f;
+    for (i64 u = 0; u < w; u++) {
+        i64 r = cy + u - half;
+        r = r < 0 ? 0 : (r >= hi ? hi - 1 : r);
+        const float *row = image + r * wi * nc;
+        const float *src;
+        if (inside) {
+            src = row + x0 * nc;
+        } else {
+            for (i64 v = 0; v < w; v++) {
+                i64 q = x0 + v;
+                q = q < 0 ? 0 : (q >= wi ? wi - 1 : q);
+                for (i64 c = 0; c < nc; c++) buf[v * nc + c] = row[q * nc + c];
+            }
+            src = buf;
+        }
+        for (i64 c = 0; c < nc; c++) {
+            float *restrict dst = out + (c * w + u) * w;
+            float *restrict acc = rs[c];
+            for (i64 v = 0; v < w; v++) {
+                float x = src[v * nc + c];
+                dst[v] = x;
+                acc[v] += x;
+            }
+        }
+    }
+    for (i64 v = 0; v < w; v++) sq[v] = 0.0f;
+    for (i64 c = 0; c < nc; c++) {
+        float m = 0.0f;
+        for (i64 v = 0; v < w; v++) m += rs[c][v];
+        m /= (float)(w * w);
+        for (i64 u = 0; u < w; u++) {
+            float *restrict dst = out + (c * w + u) * w;
+            const float *restrict h = hann + u * w;
+            for (i64 v = 0; v < w; v++) {
+                float x = (dst[v] - m) * h[v];
+                dst[v] = x;
+                sq[v] += x * x;
+            }
+        }
+    }
+    float total = 0.0f;
+    for (i64 v = 0; v < w; v++) total += sq[v];
+    *norm = total;
+}
+
+/* Windowed zero-mean patches (N, C, W, W) of image (Hi, Wi, C) around pixels (cx, cy):
+ * border pixels repeat; each channel loses its patch mean, then times hann (W, W);
+ * norms (N,) their squared norms. Returns 0, or -1 for unsupported sizes. */
+HOT int ct_cut_windowed(const float *image, i64 hi, i64 wi, i64 nc, const i64 *cx,
+                        const i64 *cy, i64 n, i64 w, const float *hann, float *out,
+                        float *norms) {
+    if (w > MAXW || nc > MAXC || w < 2) return -1;
+    for (i64 t = 0; t < n; t++) {
+        if (nc == 3)
+            cut_one(image, hi, wi, 3, cx[t], cy[t], w, hann, out + t * 3 * w * w, norms + t);
+        else
+            cut_one(image, hi, wi, nc, cx[t], cy[t], w, hann, out + t * nc * w * w, norms + t);
+    }
+    return 0;
+}
+
+/* The same from patches already cut, (N, W, W, C). */
+HOT int ct_window_patches(const float *patches, i64 n, i64 w, i64 nc, const float *hann,
+                          float *out, float *norms) {
+    if (w > MAXW || nc > MAXC || w < 2) return -1;
+    for (i64 t = 0; t < n; t++)
+        cut_one(patches + t * w * w * nc, w, w, nc, w / 2, w / 2, w, hann,
+                out + t * nc * w * w, norms + t);
+    return 0;
+}
+
+/* ------------------------------------------------------------------ spectra */
+
+/* out[t] = sum_c zf[t, c] * xf[t, c]: spectra (N, C, M) complex, out (N, M) complex. */
+HOT void ct_cross_power(const float *zf, const float *xf, i64 n, i64 nc, i64 m, float *out) {
+    for (i64 t = 0; t < n; t++) {
+        float *restrict o = out + t * 2 * m;
+        const float *a = zf + t * nc * 2 * m, *b = xf + t * nc * 2 * m;
+        for (i64 q = 0; q < m; q++) {
+            float ar = a[2 * q], ai = a[2 * q + 1], br = b[2 * q], bi = b[2 * q + 1];
+            o[2 * q] = ar * br - ai * bi;
+            o[2 * q + 1] = ar * bi + ai * br;
+        }
+        for (i64 c = 1; c < nc; c++) {
+            const float *restrict ac = a + c * 2 * m, *restrict bc = b + c * 2 * m;
+            for (i64 q = 0; q < m; q++) {
+                float ar = ac[2 * q], ai = ac[2 * q + 1], br = bc[2 * q], bi = bc[2 * q + 1];
+                o[2 * q] += ar * br - ai * bi;
+                o[2 * q + 1] += ar * bi + ai * br;
+            }
+        }
+    }
+}
+
+/* out[t] = sum_c |zf[t, c]|^2 as complex with zero imaginary part. */
+HOT void ct_auto_power(const float *zf, i64 n, i64 nc, i64 m, float *out) {
+    for (i64 t = 0; t < n; t++) {
+        float *restrict o = out + t * 2 * m;
+        const float *a = zf + t * nc * 2 * m;
+        for (i64 q = 0; q < m; q++) {
+            float re = a[2 * q], im = a[2 * q + 1];
+            o[2 * q] = re * re + im * im;
+            o[2 * q + 1] = 0.0f;
+        }
+        for (i64 c = 1; c < nc; c++) {
+            const float *restrict ac = a + c * 2 * m;
+            for (i64 q = 0; q < m; q++) {
+                float re = ac[2 * q], im = ac[2 * q + 1];
+                o[2 * q] += re * re + im * im;
+            }
+        }
+    }
+}
+
+/* Squared norms (N,) of half spectra xf (N, C, W, H) by Parseval (column weights (H,)). */
+HOT void ct_model_norms(const float *xf, i64 n, i64 nc, i64 w, i64 h, const float *parseval,
+                        float *out) {
+    float acc[MAXW];
+    for (i64 t = 0; t < n; t++) {
+        for (i64 v = 0; v < h; v++) acc[v] = 0.0f;
+        const float *a = xf + t * nc * w * 2 * h;
+        for (i64 r = 0; r < nc * w; r++) {
+            const float *restrict row = a + r * 2 * h;
+            for (i64 v = 0; v < h; v++)
+                acc[v] += row[2 * v] * row[2 * v] + row[2 * v + 1] * row[2 * v + 1];
+        }
+        float total = 0.0f;
+        for (i64 v = 0; v < h; v++) total += acc[v] * parseval[v];
+        out[t] = total;
+    }
+}
+
+/* Blend new models into rows of the model: xfc[r] = (1 - a) xfc[r] + a conj(new_xf[k]),
+ * alphaf[r] likewise with new_alpha (K, W, H) float, xx[r] = |xfc[r]|^2 (Parseval). */
+HOT int ct_blend_model(float *xfc, float *alphaf, float *xx, const i64 *rows, i64 k, i64 nc,
+                       i64 w, i64 h, const float *new_xf, const float *new_alpha,
+                       const float *rates, const float *parseval) {
+    if (h > MAXW) return -1;
+    float acc[MAXW];
+    const i64 per = nc * w * 2 * h;
+    for (i64 i = 0; i < k; i++) {
+        const i64 r = rows[i];
+        const float a = rates[i], b = 1.0f - a;
+        float *restrict x = xfc + r * per;
+        const float *restrict y = new_xf + i * per;
+        for (i64 v = 0; v < h; v++) acc[v] = 0.0f;
+        for (i64 q = 0; q < nc * w; q++) {
+            float *restrict xr = x + q * 2 * h;
+            const float *restrict yr = y + q * 2 * h;
+            for (i64 v = 0; v < h; v++) {
+                float re = b * xr[2 * v] + a * yr[2 * v];
+                float im = b * xr[2 * v + 1] - a * yr[2 * v + 1];
+                xr[2 * v] = re;
+                xr[2 * v + 1] = im;
+                acc[v] += re * re + im * im;
+            }
+        }
+        float total = 0.0f;
+        for (i64 v = 0; v < h; v++) total += acc[v] * parseval[v];
+        xx[r] = total;
+        float *restrict al = alphaf + r * w * h;
+        const float *restrict nl = new_alpha + i * w * h;
+        for (i64 q = 0; q < w * h; q++) al[q] = b * al[q] + a * nl[q];
+    }
+    return 0;
+}
+
+/* In place on xz (N, P): exp(clip(2 s xz - s (xx + zz), -80, 0)) -- the argument only;
+ * the exponential is left to numpy's vectorised exp. */
+HOT void ct_gauss_arg(float *xz, const float *xx, const float *zz, i64 n, i64 p, float s) {
+    const float two = 2.0f * s;
+    for (i64 t = 0; t < n; t++) {
+        const float base = (xx[t] + zz[t]) * s;
+        float *restrict d = xz + t * p;
+        for (i64 q = 0; q < p; q++) {
+            float e = d[q] * two - base;
+            e = e > 0.0f ? 0.0f : e;
+            d[q] = e < -80.0f ? -80.0f : e;
+        }
+    }
+}
+
+/* ------------------------------------------------------------------ pairs */
+
+/* Rows of Q (CSR) over candidates pos (M, 2), target after target (starts, sizes (N,)).
+ * Targets a and b pair when b is in a's near list (near_ptr/near, sorted, symmetric) or
+ * among a's group edges (edge_ptr/edge_to/edge_len, both directions, sorted by edge_to).
+ * Proximity: candidates within cutoff * s, s = min(sigma, max(|anchor_a - anchor_b| /
+ * keep_close, 0.5)) (s = sigma when keep_close <= 0), cost weight exp(-d^2 / 2 s^2);
+ * group: -g_weight exp(-(d - len)^2 / 2 g_sigma^2) where above keep_min; each pair's
+ * cost split over both triangles. Every unordered target pair is visited once (a < b)
+ * and writes both (i, j) and (j, i): visiting a in order keeps every row sorted.
+ * With indices == NULL only counts row lengths into indptr[1..M]; else fills (indptr
+ * holds the prefix sums; cursor (M,) is scratch). */
+HOT void ct_pair_rows(const double *pos, const i64 *starts, const i64 *sizes, i64 n,
+                      const i64 *near_ptr, const i64 *near, const i64 *edge_ptr,
+                      const i64 *edge_to, const double *edge_len, const double *anchor,
+                      int prox, double sigma, double cutoff, double weight, double keep_close,
+                      int group, double g_sigma, double g_weight, double keep_min,
+                      i64 *indptr, i64 *indices, double *data, i64 *cursor, double *box) {
+    const i64 m = starts[n - 1] + sizes[n - 1];
+    for (i64 b = 0; b < n; b++) {  /* each target's candidates' bounding box */
+        double x0 = INFINITY, y0 = INFINITY, x1 = -INFINITY, y1 = -INFINITY;
+        for (i64 j = starts[b]; j < starts[b] + sizes[b]; j++) {
+            double x = pos[2 * j], y = pos[2 * j + 1];
+            x0 = x < x0 ? x : x0;
+            x1 = x > x1 ? x : x1;
+            y0 = y < y0 ? y : y0;
+            y1 = y > y1 ? y : y1;
+        }
+        box[4 * b] = x0;
+        box[4 * b + 1] = x1;
+        box[4 * b + 2] = y0;
+        box[4 * b + 3] = y1;
+    }
+    if (indices)
+        for (i64 i = 0; i < m; i++) cursor[i] = indptr[i];
+    const double two_g2 = 2.0 * g_sigma * g_sigma;
+    for (i64 a = 0; a < n; a++) {
+        i64 p = near_ptr[a], q = edge_ptr[a];
+        const i64 pe = near_ptr[a + 1], qe = edge_ptr[a + 1];
+        while (p < pe || q < qe) {
+            i64 b, lo = 0, hi = 0;
+            if (q >= qe || (p < pe && near[p] < edge_to[q])) {
+                b = near[p++];
+            } else {
+                b = edge_to[q];
+                lo = q;
+                while (q < qe && edge_to[q] == b) q++;
+                hi = q;
+                if (p < pe && near[p] == b) p++;
+            }
+            if (b <= a) continue;
+            if (!group) hi = lo;
+            double s = sigma;
+            if (keep_close > 0) {
+                double dx = anchor[2 * a] - anchor[2 * b], dy = anchor[2 * a + 1] - anchor[2 * b + 1];
+                double d = sqrt(dx * dx + dy * dy) / keep_close;
+                d = d > 0.5 ? d : 0.5;
+                s = sigma < d ? sigma : d;
+            }
+            const double lim = prox ? (cutoff * s) * (cutoff * s) : -1.0, s2 = 2.0 * s * s;
+            const int grouped = hi > lo;
+            for (i64 i = starts[a]; i < starts[a] + sizes[a]; i++) {
+                const double xi = pos[2 * i], yi = pos[2 * i + 1];
+                if (!grouped) {  /* is b's nearest candidate within reach? */
+                    double gx = box[4 * b] - xi, gy = box[4 * b + 2] - yi;
+                    double hx = xi - box[4 * b + 1], hy = yi - box[4 * b + 3];
+                    gx = gx > hx ? gx : hx;
+                    gy = gy > hy ? gy : hy;
+                    gx = gx > 0 ? gx : 0;
+                    gy = gy > 0 ? gy : 0;
+                    if (gx * gx + gy * gy > lim) continue;
+                }
+                for (i64 j = starts[b]; j < starts[b] + sizes[b]; j++) {
+                    const double dx = xi - pos[2 * j], dy = yi - pos[2 * j + 1];
+                    const double d2 = dx * dx + dy * dy;
+                    double v = 0.0;
+                    int hit = 0;
+                    if (d2 <= lim) {
+                        if (indices) v += 0.5 * (weight * exp(-d2 / s2));
+                        hit = 1;
+                    }
+                    for (i64 e = lo; e < hi; e++) {
+                        double dd = sqrt(d2) - edge_len[e];
+                        double g = exp(-(dd * dd) / two_g2);
+                        if (g > keep_min) {
+                            v += 0.5 * (-g_weight * g);
+                            hit = 1;
+                        }
+                    }
+                    if (!hit) continue;
+                    if (indices) {
+                        indices[cursor[i]] = j;
+                        data[cursor[i]++] = v;
+                        indices[cursor[j]] = i;
+                        data[cursor[j]++] = v;
+                    } else {
+                        indptr[i + 1]++;
+                        indptr[j + 1]++;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/* ------------------------------------------------------------------ candidates */
+
+/* The paper's candidate speed-up for N targets. Per target t, over its window's cost
+ * map rowcost[t, u] + colcost[t, v] - response[t, u, v] (u the row, v the column) inside
+ * its search region |u - W/2|, |v - W/2| <= r[t]: the `extrema` lowest local minima (a
+ * cell no greater than any of its 3x3 neighbours in the region; ties by raster order;
+ * the region's lowest cell fills in for missing ones) and a 3x3 grid of `step` px
+ * around each, clipped into the region; each target's distinct cells in raster order.
+ * Writes out_rc (M, 2) (col, row), out_cost (M,), out_score (M,) (the response),
+ * sizes (N,); returns M, or -1 for unsupported sizes. Capacity: N * 9 * extrema. */
+HOT i64 ct_select_candidates(const float *response, i64 n, i64 w, const double *rowcost,
+                             const double *colcost, const i64 *r, i64 extrema, i64 step,
+                             i64 *out_rc, double *out_cost, double *out_score, i64 *sizes) {
+    if (w > MAXW || extrema > 16 || extrema < 1) return -1;
+    const i64 half = w / 2;
+    double cost[MAXW * MAXW];
+    i64 keys[16 * 9];
+    i64 total = 0;
+    for (i64 t = 0; t < n; t++) {
+        const i64 rt = r[t], lo = half - rt, side = 2 * rt + 1;
+        const float *resp = response + t * w * w;
+        for (i64 u = 0; u < side; u++) {
+            const double rc = rowcost[t * w + lo + u];
+            for (i64 v = 0; v < side; v++)
+                cost[u * side + v] = rc + colcost[t * w + lo + v] - (double)resp[(lo + u) * w + lo + v];
+        }
+        /* the `extrema` lowest local minima, ties by raster order */
+        i64 best_idx[16];
+        double best_val[16];
+        i64 found = 0, arg = 0;
+        for (i64 u = 0; u < side; u++) {
+            for (i64 v = 0; v < side; v++) {
+                const double c = cost[u * side + v];
+                if (c < cost[arg]) arg = u * side + v;
+                int local = 1;
+                for (i64 du = -1; du <= 1 && local; du++) {
+                    const i64 uu = u + du;
+                    if (uu < 0 || uu >= side) continue;
+                    for (i64 dv = -1; dv <= 1; dv++) {
+                        const i64 vv = v + dv;
+                        if (vv < 0 || vv >= side) continue;
+                        if (cost[uu * side + vv] < c) { local = 0; break; }
+                    }
+                }
+                if (!local || !(c < INFINITY)) continue;
+                i64 k = found < extrema ? found++ : extrema;
+                if (k == extrema) {
+                    if (!(c < best_val[extrema - 1])) continue;
+                    k = extrema - 1;
+                }
+                while (k > 0 && best_val[k - 1] > c) {  /* insertion: equal values keep order */
+                    best_val[k] = best_val[k - 1];
+                    best_idx[k] = best_idx[k - 1];
+                    k--;
+                }
+                best_val[k] = c;
+                best_idx[k] = u * side + v;
+            }
+        }
+        for (i64 k = found; k < extrema; k++) best_idx[k] = arg;
+        /* 3x3 samples around each, clipped into the region, as window keys row * w + col */
+        i64 nk = 0;
+        for (i64 k = 0; k < extrema; k++) {
+            const i64 u0 = best_idx[k] / side, v0 = best_idx[k] % side;
+            for (i64 du = -1; du <= 1; du++) {
+                for (i64 dv = -1; dv <= 1; dv++) {
+                    i64 u = u0 + du * step, v = v0 + dv * step;
+                    u = u < 0 ? 0 : (u >= side ? side - 1 : u);
+                    v = v < 0 ? 0 : (v >= side ? side - 1 : v);
+                    i64 key = (lo + u) * w + lo + v, q = nk++;
+                    while (q > 0 && keys[q - 1] > key) { keys[q] = keys[q - 1]; q--; }
+                    keys[q] = key;
+                }
+            }
+        }
+        i64 count = 0;
+        for (i64 q = 0; q < nk; q++) {
+            if (q > 0 && keys[q] == keys[q - 1]) continue;
+            const i64 row = keys[q] / w, col = keys[q] % w;
+            out_rc[2 * total] = col;
+            out_rc[2 * total + 1] = row;
+            out_cost[total] = cost[(row - lo) * side + (col - lo)];
+            out_score[total] = (double)resp[row * w + col];
+            total++;
+            count++;
+        }
+        sizes[t] = count;
+    }
+    return total;
+}
+
+/* ------------------------------------------------------------------ solver */
+
+/* The coupling graph of a BQP's blocks from Q (CSR with int32 indices, n x n): for each block a, the
+ * distinct other blocks b with a nonzero Q_ij, i in a, j in b, sorted, into
+ * gptr (B + 1) / gidx (capacity nnz); stamp (B,) scratch. Returns the number of stored
+ * entries of Q inside one block (any value). */
+HOT i64 ct_block_graph(const int32_t *indptr, const int32_t *indices, const double *data,
+                       const i64 *block_of, const i64 *starts, const i64 *sizes, i64 nb,
+                       i64 *gptr, i64 *gidx, i64 *stamp) {
+    i64 within = 0, k = 0;
+    for (i64 b = 0; b < nb; b++) stamp[b] = -1;
+    gptr[0] = 0;
+    for (i64 a = 0; a < nb; a++) {
+        const i64 first = k;
+        for (i64 i = starts[a]; i < starts[a] + sizes[a]; i++) {
+            for (i64 e = indptr[i]; e < indptr[i + 1]; e++) {
+                const i64 b = block_of[indices[e]];
+                if (b == a) {
+                    within++;
+                    continue;
+                }
+                if (data[e] == 0.0 || stamp[b] == a) continue;
+                stamp[b] = a;
+                i64 q = k++;
+                while (q > first && gidx[q - 1] > b) {  /* rows are mostly sorted already */
+                    gidx[q] = gidx[q - 1];
+                    q--;
+                }
+                gidx[q] = b;
+            }
+        }
+        gptr[a + 1] = k;
+    }
+    return within;
+}
+
+/* Q[r, c] of a CSR matrix with sorted int32 column indices (0 where not stored). */
+static inline double csr_at(const int32_t *indptr, const int32_t *indices, const double *data,
+                            i64 r, i64 c) {
+    i64 lo = indptr[r], hi = indptr[r + 1];
+    while (lo < hi) {
+        const i64 mid = (lo + hi) / 2;
+        if (indices[mid] < c) lo = mid + 1;
+        else hi = mid;
+    }
+    return lo < indptr[r + 1] && indices[lo] == c ? data[lo] : 0.0;
+}
+
+/* Joint moves of coupled block pairs (the local search's pair round). For each edge
+ * (ea, eb) of `edges` (E, 2) and every pair of labels ja = top[ea, p], jb = top[eb, q]
+ * (top (B, k) global indices, p-major order), the change of f when both move from their
+ * chosen ka, kb: (a[ja] - a[ka]) + (a[jb] - a[kb]) + 2 ((Q[ja,jb] - Q[ja,kb]) - Q[ka,jb]
+ * + Q[ka,kb]); writes the first best pair's labels and minus its change (the gain). */
+HOT void ct_pair_moves(const int32_t *indptr, const int32_t *indices, const double *data,
+                       const double *a, const i64 *choice, const i64 *top, i64 k,
+                       const i64 *edges, i64 ne, i64 *best_a, i64 *best_b, double *gain) {
+    for (i64 e = 0; e < ne; e++) {
+        const i64 ea = edges[2 * e], eb = edges[2 * e + 1];
+        const i64 ka = choice[ea], kb = choice[eb];
+        const double qkk = csr_at(indptr, indices, data, ka, kb);
+        double best = INFINITY;
+        i64 pa = ka, pb = kb;
+        for (i64 p = 0; p < k; p++) {
+            const i64 ja = top[ea * k + p];
+            const double qjk = csr_at(indptr, indices, data, ja, kb);
+            for (i64 q = 0; q < k; q++) {
+                const i64 jb = top[eb * k + q];
+                const double cross = ((csr_at(indptr, indices, data, ja, jb) - qjk)
+                                      - csr_at(indptr, indices, data, ka, jb)) + qkk;
+                const double d = ((a[ja] - a[ka]) + (a[jb] - a[kb])) + 2.0 * cross;
+                if (d < best) {
+                    best = d;
+                    pa = ja;
+                    pb = jb;
+                }
+            }
+        }
+        best_a[e] = pa;
+        best_b[e] = pb;
+        gain[e] = -best;
+    }
+}
