@@ -42,6 +42,23 @@ def _load() -> ctypes.CDLL:
 
 
 _lib = _load()
+
+
+def _keep_freed_memory() -> None:
+    """Let glibc's malloc keep freed blocks instead of unmapping them: the models' large
+    per-chunk temporaries then come back without page faults that zero fresh pages
+    (measured 6-10 % of the appearance models' time). Linux with glibc only."""
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+    except OSError:
+        return
+    mallopt = getattr(libc, "mallopt", None)
+    if mallopt is not None:
+        mallopt(-3, 1 << 30)  # M_MMAP_THRESHOLD: blocks below 1 GiB from the heap
+        mallopt(-1, 1 << 30)  # M_TRIM_THRESHOLD: keep up to 1 GiB of freed heap
+
+
+_keep_freed_memory()
 _P = ctypes.c_void_p
 _I = ctypes.c_int64
 _D = ctypes.c_double
