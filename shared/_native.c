@@ -36,8 +36,8 @@ static inline void cut_one(const float *image, i64 hi, i64 wi, const i64 nc, i64
     const i64 half = w / 2, x0 = cx - half;
     const int inside = x0 >= 0 && x0 + w <= wi;
     float buf[MAXW * MAXC];
-    float rs[MAXC][MAXW];
-    float sq[MAXW];
+    double rs[MAXC][MAXW];  /* column sums per channel: vectorised, exact enough */
+    double sq[MAXW];
     for (i64 c = 0; c < nc; c++)
         for (i64 v = 0; v < w; v++) rs[c][v] = 0.0f;
     for (i64 u = 0; u < w; u++) {
@@ -57,7 +57,7 @@ static inline void cut_one(const float *image, i64 hi, i64 wi, const i64 nc, i64
         }
         for (i64 c = 0; c < nc; c++) {
             float *restrict dst = out + (c * w + u) * w;
-            float *restrict acc = rs[c];
+            double *restrict acc = rs[c];
             for (i64 v = 0; v < w; v++) {
                 float x = src[v * nc + c];
                 dst[v] = x;
@@ -65,24 +65,24 @@ static inline void cut_one(const float *image, i64 hi, i64 wi, const i64 nc, i64
             }
         }
     }
-    for (i64 v = 0; v < w; v++) sq[v] = 0.0f;
+    for (i64 v = 0; v < w; v++) sq[v] = 0.0;
     for (i64 c = 0; c < nc; c++) {
-        float m = 0.0f;
-        for (i64 v = 0; v < w; v++) m += rs[c][v];
-        m /= (float)(w * w);
+        double total_c = 0.0;
+        for (i64 v = 0; v < w; v++) total_c += rs[c][v];
+        const float m = (float)(total_c / (double)(w * w));
         for (i64 u = 0; u < w; u++) {
             float *restrict dst = out + (c * w + u) * w;
             const float *restrict h = hann + u * w;
             for (i64 v = 0; v < w; v++) {
                 float x = (dst[v] - m) * h[v];
                 dst[v] = x;
-                sq[v] += x * x;
+                sq[v] += (double)x * x;
             }
         }
     }
-    float total = 0.0f;
+    double total = 0.0;
     for (i64 v = 0; v < w; v++) total += sq[v];
-    *norm = total;
+    *norm = (float)total;
 }
 
 /* Windowed zero-mean patches (N, C, W, W) of image (Hi, Wi, C) around pixels (cx, cy):
@@ -155,8 +155,9 @@ HOT void ct_auto_power(const float *zf, i64 n, i64 nc, i64 m, float *out) {
 }
 
 /* Squared norms (N,) of half spectra xf (N, C, W, H) by Parseval (column weights (H,)). */
-HOT void ct_model_norms(const float *xf, i64 n, i64 nc, i64 w, i64 h, const float *parseval,
-                        float *out) {
+HOT int ct_model_norms(const float *xf, i64 n, i64 nc, i64 w, i64 h, const float *parseval,
+                       float *out) {
+    if (h > MAXW) return -1;
     float acc[MAXW];
     for (i64 t = 0; t < n; t++) {
         for (i64 v = 0; v < h; v++) acc[v] = 0.0f;
@@ -170,6 +171,7 @@ HOT void ct_model_norms(const float *xf, i64 n, i64 nc, i64 w, i64 h, const floa
         for (i64 v = 0; v < h; v++) total += acc[v] * parseval[v];
         out[t] = total;
     }
+    return 0;
 }
 
 /* Blend new models into rows of the model: xfc[r] = (1 - a) xfc[r] + a conj(new_xf[k]),
@@ -342,7 +344,8 @@ HOT i64 ct_select_candidates(const float *response, i64 n, i64 w, const double *
                              i64 *out_rc, double *out_cost, double *out_score, i64 *sizes) {
     if (w > MAXW || extrema > 16 || extrema < 1) return -1;
     const i64 half = w / 2;
-    double cost[MAXW * MAXW];
+    double *cost = malloc(sizeof(double) * w * w);  /* one target's search region */
+    if (!cost) return -2;
     i64 keys[16 * 9];
     i64 total = 0;
     for (i64 t = 0; t < n; t++) {
@@ -415,6 +418,7 @@ HOT i64 ct_select_candidates(const float *response, i64 n, i64 w, const double *
         }
         sizes[t] = count;
     }
+    free(cost);
     return total;
 }
 

@@ -76,7 +76,7 @@ _cut = _sig("ct_cut_windowed", ctypes.c_int, _P, _I, _I, _I, _P, _P, _I, _I, _P,
 _window = _sig("ct_window_patches", ctypes.c_int, _P, _I, _I, _I, _P, _P, _P)
 _cross = _sig("ct_cross_power", None, _P, _P, _I, _I, _I, _P)
 _auto = _sig("ct_auto_power", None, _P, _I, _I, _I, _P)
-_norms = _sig("ct_model_norms", None, _P, _I, _I, _I, _I, _P, _P)
+_norms = _sig("ct_model_norms", ctypes.c_int, _P, _I, _I, _I, _I, _P, _P)
 _blend = _sig("ct_blend_model", ctypes.c_int, _P, _P, _P, _P, _I, _I, _I, _I, _P, _P, _P, _P)
 _gauss = _sig("ct_gauss_arg", None, _P, _P, _P, _I, _I, _F)
 _pairs = _sig("ct_pair_rows", None, _P, _P, _P, _I, _P, _P, _P, _P, _P, _P, ctypes.c_int, _D,
@@ -153,8 +153,9 @@ def model_norms(xf: np.ndarray, parseval: np.ndarray) -> np.ndarray:
     """Squared norms ``(N,)`` float32 of half spectra ``(N, C, W, H)`` by Parseval."""
     n, nc, w, h = xf.shape
     out = np.empty(n, np.float32)
-    _norms(_ptr(xf, np.complex64, "xf"), n, nc, w, h, _ptr(parseval, np.float32, "parseval"),
-           out.ctypes.data)
+    if _norms(_ptr(xf, np.complex64, "xf"), n, nc, w, h, _ptr(parseval, np.float32, "parseval"),
+              out.ctypes.data):
+        raise ValueError(f"model_norms: spectra {h} wide beyond the kernel's limit")
     return out
 
 
@@ -246,6 +247,8 @@ def select_candidates(response: np.ndarray, rowcost: np.ndarray, colcost: np.nda
     m = _select(resp.ctypes.data, n, w, rowcost.ctypes.data, colcost.ctypes.data,
                 radius.ctypes.data, int(extrema), int(step), rc.ctypes.data, cost.ctypes.data,
                 score.ctypes.data, sizes.ctypes.data)
+    if m == -2:
+        raise MemoryError("select_candidates: no memory for a search region")
     if m < 0:
         raise ValueError(f"select_candidates: window {w} or {extrema} extrema beyond the limits")
     return rc[:m], cost[:m], score[:m], sizes

@@ -128,12 +128,17 @@ def candidate_pairs(
     n, m = sizes.size, pos.shape[0]
     starts = (np.cumsum(sizes) - sizes).astype(np.int64)
     origin = np.ascontiguousarray(origin, np.float64).reshape(-1, 2)
+    if origin.shape[0] != n or int(sizes.sum()) != m or (n and sizes.min() < 1):
+        raise ValueError(f"candidate_pairs: {origin.shape[0]} origins, {n} targets and {m} "
+                         "candidates disagree (every target needs a candidate)")
     if proximity is not None and n > 1:
         near_ptr, near = _near_targets(origin, float(reach))
     else:
         near_ptr, near = np.zeros(n + 1, np.int64), np.zeros(0, np.int64)
     if group is not None and len(group[0]):
         edges = np.asarray(group[0], np.int64).reshape(-1, 2)
+        if edges.min() < 0 or edges.max() >= n:
+            raise ValueError(f"candidate_pairs: group edges outside the {n} targets")
         a = np.concatenate([edges[:, 0], edges[:, 1]])
         order = np.lexsort((np.concatenate([edges[:, 1], edges[:, 0]]), a))
         edge_to = np.concatenate([edges[:, 1], edges[:, 0]])[order]

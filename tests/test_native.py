@@ -1,0 +1,193 @@
+"""The compiled kernels (shared/_native.c) give what the numpy code they replaced gives,
+and the tracker's threads change nothing in its answers."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from drawn import people_frame
+
+from crowdtrack.io.ahead import read_ahead
+from crowdtrack.io.tables import Seeds
+from crowdtrack.native import block_graph, cut_windowed, pair_moves
+from crowdtrack.tracking.candidates import candidates, linear_cost_map, select_candidates
+from crowdtrack.tracking.config import ComputeConfig, TrackerConfig
+from crowdtrack.tracking.pairwise import candidate_pairs, group_pairs, pair_matrix, proximity_pairs
+from crowdtrack.tracking.patches import extract_patches
+from crowdtrack.tracking.tracker import Tracker
+
+
+def _crowd(rng, n=400, r=11, extent=600.0):
+    origin = np.rint(rng.uniform(0, extent, (n, 2)))
+    sizes = rng.integers(1, 16, n)
+    offsets = [rng.integers(-r, r + 1, (k, 2)) for k in sizes]
+    pos = np.concatenate([o + origin[t] for t, o in enumerate(offsets)]).astype(float)
+    return origin, sizes, pos
+
+
+def test_pair_matrix_in_one_pass_equals_the_triples():
+    rng = np.random.default_rng(3)
+    origin, sizes, pos = _crowd(rng)
+    n, r, sigma, cutoff = len(sizes), 11, 8.0, 2.5
+    anchor = origin + rng.normal(0, 2, origin.shape)
+    edges = np.array([[i, i + 1] for i in range(0, n - 1, 3)] + [[5, 300]])
+    length = rng.uniform(5, 40, len(edges))
+    block_of = np.repeat(np.arange(n), sizes)
+    ref = pair_matrix(pos.shape[0], [
+        proximity_pairs(pos, block_of, sigma, cutoff, 1.0, anchor=anchor, keep_close=3.0),
+        group_pairs(pos, sizes, edges, length, 8.0, 0.5)])
+    got = candidate_pairs(pos, sizes, origin, 2 * r + cutoff * sigma,
+                          proximity=(sigma, cutoff, 1.0, anchor, 3.0),
+                          group=(edges, length, 8.0, 0.5))
+    assert got.has_sorted_indices and abs(got - got.T).max() == 0
+    np.testing.assert_array_equal(got.indptr, ref.indptr)
+    np.testing.assert_array_equal(got.indices, ref.indices)
+    np.testing.assert_allclose(got.data, ref.data, rtol=0, atol=1e-15)
+    only_prox = candidate_pairs(pos, sizes, origin, 2 * r + cutoff * sigma,
+                                proximity=(sigma, cutoff, 1.0, anchor, 3.0), group=None)
+    ref_prox = pair_matrix(pos.shape[0], [
+        proximity_pairs(pos, block_of, sigma, cutoff, 1.0, anchor=anchor, keep_close=3.0)])
+    assert abs(only_prox - ref_prox).max() < 1e-15
+
+
+def test_pair_matrix_refuses_inconsistent_targets():
+    rng = np.random.default_rng(4)
+    origin, sizes, pos = _crowd(rng, n=20)
+    with pytest.raises(ValueError, match="disagree"):
+        candidate_pairs(pos, sizes, origin[:-1], 40.0, proximity=(8.0, 2.5, 1.0, None, 0.0),
+                        group=None)
+    with pytest.raises(ValueError, match="edges outside"):
+        candidate_pairs(pos, sizes, origin, 40.0, proximity=None,
+                        group=(np.array([[0, 20]]), np.array([10.0]), 8.0, 0.5))
+
+
+@pytest.mark.parametrize("w", [24, 32])
+def test_candidate_speedup_in_one_pass_equals_the_cost_map(w):
+    import cv2
+
+    rng = np.random.default_rng(w)
+    n = 300
+    resp = np.stack([cv2.GaussianBlur(m, (5, 5), 1.5)
+                     for m in rng.random((n, w, w)).astype(np.float32)])
+    origin = rng.integers(0, 1000, (n, 2))
+    pred = origin + rng.normal(0, 1, (n, 2))
+    nb = origin + rng.normal(0, 1, (n, 2))
+    radius = rng.uniform(4, 20, n)
+    terms = {"motion": (0.3 * (rng.random(n) > 0.2), np.full(n, 8.0)),
+             "neighbourhood": (0.2 * np.ones(n), np.full(n, 8.0))}
+    ref = select_candidates(linear_cost_map(resp, origin, pred, nb, **terms), resp, origin,
+                            radius, stride=2, speedup=True, extrema=3, samples_step=2)
+    got = candidates(resp, origin, pred, nb, radius, stride=2, speedup=True, extrema=3,
+                     samples_step=2, **terms)
+    for name in ("offset", "pos", "cost", "score", "sizes"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(ref, name), err_msg=name)
+
+
+def test_windowed_cut_is_the_gathered_patch_less_its_mean_times_the_window():
+    rng = np.random.default_rng(5)
+    image = rng.random((90, 120, 3), dtype=np.float32)
+    centres = rng.uniform(-10, 130, (50, 2))  # some windows leave the image
+    w = 24
+    hann = np.outer(np.hanning(w), np.hanning(w)).astype(np.float32)
+    cx = np.floor(centres[:, 0] + 0.5).astype(np.int64)
+    cy = np.floor(centres[:, 1] + 0.5).astype(np.int64)
+    got, norms = cut_windowed(image, cx, cy, hann)
+    p = extract_patches(image, centres, w).transpose(0, 3, 1, 2).astype(np.float64)
+    ref = (p - p.mean(axis=(2, 3), keepdims=True)) * hann  # in float64: the exact answer
+    np.testing.assert_allclose(got, ref, atol=2e-7)
+    np.testing.assert_allclose(norms, (ref**2).sum(axis=(1, 2, 3)), rtol=1e-5)
+
+
+def _random_bqp(rng, blocks=40):
+    sizes = rng.integers(1, 6, blocks)
+    n = int(sizes.sum())
+    dense = rng.normal(0, 1, (n, n)) * (rng.random((n, n)) < 0.15)
+    dense = np.triu(dense, 1)
+    block_of = np.repeat(np.arange(blocks), sizes)
+    dense[block_of[:, None] == block_of[None, :]] = 0.0
+    dense = dense + dense.T
+    return sp.csr_matrix(dense), dense, sizes, block_of
+
+
+def test_block_graph_lists_the_coupled_blocks():
+    rng = np.random.default_rng(6)
+    Q, dense, sizes, block_of = _random_bqp(rng)
+    starts = np.cumsum(sizes) - sizes
+    ptr, idx, within = block_graph(Q.indptr, Q.indices, Q.data, block_of, starts, sizes)
+    assert within == 0
+    for b in range(len(sizes)):
+        rows = dense[block_of == b]
+        want = sorted(set(block_of[np.flatnonzero(np.abs(rows).sum(axis=0))]) - {b})
+        assert idx[ptr[b]:ptr[b + 1]].tolist() == want
+
+
+def test_pair_moves_find_the_best_joint_move_of_each_edge():
+    rng = np.random.default_rng(7)
+    Q, dense, sizes, block_of = _random_bqp(rng)
+    starts = np.cumsum(sizes) - sizes
+    choice = starts + (rng.random(len(sizes)) * sizes).astype(np.int64)
+    a = rng.normal(0, 1, dense.shape[0])
+    k = 3
+    top = starts[:, None] + np.minimum(np.arange(k)[None, :], sizes[:, None] - 1)  # (B, k)
+    edges = np.array([[0, 1], [2, 5], [7, 30]])
+    best_a, best_b, gain = pair_moves(Q, a, choice, top, edges)
+    for e, (ea, eb) in enumerate(edges):
+        ka, kb = choice[ea], choice[eb]
+        deltas = [((a[ja] - a[ka]) + (a[jb] - a[kb]))
+                  + 2 * (dense[ja, jb] - dense[ja, kb] - dense[ka, jb] + dense[ka, kb])
+                  for ja in top[ea] for jb in top[eb]]
+        i = int(np.argmin(deltas))
+        assert (best_a[e], best_b[e]) == (top[ea][i // k], top[eb][i % k])
+        assert gain[e] == pytest.approx(-deltas[i], abs=1e-12)
+
+
+def test_read_ahead_keeps_order_raises_in_place_and_stops_when_closed():
+    assert [f for f, _ in read_ahead(iter(range(10)), None)] == list(range(10))
+    assert [p for _, p in read_ahead(iter(range(5)), lambda v: v * v)] == [0, 1, 4, 9, 16]
+
+    def broken():
+        yield 1
+        raise RuntimeError("decoder died")
+
+    it = read_ahead(broken())
+    assert next(it) == (1, None)
+    with pytest.raises(RuntimeError, match="decoder died"):
+        next(it)
+    taken = []
+
+    def endless():
+        i = 0
+        while True:
+            taken.append(i)
+            yield i
+            i += 1
+
+    gen = read_ahead(endless(), depth=2)
+    assert next(gen)[0] == 0
+    gen.close()
+    assert not any(t.name == "read-ahead" and t.is_alive() for t in threading.enumerate())
+    assert len(taken) <= 5  # stopped a few frames ahead, not running on
+
+
+def test_threads_change_nothing_in_the_tracks():
+    """compute.threads = 1 (one thread, stage after stage) and the default (every core,
+    read-ahead, detector beside) give the same tracks bit for bit."""
+    rng = np.random.default_rng(8)
+    n, frames, size = 40, 12, 12.0
+    start = rng.uniform(30, 290, (n, 2))
+    vel = rng.normal(0, 1.0, (n, 2))
+    truth = [start + f * vel for f in range(frames)]
+    imgs = [people_frame(p, (200, 320), size=size, seed=f) for f, p in enumerate(truth)]
+    seeds = Seeds(ids=np.arange(n), xy=start, wh=np.full((n, 2), size))
+    out = {}
+    for threads in (1, 0):
+        cfg = TrackerConfig().model_copy(update={"compute": ComputeConfig(threads=threads)})
+        tracker = Tracker(seeds, imgs[0], cfg)
+        out[threads] = [tracker.step(img) for img in imgs[1:]]
+    for a, b in zip(out[1], out[0], strict=True):
+        np.testing.assert_array_equal(a.ids, b.ids)
+        np.testing.assert_array_equal(a.xy, b.xy)
+        np.testing.assert_array_equal(a.score, b.score)
