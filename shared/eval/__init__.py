@@ -14,8 +14,9 @@ that importing :mod:`crowdtrack.eval.command` to build the parser stays cheap.
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from crowdtrack._lazy import lazy_exports
 
 if TYPE_CHECKING:
     from crowdtrack.eval.accuracy import PerTarget, accuracy_curve, same_id_distances
@@ -76,16 +77,4 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
-    if name in _WHERE:
-        value = getattr(importlib.import_module(_WHERE[name]), name)
-    elif name in _SUBMODULES:
-        value = importlib.import_module(f"{__name__}.{name}")
-    else:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *__all__, *_SUBMODULES})
+__getattr__, __dir__ = lazy_exports(__name__, _WHERE, _SUBMODULES, __all__)
