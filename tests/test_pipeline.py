@@ -205,9 +205,15 @@ def test_ctrl_c_stops_run_and_every_process_it_started(tmp_path):
     import signal
     import time
 
-    truth = np.stack([np.stack([100 + 1.0 * np.arange(200.0), np.full(200, 80.0)], axis=1)],
-                     axis=1)
+    # long enough that no machine finishes it in the half second before Ctrl-C (200 frames
+    # did, once the tracker got faster): someone pacing up and down, 200 frames drawn, the
+    # same 200 again five times over (the path is periodic)
+    t = np.arange(200.0)
+    truth = np.stack([np.stack([100 + 30 * np.sin(2 * np.pi * t / 200), np.full(t.size, 80.0)],
+                               axis=1)], axis=1)
     folder, seeds = _scene(tmp_path, truth)
+    for f in range(200, 1200):
+        (folder / f"{f:04d}.png").write_bytes((folder / f"{f % 200:04d}.png").read_bytes())
     proc = subprocess.Popen([sys.executable, "-m", "crowdtrack", "run", str(folder), "--seeds",
                              str(seeds), "--out", str(tmp_path / "t.csv"), "--workers", "2",
                              "--tiles", "1x2"], stdout=subprocess.PIPE,
