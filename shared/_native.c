@@ -26,7 +26,7 @@
 
 typedef int64_t i64;
 
-#define MAXW 256
+#define MAXW 512  /* largest window side (targets up to ~250 px at padding 1) */
 #define MAXC 8
 
 /* ------------------------------------------------------------------ patches */
