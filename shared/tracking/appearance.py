@@ -52,9 +52,12 @@ centres), which the models cut chunk by chunk.
 
 Chunks: the targets are processed in contiguous batches of about 2 MB of
 features (e.g. 170 targets at W = 32, C = 3), so that the intermediates stay in
-cache; with ``workers=k > 1`` the batches run on k threads (numpy and
-``scipy.fft`` release the GIL). ``scipy.fft``'s own threading does not pay at
-these transform sizes.
+cache; with ``workers=k > 1`` the batches run on k threads, as many batches as a
+multiple of k. Between the FFTs (``scipy.fft``, one thread each: its own threading
+does not pay at these sizes) the work is compiled (:mod:`crowdtrack.native`: the
+windowed cut, the channel sums of spectral products, the Gaussian kernel's exponent,
+the blend with the models' norms); FFTs, the kernels and numpy's ``exp`` release the
+GIL, so the threads use every core.
 """
 
 from __future__ import annotations
