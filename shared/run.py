@@ -11,6 +11,7 @@ merger writes the tracks file. Ctrl-C stops everything cleanly too.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import signal
@@ -65,8 +66,12 @@ class _Child:
 def run_pipeline(video: str, seeds: str, out: str, *, workers: int, tiles: str,
                  config: str | None = None, frames: int | None = None,
                  births: str | None = None, stats: str | None = None,
-                 verbose: bool = False, no_detect: bool = False, log=print) -> dict:
-    """Run the distributed pipeline on ``video``; returns the merger's stats."""
+                 verbose: bool = False, no_detect: bool = False, log=None) -> dict:
+    """Run the distributed pipeline on ``video``; returns the merger's stats. ``log``: where
+    its lines go (default: stdout, flushed at once — a pipe reading them sees each line
+    when it is said, e.g. the children's pids)."""
+    if log is None:
+        log = functools.partial(print, flush=True)
     from crowdtrack.io.tables import read_seeds
     from crowdtrack.io.video import open_video
     from crowdtrack.net.session import free_port
