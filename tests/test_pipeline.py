@@ -214,9 +214,15 @@ def test_ctrl_c_stops_run_and_every_process_it_started(tmp_path):
     folder, seeds = _scene(tmp_path, truth)
     for f in range(200, 1200):
         (folder / f"{f:04d}.png").write_bytes((folder / f"{f % 200:04d}.png").read_bytes())
-    proc = subprocess.Popen([sys.executable, "-m", "crowdtrack", "run", str(folder), "--seeds",
-                             str(seeds), "--out", str(tmp_path / "t.csv"), "--workers", "2",
-                             "--tiles", "1x2"], stdout=subprocess.PIPE,
+    cmd = [sys.executable, "-m", "crowdtrack", "run", str(folder), "--seeds", str(seeds),
+           "--out", str(tmp_path / "t.csv"), "--workers", "2", "--tiles", "1x2"]
+    # the run starts with SIGINT at its default, unblocked, as under a terminal: a child
+    # inherits an ignored or blocked SIGINT from the test process (whatever ran in it
+    # before), and Python then never raises KeyboardInterrupt. exec keeps the pid.
+    reset = ("import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); "
+             "signal.pthread_sigmask(signal.SIG_UNBLOCK, [signal.SIGINT]); "
+             "os.execv(sys.argv[1], sys.argv[1:])")
+    proc = subprocess.Popen([sys.executable, "-c", reset, *cmd], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     line = proc.stdout.readline()  # "run: stream ..., merger pid N, tracker0 pid N, ..."
     pids = [int(p) for p in re.findall(r"pid (\d+)", line)]
