@@ -124,13 +124,8 @@ def linear_cost_map(
         neighbourhood: ``(eta, sigma (N,) px)`` or None when the term is off; eta likewise.
     """
     n, w, _ = response.shape
-    cols, rows = np.zeros((n, w)), np.zeros((n, w))
-    terms = [(predicted, motion), (neighbour_predicted, neighbourhood)]
-    for target, term in terms:
-        if term is not None and target is not None:
-            cx, cy = _axis_costs(origin, target, w, term[0], term[1])
-            cols += cx
-            rows += cy
+    rows, cols = _axis_parts(n, w, origin, predicted, neighbour_predicted, motion,
+                             neighbourhood)
     cost = rows[:, :, None] + cols[:, None, :]
     cost -= response
     return cost

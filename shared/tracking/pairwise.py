@@ -89,17 +89,25 @@ def pair_matrix(n: int, parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) 
 # --------------------------------------------------------------------------- compiled
 
 
-def _near_targets(origin: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
-    """CSR ``(ptr (N+1,), index)`` of the other targets within Chebyshev distance ``reach``
-    of each target's ``origin`` ``(N, 2)``, each row sorted."""
-    n = origin.shape[0]
-    pairs = cKDTree(origin).query_pairs(reach, p=np.inf, output_type="ndarray")
-    a = np.concatenate([pairs[:, 0], pairs[:, 1]])
-    b = np.concatenate([pairs[:, 1], pairs[:, 0]])
+def _both_ways(pairs: np.ndarray, n: int, values: np.ndarray | None = None):
+    """CSR of undirected pairs ``(P, 2)`` over ``n`` nodes, each pair in both rows, each
+    row sorted by the other end: ``(ptr (n+1,), other (2P,))``, plus ``values`` ``(P,)``
+    in the same order when given."""
+    a = np.concatenate([pairs[:, 0], pairs[:, 1]]).astype(np.int64)
+    b = np.concatenate([pairs[:, 1], pairs[:, 0]]).astype(np.int64)
     order = np.lexsort((b, a))
     ptr = np.zeros(n + 1, np.int64)
     np.cumsum(np.bincount(a, minlength=n), out=ptr[1:])
-    return ptr, b[order].astype(np.int64)
+    if values is None:
+        return ptr, b[order]
+    return ptr, b[order], np.concatenate([values, values]).astype(np.float64)[order]
+
+
+def _near_targets(origin: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
+    """CSR ``(ptr (N+1,), index)`` of the other targets within Chebyshev distance ``reach``
+    of each target's ``origin`` ``(N, 2)``, each row sorted."""
+    pairs = cKDTree(origin).query_pairs(reach, p=np.inf, output_type="ndarray")
+    return _both_ways(pairs.reshape(-1, 2), origin.shape[0])
 
 
 def candidate_pairs(
@@ -139,11 +147,7 @@ def candidate_pairs(
         edges = np.asarray(group[0], np.int64).reshape(-1, 2)
         if edges.min() < 0 or edges.max() >= n:
             raise ValueError(f"candidate_pairs: group edges outside the {n} targets")
-        a = np.concatenate([edges[:, 0], edges[:, 1]])
-        order = np.lexsort((np.concatenate([edges[:, 1], edges[:, 0]]), a))
-        edge_to = np.concatenate([edges[:, 1], edges[:, 0]])[order]
-        edge_len = np.concatenate([group[1], group[1]]).astype(np.float64)[order]
-        edge_ptr = np.concatenate([[0], np.cumsum(np.bincount(a, minlength=n))]).astype(np.int64)
+        edge_ptr, edge_to, edge_len = _both_ways(edges, n, np.asarray(group[1]))
         g_sigma, g_weight = float(group[2]), float(group[3])
     else:
         edge_to, edge_len = np.zeros(0, np.int64), np.zeros(0)
