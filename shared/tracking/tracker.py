@@ -26,6 +26,7 @@ active again once their response recovers).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -93,24 +94,10 @@ class Proposal:
     objective: float
     response: np.ndarray
 
-_POOL: list[ThreadPoolExecutor] = []
-
-
-class _Done:
-    """A result already there, shaped like a future's."""
-
-    def __init__(self, value) -> None:
-        self._value = value
-
-    def result(self):
-        return self._value
-
-
+@functools.cache
 def _detector_pool() -> ThreadPoolExecutor:
     """The thread the detector's pixel stage runs on (one for the process)."""
-    if not _POOL:
-        _POOL.append(ThreadPoolExecutor(1, thread_name_prefix="detector"))
-    return _POOL[0]
+    return ThreadPoolExecutor(1, thread_name_prefix="detector")
 
 
 def make_model(config: TrackerConfig, window: int, size: float) -> KCF | NCC:
@@ -222,11 +209,11 @@ class Tracker:
 
         The detector's pixel stage runs on a thread beside the tracking (OpenCV releases
         the GIL); its decisions come after, as before."""
-        job = None
+        peaks = job = None
         if self.detector is not None:
             fp = self.dyn.footprints(self.detector.config.gap)
             if self.config.compute.threads == 1:  # one thread: the stages in turn
-                job = _Done(self.detector(frame_bgr, (0, 0), *fp))
+                peaks = self.detector(frame_bgr, (0, 0), *fp)
             else:
                 job = _detector_pool().submit(self.detector, frame_bgr, (0, 0), *fp)
         try:
@@ -238,7 +225,8 @@ class Tracker:
                 p = self.propose(frame_bgr, feats=feats)
                 out = self.commit(p.pos, p.score, p.iterations)
         finally:
-            peaks = job.result() if job is not None else None
+            if job is not None:
+                peaks = job.result()
         if births is not None and len(births[0]):
             self.birth(*births)
         ended = out.ended
