@@ -6,7 +6,7 @@ GIL, so the appearance models' threads run them on every core. Each wrapper chec
 dtypes and contiguity of what it passes (a wrong array would be memory corruption, not
 an exception) and allocates its outputs.
 
-Shapes as in :mod:`crowdtrack.tracking.spectra`: N targets, C channels, W window side,
+Shapes: N targets, C channels, W window side,
 H = W // 2 + 1.
 """
 
