@@ -97,7 +97,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="the quick start: generate a dense crowd scene, track it, print accuracy",
         description=(
             "Generate a dense crowd scene, track it with the BQP tracker through the "
-            "distributed pipeline (crowdtrack run: ingest, 2 tile workers, merger over zenoh "
+            "distributed pipeline (crowdtrack run: ingest, a tile worker, the merger over zenoh "
             "on loopback), and print frames/s and acc@T, MOTA, IDF1 and HOTA against its "
             "ground truth."
         ),
@@ -107,8 +107,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scene", default="concourse", help="scene to generate (default concourse)")
     p.add_argument("--frames", type=int, default=100, help="frames to generate (default 100)")
     p.add_argument("--seed", type=int, default=0, help="scene seed (default 0)")
-    p.add_argument("--workers", type=int, default=2, help="tracker workers (default 2)")
-    p.add_argument("--tiles", default="2x2", metavar="RxC", help="tiling (default 2x2)")
+    p.add_argument("--workers", type=int, default=1, help="tracker workers (default 1)")
+    p.add_argument("--tiles", metavar="RxC", help="tiling (default as for crowdtrack run: "
+                   "1x1 for one worker, 2x2 for two)")
     p.add_argument("--single", action="store_true",
                    help="track in one process (crowdtrack track) instead of the pipeline")
     p.add_argument("--baseline", action="store_true",

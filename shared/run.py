@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import functools
 import json
+import math
 import os
 import signal
 import subprocess
@@ -24,7 +25,17 @@ from pathlib import Path
 from crowdtrack.errors import CrowdtrackError, InputError
 from crowdtrack.tracking.names import NO_DETECT_HELP
 
-__all__ = ["add_parser", "run_pipeline"]
+__all__ = ["add_parser", "default_tiles", "run_pipeline"]
+
+
+def default_tiles(workers: int) -> str:
+    """The tiling ``run`` uses unless told: one tile for one worker (its threads use every
+    core of the host; on one host more tiles only add halo work, docs/SPEED.md), else
+    the squarest grid with at least two tiles a worker (room to rebalance)."""
+    if workers <= 1:
+        return "1x1"
+    rows = math.ceil(math.sqrt(2 * workers))
+    return f"{rows}x{math.ceil(2 * workers / rows)}"
 
 
 def _tiles_for(workers: int, tiles: int) -> list[list[int]]:
@@ -63,7 +74,8 @@ class _Child:
         self._log.close()
 
 
-def run_pipeline(video: str, seeds: str, out: str, *, workers: int, tiles: str,
+def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
+                 tiles: str | None = None,
                  config: str | None = None, frames: int | None = None,
                  births: str | None = None, stats: str | None = None,
                  verbose: bool = False, no_detect: bool = False, log=None) -> dict:
@@ -82,6 +94,7 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int, tiles: str,
 
     if workers < 1:
         raise InputError(f"--workers {workers}: need at least one worker")
+    tiles = tiles or default_tiles(workers)
     rows, cols = parse_tiles(tiles)
     cfg = load_config(config, no_detect=no_detect)
     seed_table = read_seeds(seeds)
@@ -197,9 +210,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("video", help="video file, image folder or URL")
     p.add_argument("--seeds", required=True, help="seeds CSV (id,x,y,w,h at frame 0)")
     p.add_argument("--out", required=True, help="tracks CSV to write")
-    p.add_argument("--workers", type=int, default=2, help="tracker worker processes "
-                   "(default 2)")
-    p.add_argument("--tiles", default="2x2", metavar="RxC", help="tiling (default 2x2)")
+    p.add_argument("--workers", type=int, default=1, help="tracker worker processes "
+                   "(default 1: on one host one worker's threads use every core)")
+    p.add_argument("--tiles", metavar="RxC", help="tiling (default: 1x1 for one worker, "
+                   "else the squarest grid with two tiles a worker, e.g. 2x2 for 2)")
     p.add_argument("--config", help="tracker configuration (TOML, as for crowdtrack track)")
     p.add_argument("--no-detect", action="store_true", help=NO_DETECT_HELP)
     p.add_argument("--frames", type=int, help="stop after this many frames")

@@ -41,12 +41,13 @@ def _crowd(frames=14, n=40, seed=0):
     return start[None] + np.arange(frames)[:, None, None] * vel[None]
 
 
-def _tiled_run(truth, grid, config, births=None, seeded=None, moves=None):
+def _tiled_run(truth, grid, config, births=None, seeded=None, moves=None, ahead=True):
     """``truth`` ``(F, N, 2)``; the first ``seeded`` targets are seeds, the others are born
     at the frames ``births`` gives (target index -> frame). ``moves`` (tile -> frame F):
     that tile is handed over before frame F — rebuilt with :meth:`TileTracker.resume`
     from the merged state of F - 1 and a checkpoint of its region after F - 1, as a
-    worker taking it over does."""
+    worker taking it over does. ``ahead``: every tile learns ahead at its proposals
+    while the merger merges, as a worker does."""
     n = truth.shape[1] if seeded is None else seeded
     births = births or {}
     seeds = Seeds(ids=np.arange(n) + 100, xy=truth[0, :n].copy(), wh=np.full((n, 2), SIZE))
@@ -72,6 +73,9 @@ def _tiled_run(truth, grid, config, births=None, seeded=None, moves=None):
                                           halo, ck)
             assert tiles[t].restored == len(ids)
         answers = {tt.tile: tt.propose(*crop(img, tt.tile), f) for tt in tiles}
+        if ahead:
+            for tt in tiles:
+                tt.learn_ahead()
         new = [i for i, b in births.items() if b == f]
         born = (np.array(new, np.int64) + 100, truth[f, new], np.full((len(new), 2), SIZE))
         m = merger.merge(answers, births=born)
@@ -125,6 +129,44 @@ def test_tiles_and_merger_reproduce_the_single_process_tracker():
         np.testing.assert_allclose(m.tracks.xy, r.xy, atol=1e-6)
         assert m.missing == 0 and m.foreign == 0
     assert handed > 0  # targets did move between regions, with their models
+
+
+def test_learning_ahead_of_the_merged_state_changes_no_bit():
+    """A worker learns at its proposals while the merger merges, and blends where the
+    merged position is on the same pixel: the models and tracks are those of learning
+    after the merge, bit for bit (targets crossing tiles included)."""
+    truth = _crowd(frames=12, n=40, seed=7)
+    config = TrackerConfig()
+    _, after, _ = _tiled_run(truth, Grid(W, H, 2, 2), config, ahead=False)
+    _, ahead, _ = _tiled_run(truth, Grid(W, H, 2, 2), config, ahead=True)
+    for a, b in zip(after, ahead, strict=True):
+        np.testing.assert_array_equal(a.tracks.ids, b.tracks.ids)
+        np.testing.assert_array_equal(a.tracks.xy, b.tracks.xy)
+        np.testing.assert_array_equal(a.tracks.score, b.tracks.score)
+
+
+def test_learn_ahead_blends_the_same_filters_as_learn():
+    """Tracker.learn_ahead then learn = learn alone, model arrays bit for bit, also when
+    some targets end on another pixel than proposed, some do not learn, and one is
+    dropped in between."""
+    truth = _crowd(frames=3, n=30, seed=2)
+    config = TrackerConfig()
+    seeds = Seeds(ids=np.arange(30) + 100, xy=truth[0].copy(), wh=np.full((30, 2), SIZE))
+    models = []
+    for ahead in (False, True):
+        t = Tracker(seeds, _frame(truth[0], 0), config, detector=False)
+        p = t.propose(_frame(truth[1], 1))
+        if ahead:
+            t.learn_ahead(p.pos)
+        t.select(np.arange(1, 30))  # target 100 ends
+        t.dyn.pos[:] = p.pos[1:]
+        t.dyn.pos[:5] += 3.0  # five land elsewhere than proposed
+        ok = np.ones(29, bool)
+        ok[10:13] = False  # three occluded: no learning
+        t.learn(ok)
+        models.append(t.model.state())
+    for k in models[0]:
+        np.testing.assert_array_equal(models[0][k], models[1][k], err_msg=k)
 
 
 def test_a_tile_handed_over_from_state_and_a_fresh_checkpoint_changes_nothing():

@@ -130,6 +130,8 @@ class _Inbox:
     def __init__(self, stream: str, log) -> None:
         self.stream = stream
         self.lock = threading.Lock()
+        self.changed = threading.Condition(self.lock)  # notified when a message is filed
+        self.generation = 0  # messages filed so far: the merge loop wakes on a change
         self.proposals: dict[int, dict[int, Proposals]] = {}
         self.seeds: Seeds | None = None
         self.births: list[Seeds] = []
@@ -144,6 +146,20 @@ class _Inbox:
         """Forget which births messages of frames before ``frame`` were taken (call with
         the lock held)."""
         self._births_seen = {k for k in self._births_seen if k[0] >= frame}
+
+    def news(self, seen: int, timeout: float) -> int:
+        """Wait until a message is filed after generation ``seen`` (at most ``timeout`` s);
+        the generation now. Read ``generation`` before looking at what came: what is
+        filed in between is not missed."""
+        with self.changed:
+            if self.generation == seen:
+                self.changed.wait(timeout)
+            return self.generation
+
+    def _filed(self) -> None:
+        """Count a message filed and wake the merge loop (the lock held)."""
+        self.generation += 1
+        self.changed.notify_all()
 
     def _parse(self, sample, kinds: tuple[type, ...]):
         """The sample's message if it is one of ``kinds`` of this stream, else None."""
@@ -165,6 +181,7 @@ class _Inbox:
             full = len(self.readies) >= 1000  # bounded; tick() empties it every loop
             if not full:
                 self.readies.append(msg)
+                self._filed()
         if full:
             self.drops.drop("too many ready messages", f"{sample.key_expr}: from worker "
                             f"{msg.worker[:8]}")
@@ -191,6 +208,7 @@ class _Inbox:
             else:
                 self.proposals.setdefault(msg.frame, {})[msg.tile] = msg
                 self.sizes[msg.tile] += len(payload)
+            self._filed()
 
 
 def _tracks_msg(stream: str, frame: int, ts: float, ft: FrameTracks,
@@ -667,6 +685,7 @@ def _serve(session, stream, grid_rc, config, inbox: _Inbox, tracks_pub, state_pu
         log(f"{len(seeds.ids)} seeds; tracks of frame 0 published")
     t_start = time.monotonic()
     first_seen: dict[int, float] = {}
+    seen = inbox.generation
     while not stop():
         with inbox.lock:
             pending = {g: dict(ps) for g, ps in inbox.proposals.items() if g > last}
@@ -685,7 +704,9 @@ def _serve(session, stream, grid_rc, config, inbox: _Inbox, tracks_pub, state_pu
         done = [g for g, ps in pending.items() if expected[g] and expected[g] <= set(ps)]
         late = [g for g in pending if now - first_seen[g] > tile_timeout]
         if not done and not late:
-            time.sleep(0.0005)
+            # woken by the next message, or after a tick for time-outs and liveliness
+            wait = min([0.05, *(first_seen[g] + tile_timeout - now for g in pending)])
+            seen = inbox.news(seen, max(wait, 0.001))
             continue
         f = min(done + late)
         got = pending[f]

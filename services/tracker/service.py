@@ -23,10 +23,12 @@ and dropped; the worker carries on.
 
 from __future__ import annotations
 
+import functools
 import sys
 import threading
 import time
 from collections import Counter
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import ExitStack
 from dataclasses import dataclass, field
 
@@ -41,6 +43,7 @@ from crowdtrack.net.presence import Presence, declare_token
 from crowdtrack.net.session import open_session
 from crowdtrack.tiling import Grid
 from crowdtrack.tracking.config import TrackerConfig
+from crowdtrack.tracking.patches import features
 from crowdtrack.tracking.tiled import TileTracker, crop_margin, halo_width, stream_size
 from crowdtrack.wire import keys
 from crowdtrack.wire.codec import WireError
@@ -115,6 +118,8 @@ class _Inbox:
         self.seeds: Seeds | None = None
         self.drops = Drops(f"{keys.ROOT}/{stream}/...", log)
         self.lock = threading.Lock()  # callbacks run on zenoh's threads
+        self.changed = threading.Condition(self.lock)  # notified when a message is filed
+        self.generation = 0  # how many messages were filed: waits wake on a change
         self.expect: dict[int, tuple] = {}  # tile -> (width, height, crop rect) from frame 0
         self.assigns: list[Assign] = []  # tiles the merger gives this worker
         self.others: list[Assign] = []  # tiles the merger gives another worker
@@ -150,7 +155,18 @@ class _Inbox:
         with self.lock:
             self._file(msg, pixels, str(sample.key_expr))
 
+    def news(self, seen: int, timeout: float) -> int:
+        """Wait until a message is filed after generation ``seen`` (at most ``timeout`` s);
+        the generation now. Read ``generation`` before testing what is waited for: what
+        comes in between is not missed."""
+        with self.changed:
+            if self.generation == seen:
+                self.changed.wait(timeout)
+            return self.generation
+
     def _file(self, msg, pixels: np.ndarray | None, key: str) -> None:
+        self.generation += 1
+        self.changed.notify_all()
         if isinstance(msg, Frame):
             if (msg.tile, msg.frame) in self.frames:  # the same crop twice, concurrently
                 self.drops.drop("duplicate", f"{key}: frame {msg.frame} again")
@@ -365,16 +381,22 @@ class _Resender:
         self.known = now
 
 
-def _wait(condition, what: str, timeout: float, stop) -> bool:
-    """Poll ``condition`` until true; False if ``stop()``; CrowdtrackError on timeout."""
+_TICK = 0.05  # s: the longest a wait sleeps without news (stop, liveliness, time-outs)
+
+
+def _wait(inbox: _Inbox, condition, what: str, timeout: float, stop) -> bool:
+    """Wait until ``condition()`` (tested again whenever a message is filed, and every
+    ``_TICK`` s); False if ``stop()``; CrowdtrackError on timeout."""
     deadline = time.monotonic() + timeout
+    seen = inbox.generation
     while not condition():
         if stop():
             return False
-        if time.monotonic() > deadline:
+        left = deadline - time.monotonic()
+        if left < 0:
             raise CrowdtrackError(f"no {what} within {timeout:g} s; is the pipeline running "
                                   "(ingest, merger, the other workers)?")
-        time.sleep(0.0005)
+        seen = inbox.news(seen, min(_TICK, left))
     return True
 
 
@@ -393,7 +415,7 @@ def _serve(session, stream, tiles, grid_rc, config, inbox: _Inbox, links: _Links
         return inbox.seeds is not None
 
     if not tiles:  # a spare: the merger gives it tiles (a dead worker's, or a busy one's)
-        if not _wait(query_seeds, f"seeds on {keys.seeds(stream)}", wait_timeout, stop):
+        if not _wait(inbox, query_seeds, f"seeds on {keys.seeds(stream)}", wait_timeout, stop):
             return
         seeds = _seed_table(inbox.seeds)
         size = stream_size(seeds)
@@ -403,10 +425,10 @@ def _serve(session, stream, tiles, grid_rc, config, inbox: _Inbox, links: _Links
         _loop(ctx, None)
         return
     # frame 0 and the seeds (from the put before frame 0, or the ingest's queryable)
-    if not _wait(lambda: all((t, 0) in inbox.frames for t in tiles), "frame 0",
+    if not _wait(inbox, lambda: all((t, 0) in inbox.frames for t in tiles), "frame 0",
                  wait_timeout, stop):
         return
-    if not _wait(query_seeds, f"seeds on {keys.seeds(stream)}", wait_timeout, stop):
+    if not _wait(inbox, query_seeds, f"seeds on {keys.seeds(stream)}", wait_timeout, stop):
         return
     seeds = _seed_table(inbox.seeds)
     first = inbox.frames[(tiles[0], 0)]
@@ -474,6 +496,7 @@ def _idle(ctx: _Context) -> int | None:
     inbox = ctx.inbox
     ctx.counters.state = "waiting"
     ctx.log("no tiles: waiting for the merger to give this worker one")
+    seen = inbox.generation
     while not ctx.stop():
         ctx.take_assignments()
         ctx.send_ready()
@@ -492,7 +515,7 @@ def _idle(ctx: _Context) -> int | None:
             return max(fr.frame, newest if newest is not None else -1)
         if newest is not None:
             inbox.forget(newest)  # nothing to track: keep only what a hand-over may need
-        time.sleep(0.005)
+        seen = inbox.news(seen, _TICK)
     return None
 
 
@@ -583,6 +606,7 @@ def _next_frame(ctx: _Context, prev: int) -> int | None:
     """The first frame after ``prev`` whose crops of every tile served (a spare: of the
     tiles coming to it) are in (live mode skips frames: ingest drops them whole); None
     when stopped or when there is nothing left to serve."""
+    seen = ctx.inbox.generation
     while not ctx.stop():
         ctx.take_assignments()
         ctx.send_ready()
@@ -592,7 +616,7 @@ def _next_frame(ctx: _Context, prev: int) -> int | None:
         g = ctx.inbox.first_complete(tiles, prev)
         if g is not None:
             return g
-        time.sleep(0.0005)
+        seen = ctx.inbox.news(seen, _TICK)
     return None
 
 
@@ -659,7 +683,7 @@ def _take(ctx: _Context, f: int, prev: int, st, moves) -> bool:
         if m.worker != ctx.worker or t not in ctx.incoming or f < m.first or st is None:
             continue
         source = ctx.incoming[t].assign.source
-        if not _wait(lambda t=t: (t, f) in inbox.frames, f"crop of frame {f} of tile {t} "
+        if not _wait(inbox, lambda t=t: (t, f) in inbox.frames, f"crop of frame {f} of tile {t} "
                      "(moving here)", ctx.wait_timeout, ctx.stop):
             return False
 
@@ -668,7 +692,7 @@ def _take(ctx: _Context, f: int, prev: int, st, moves) -> bool:
                 h = inbox.checkpoints.get(t)
             return h is not None and h.frame >= prev
 
-        exact = _wait_until(lambda s=source: checkpoint_in() or not ctx.links.alive(s),
+        exact = _wait_until(inbox, lambda s=source: checkpoint_in() or not ctx.links.alive(s),
                             ctx.wait_timeout, ctx.stop) and checkpoint_in()
         if ctx.stop():
             return False
@@ -710,12 +734,16 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
     inbox, trackers, counters, stream = ctx.inbox, ctx.trackers, ctx.counters, ctx.stream
     st = None
     moves = ()
+    # the crops' features are computed on a thread while the merger's state comes in and
+    # is applied (a tile adopted or taken below computes its own in propose)
+    feats = ({t: _features_pool().submit(features, inbox.pixels[(t, f)]) for t in trackers}
+             if ctx.config.compute.threads != 1 else {})
     if prev >= 1:
         def state_in() -> bool:
             ctx.resend()  # a new merger (restarted) gets the answers again
             return prev in inbox.states
 
-        if not _wait(state_in, f"state of frame {prev} from the merger", ctx.wait_timeout,
+        if not _wait(inbox, state_in, f"state of frame {prev} from the merger", ctx.wait_timeout,
                      ctx.stop):
             return False
         moves = inbox.states[prev].moves
@@ -744,8 +772,8 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
         # a dead tile's worker sends nothing: wait briefly, then learn those from the crop
         relearn = False
         if want and dead:
-            relearn = not _wait_until(have, 2.0, ctx.stop)
-        elif want and not _wait(have, f"models of entering targets {sorted(want)[:5]} after "
+            relearn = not _wait_until(inbox, have, 2.0, ctx.stop)
+        elif want and not _wait(inbox, have, f"models of entering targets {sorted(want)[:5]} after "
                                 f"frame {prev}", ctx.wait_timeout, ctx.stop):
             return False
         with inbox.lock:
@@ -765,7 +793,8 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
     for t, tt in trackers.items():
         fr = inbox.frames[(t, f)]
         t0 = time.perf_counter()
-        ans = tt.propose(inbox.pixels[(t, f)], tuple(fr.origin), f)
+        ans = tt.propose(inbox.pixels[(t, f)], tuple(fr.origin), f,
+                         feats=feats[t].result() if t in feats else None)
         dt = time.perf_counter() - t0
         counters.seconds_solving += dt
         counters.last_solve += dt
@@ -780,14 +809,25 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
         ctx.links.props[t].put(payload)
         ctx.resend.sent(t, payload)
         counters.proposals += 1
+    for tt in trackers.values():  # while the merger merges: what apply will learn
+        tt.learn_ahead()
     return True
 
 
-def _wait_until(condition, timeout: float, stop) -> bool:
-    """Poll ``condition`` up to ``timeout`` s; its last value (False when stopped)."""
+@functools.cache
+def _features_pool() -> ThreadPoolExecutor:
+    """The thread a worker computes its crops' features on (one for the process)."""
+    return ThreadPoolExecutor(1, thread_name_prefix="features")
+
+
+def _wait_until(inbox: _Inbox, condition, timeout: float, stop) -> bool:
+    """Wait up to ``timeout`` s for ``condition()`` (as :func:`_wait`); its last value
+    (False when stopped)."""
     deadline = time.monotonic() + timeout
+    seen = inbox.generation
     while not condition():
-        if stop() or time.monotonic() > deadline:
+        left = deadline - time.monotonic()
+        if stop() or left < 0:
             return False
-        time.sleep(0.0005)
+        seen = inbox.news(seen, min(_TICK, left))
     return True

@@ -229,7 +229,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     pl.add_argument("--targets", default="1000,2500", help="seeded targets per scene "
                     "(default 1000,2500)")
     pl.add_argument("--workers", default="1,2,4", help="worker counts (default 1,2,4)")
-    pl.add_argument("--tiles", default="2x2", metavar="RxC", help="tiling (default 2x2)")
+    pl.add_argument("--tiles", metavar="RxC", help="tiling (default: crowdtrack run's for "
+                    "each worker count, 1x1 for one worker, 2x2 for two, 3x3 for four)")
     pl.add_argument("--frames", type=int, default=30, help="frames per scene (default 30)")
     pl.add_argument("--seed", type=int, default=0, help="scene seed (default 0)")
     pl.add_argument("--json", help="also write the results as JSON to this path")

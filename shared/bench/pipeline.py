@@ -56,7 +56,7 @@ def _crop_bytes(width: int, height: int, tiles: str, margin: int) -> list[int]:
 def run_pipeline_bench(args: argparse.Namespace) -> int:
     from crowdtrack.eval import evaluate
     from crowdtrack.io.tables import GroundTruth, read_ground_truth, read_seeds, read_tracks
-    from crowdtrack.run import _tiles_for, run_pipeline
+    from crowdtrack.run import _tiles_for, default_tiles, run_pipeline
     from crowdtrack.scenes.command import synthesize
     from crowdtrack.scenes.scene import find_scene
     from crowdtrack.tracking.command import run_tracker
@@ -87,11 +87,12 @@ def run_pipeline_bench(args: argparse.Namespace) -> int:
                          "-", "-", acc])
             runs.append({"targets": len(seeds.ids), "mode": "track", "summary": s,
                          "acc15": acc})
-            crops = _crop_bytes(info["width"], info["height"], args.tiles, margin)
             for w in workers:
+                tiles = args.tiles or default_tiles(w)
+                crops = _crop_bytes(info["width"], info["height"], tiles, margin)
                 out = Path(tmp) / f"run-{n}-{w}.csv"
                 stats = run_pipeline(str(files.video), str(files.seeds), str(out), workers=w,
-                                     tiles=args.tiles, frames=args.frames, log=lambda _: None)
+                                     tiles=tiles, frames=args.frames, log=lambda _: None)
                 tracks = read_tracks(out)
                 eq = compare_tracks(ref, tracks)
                 acc_run = evaluate(gt_cut, tracks).accuracy[15]
@@ -100,14 +101,14 @@ def run_pipeline_bench(args: argparse.Namespace) -> int:
                 into = [sum(crops[t] for t in ts) + stats.get("state_bytes_per_frame", 0)
                         for ts in served]
                 out_of = [sum(prop.get(str(t), 0) for t in ts) for ts in served]
-                rows.append([len(seeds.ids), f"run {args.tiles}", w, stats["frames"] + 1,
+                rows.append([len(seeds.ids), f"run {tiles}", w, stats["frames"] + 1,
                              stats["fps"], stats["latency_p50_ms"], stats["latency_p99_ms"],
                              round(float(np.mean(into)) / 1e6, 2),
                              round(float(np.mean(out_of)) / 1e3, 1),
                              100 * eq["within_half_px"] if eq["within_half_px"] is not None
                              else "-", acc_run])
                 runs.append({"targets": len(seeds.ids), "mode": "run", "workers": w,
-                             "tiles": args.tiles, "stats": stats, "equivalence": eq,
+                             "tiles": tiles, "stats": stats, "equivalence": eq,
                              "acc15": acc_run, "bytes_in_per_worker": into,
                              "bytes_out_per_worker": out_of, "margin": margin})
                 ref_path.write_text("")  # keep the folder small
@@ -118,7 +119,7 @@ def run_pipeline_bench(args: argparse.Namespace) -> int:
           "window 4 frames); bytes in: the worker's raw tile crops + the merger's state; out: "
           "its proposals")
     if args.json:
-        write_json(Path(args.json), {"benchmark": "pipeline", "tiles": args.tiles,
+        write_json(Path(args.json), {"benchmark": "pipeline", "tiles": args.tiles or "default",
                                      "frames": args.frames, "cores": os.cpu_count(),
                                      "runs": runs})
     return 0

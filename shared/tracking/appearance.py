@@ -563,6 +563,71 @@ class KCF(_Batched):
 
         self._parallel(job, idx.size, self._bytes())
 
+    def prepare_update(self, patches, fresh: np.ndarray) -> dict[str, np.ndarray]:
+        """The new filters :meth:`update` would blend in for every target, computed now and
+        blended later by :meth:`update_prepared` (a worker learns at the positions it
+        proposed while the merger merges them): from ``patches`` (a :class:`Cut` at the
+        new positions) for the targets in ``fresh`` ``(N,)`` bool, from the last
+        ``respond(..., keep=True)``'s spectra for the others (their new window is the one
+        searched). Bit for bit what :meth:`update` / :meth:`update_from_last` blend.
+
+        Returns ``zf_last`` (the kept spectra, not copied), ``zf_fresh`` ``(k, C, W, W//2+1)``
+        complex64 of the ``k`` fresh targets, ``at_fresh`` ``(N,)`` each target's row there
+        (-1: not fresh) and ``alphaf`` ``(N, W, W//2+1)`` float32."""
+        last = self._take_last("KCF.prepare_update")
+        fresh = np.asarray(fresh, bool).reshape(-1)
+        n, w = len(self), self.window
+        if fresh.shape != (n,):
+            raise ValueError(f"KCF.prepare_update: fresh has {fresh.size} entries, not {n}")
+        idx = np.flatnonzero(fresh)
+        at_fresh = np.full(n, -1, np.int64)
+        at_fresh[idx] = np.arange(idx.size)
+        zf_fresh = np.empty((idx.size, *self._xfc.shape[1:]), np.complex64)
+        alphaf = np.empty((n, w, w // 2 + 1), np.float32)
+        if idx.size:
+            p = self._check(patches, "KCF.prepare_update")
+
+            def job_fresh(sl: slice) -> None:
+                z, zz = self._prepare(p, idx[sl])
+                zf_fresh[sl] = zf = self._fft(z)
+                alphaf[idx[sl]] = self._train_spectra(zf, zz)
+
+            self._parallel(job_fresh, idx.size, self._bytes())
+        kept = np.flatnonzero(~fresh)
+
+        def job_kept(sl: slice) -> None:
+            rows = kept[sl]
+            alphaf[rows] = self._train_spectra(last["zf"][rows], last["zz"][rows])
+
+        self._parallel(job_kept, kept.size, self._bytes())
+        return {"zf_last": last["zf"], "zf_fresh": zf_fresh, "at_fresh": at_fresh,
+                "alphaf": alphaf}
+
+    def update_prepared(self, prepared: Mapping[str, np.ndarray], rows: np.ndarray,
+                        src: np.ndarray, rate=None) -> None:
+        """Blend into the targets at ``rows`` ``(k,)`` the filters :meth:`prepare_update`
+        made for its targets ``src`` ``(k,)`` (indices in its order: targets may have
+        been selected or added since)."""
+        rows = np.asarray(rows, np.int64).reshape(-1)
+        src = np.asarray(src, np.int64).reshape(-1)
+        if rows.size != src.size:
+            raise ValueError("KCF.update_prepared: rows and src differ in length")
+        if not rows.size:
+            return
+        r = np.broadcast_to(np.asarray(self.rate if rate is None else rate, np.float32),
+                            (len(self),))[rows]
+        at = prepared["at_fresh"][src]
+
+        def job(sl: slice) -> None:
+            fr = at[sl] >= 0
+            zf = np.empty((sl.stop - sl.start, *self._xfc.shape[1:]), np.complex64)
+            zf[fr] = prepared["zf_fresh"][at[sl][fr]]
+            zf[~fr] = prepared["zf_last"][src[sl][~fr]]
+            blend_model(self._xfc, self.alphaf, self._xx, rows[sl], zf,
+                        prepared["alphaf"][src[sl]], r[sl], self._parseval)
+
+        self._parallel(job, rows.size, self._bytes())
+
     def state(self, empty: bool = False) -> dict[str, np.ndarray]:
         """The model as plain numpy arrays: parameters (0-d arrays; padding None as NaN),
         ``xf`` ``(N, C, W, W // 2 + 1)`` complex64 and ``alphaf`` ``(N, W, W // 2 + 1)``

@@ -44,7 +44,7 @@ from crowdtrack.tracking.dynamics import PER_TARGET, Dynamics
 from crowdtrack.tracking.entries import MotionPeaks, Peaks, detect, user_id_problem
 from crowdtrack.tracking.pairwise import pair_matrix, proximity_pairs
 from crowdtrack.tracking.patches import fft_size
-from crowdtrack.tracking.tracker import FrameTracks, Tracker
+from crowdtrack.tracking.tracker import FrameTracks, Tracker, detector_pool
 
 __all__ = ["MergeResult", "TileAnswer", "TileMerger", "TileTracker", "crop_margin",
            "halo_width", "stream_size"]
@@ -140,6 +140,8 @@ class TileTracker:
         halo: region = tile grown by this many px (:func:`halo_width`).
     """
 
+    _proposed: np.ndarray | None = None  # the last proposal's positions, for learn_ahead
+
     def __init__(self, tile: int, grid: Grid, config: TrackerConfig, seeds: Seeds,
                  first_crop: np.ndarray, crop_origin: tuple[int, int], size: float,
                  halo: float) -> None:
@@ -228,18 +230,35 @@ class TileTracker:
 
     # ------------------------------------------------------------------ a frame
 
-    def propose(self, crop: np.ndarray, origin: tuple[int, int], frame: int) -> TileAnswer:
-        """Solve the region's problem on frame ``frame``'s crop; answer for owned targets."""
+    def propose(self, crop: np.ndarray, origin: tuple[int, int], frame: int, *,
+                feats: np.ndarray | None = None) -> TileAnswer:
+        """Solve the region's problem on frame ``frame``'s crop; answer for owned targets.
+        ``feats``: the crop's :func:`~crowdtrack.tracking.patches.features`, if already
+        computed. The detector's pixel stage runs on a thread beside the solve (as in
+        :meth:`Tracker.step`; in turn with ``compute.threads = 1``)."""
         d = self.tracker.dyn
         own = self.owns(d.pos)
         self._owned = own
-        peaks = (self.detector(crop, origin, *d.footprints(self.config.detector.gap))
-                 if self.detector is not None else Peaks.empty())
-        if not len(d):
-            self.tracker.keep_features(crop, origin)
+        peaks, job = Peaks.empty(), None
+        if self.detector is not None:
+            fp = d.footprints(self.config.detector.gap)
+            if self.config.compute.threads == 1:
+                peaks = self.detector(crop, origin, *fp)
+            else:
+                job = detector_pool().submit(self.detector, crop, origin, *fp)
+        p = None
+        try:
+            if len(d):
+                p = self.tracker.propose(crop, origin, feats=feats)
+            else:
+                self.tracker.keep_features(crop, origin, feats=feats)
+        finally:
+            if job is not None:
+                peaks = job.result()
+        self._proposed = None if p is None else p.pos
+        if p is None:
             return TileAnswer(tile=self.tile, frame=frame, ids=np.zeros(0, np.int64),
                               pos=np.zeros((0, 2)), score=np.zeros(0), peaks=peaks)
-        p = self.tracker.propose(crop, origin)
         border = own & self._in_other_region(d.pos)
         cand = p.candidates
         if border.any():
@@ -258,6 +277,14 @@ class TileTracker:
         return TileAnswer(tile=self.tile, frame=frame, ids=d.ids[own], pos=p.pos[own],
                           score=p.score[own], iterations=p.iterations,
                           targets=len(d), peaks=peaks, **extra)
+
+    def learn_ahead(self) -> None:
+        """Compute the model updates at the positions just proposed, for :meth:`apply`
+        to blend where the merged state puts a target on the same pixel
+        (:meth:`Tracker.learn_ahead`): a worker does it while the merger merges."""
+        if self._proposed is not None:
+            self.tracker.learn_ahead(self._proposed)
+            self._proposed = None
 
     def apply(self, state: Mapping[str, np.ndarray]) -> np.ndarray:
         """Take the merged state after the proposed frame: ended targets go, the others

@@ -95,8 +95,9 @@ class Proposal:
     response: np.ndarray
 
 @functools.cache
-def _detector_pool() -> ThreadPoolExecutor:
-    """The thread the detector's pixel stage runs on (one for the process)."""
+def detector_pool() -> ThreadPoolExecutor:
+    """The thread the detector's pixel stage runs on beside the tracking (one for the
+    process; :meth:`Tracker.step`, :meth:`~crowdtrack.tracking.tiled.TileTracker.propose`)."""
     return ThreadPoolExecutor(1, thread_name_prefix="detector")
 
 
@@ -154,6 +155,7 @@ class Tracker:
         self.model = make_model(config, self.window, self.size)
         self.dyn = Dynamics(seeds.ids, seeds.xy, seeds.wh, config, self.size)
         self._origin = np.rint(self.dyn.pos).astype(np.int64)  # last search windows' centres
+        self._ahead = None  # (ids, pixels, filters) of learn_ahead, until the next learn
         feats = features(first_frame)
         self._feats = (feats, np.asarray(origin, np.int64))  # the last frame's, and origin
         problem = user_id_problem(config.detector, seeds.ids)
@@ -215,7 +217,7 @@ class Tracker:
             if self.config.compute.threads == 1:  # one thread: the stages in turn
                 peaks = self.detector(frame_bgr, (0, 0), *fp)
             else:
-                job = _detector_pool().submit(self.detector, frame_bgr, (0, 0), *fp)
+                job = detector_pool().submit(self.detector, frame_bgr, (0, 0), *fp)
         try:
             if not len(self.dyn):  # nobody to track; births may still come from this frame
                 self.keep_features(frame_bgr, feats=feats)
@@ -259,6 +261,7 @@ class Tracker:
         off = np.asarray(origin, np.int64)
         feats = features(frame_bgr) if feats is None else feats
         self._feats = (feats, off)
+        self._ahead = None
         predicted = d.predicted()
         origin_px = np.rint(predicted).astype(np.int64)
         response = self.model.respond(Cut(feats, origin_px - off, self.window), keep=True)
@@ -295,6 +298,7 @@ class Tracker:
         track: targets born in it learn from them."""
         self._feats = (features(frame_bgr) if feats is None else feats,
                        np.asarray(origin, np.int64))
+        self._ahead = None
 
     def pair_matrix(self, cand: Candidates) -> sp.csr_matrix:
         """``Q = P - G`` over the candidates of this tracker's targets (one compiled pass,
@@ -408,14 +412,42 @@ class Tracker:
         self._origin = np.concatenate([self._origin,
                                        np.rint(np.asarray(state["pos"])).astype(np.int64)])
 
+    def learn_ahead(self, pos: np.ndarray) -> None:
+        """Compute now the model updates :meth:`learn` would make if every target ended at
+        ``pos`` ``(N, 2)`` px (those just proposed), before the merged state says where
+        they are: :meth:`learn` then only blends for the targets whose position rounds to
+        the same pixel, and computes the others as usual — the same bits either way. A
+        tile worker calls it while the merger merges; it lasts until the next frame."""
+        a = self.config.appearance
+        pos = np.asarray(pos, float).reshape(-1, 2)
+        if (a.learning_rate <= 0 or not len(self.dyn) or self._feats is None
+                or not hasattr(self.model, "prepare_update") or len(pos) != len(self.dyn)):
+            return
+        feats, off = self._feats
+        px = np.floor(pos + 0.5)
+        fresh = ~np.all(px == self._origin, axis=1)
+        filters = self.model.prepare_update(Cut(feats, pos - off, self.window), fresh)
+        self._ahead = (self.dyn.ids.copy(), px, filters)
+
     def learn(self, ok: np.ndarray) -> None:
         """Update the appearance models of the targets in ``ok`` ``(N,)`` at their current
         positions, from the last proposed frame's features."""
         a = self.config.appearance
+        ahead, self._ahead = self._ahead, None
         if a.learning_rate <= 0 or not len(self.dyn) or not ok.any() or self._feats is None:
             return
         feats, off = self._feats
         pos = self.dyn.pos
+        if ahead is not None:  # learnt ahead where the target ended on the pixel expected
+            ids, px, filters = ahead
+            order = np.argsort(ids, kind="stable")
+            at = order[np.clip(np.searchsorted(ids[order], self.dyn.ids), 0, len(ids) - 1)]
+            hit = ok & (ids[at] == self.dyn.ids) & np.all(px[at] == np.floor(pos + 0.5), axis=1)
+            rows = np.flatnonzero(hit)
+            self.model.update_prepared(filters, rows, at[rows], rate=a.learning_rate)
+            ok = ok & ~hit
+            if not ok.any():
+                return
         # a target whose rounded position is its search window's centre learns from the
         # features the search already computed; the others from a new cut
         same = np.all(np.floor(pos + 0.5) == self._origin, axis=1)
