@@ -222,7 +222,7 @@ def _nd(a):
     ("changes", "needle"),
     [
         ({"frame": KeyError}, "tracks: missing field 'frame'"),
-        ({"frame": -1}, "field 'frame': -1 is outside 0..inf"),
+        ({"frame": -1}, "field 'frame': -1 is outside 0..9007199254740991"),
         ({"frame": True}, "field 'frame': True is not an int"),
         ({"ts": float("nan")}, "field 'ts': nan is not finite"),
         ({"ts": "now"}, "field 'ts': 'now' is not a number"),
@@ -252,7 +252,7 @@ def test_bad_tracks_fields_are_named(changes, needle):
         ({"encoding": "webp"}, "field 'encoding': 'webp' is not one of raw, zlib, png, jpeg"),
         ({"tile": 4}, r"field 'tile': 4 is outside -1..3"),
         ({"size": [60, 40]}, "leaves the 100x80 image"),
-        ({"origin": [1]}, "field 'origin': \\[1\\] is not a list of 2 ints"),
+        ({"origin": [1]}, "field 'origin': \\[1\\] is not a list of 2 64-bit ints"),
         ({"image": _nd(np.zeros((30, 41, 3), np.uint8))}, r"field 'image': shape \(30, 41, 3\)"),
         ({"image": _nd(np.zeros((30, 40, 3), np.int16))}, "array of dtype <i2, expected |u1"),
         ({"grid": [0, 2]}, "field 'grid'"),

@@ -163,7 +163,7 @@ class _Inbox:
 
     def _parse(self, sample, kinds: tuple[type, ...]):
         """The sample's message if it is one of ``kinds`` of this stream, else None."""
-        return self.drops.accept(bytes(sample.payload), sample.key_expr, self.stream, kinds)
+        return self.drops.accept(sample.payload, sample.key_expr, self.stream, kinds)
 
     def take_checkpoint(self, sample) -> None:
         """A tile's checkpoint: kept as bytes (for an Assign), the latest per tile."""
@@ -187,7 +187,6 @@ class _Inbox:
                             f"{msg.worker[:8]}")
 
     def take(self, sample) -> None:
-        payload = bytes(sample.payload)
         msg = self._parse(sample, (Proposals, Seeds))
         if msg is None:
             return
@@ -207,7 +206,7 @@ class _Inbox:
                     self.births.append(msg)
             else:
                 self.proposals.setdefault(msg.frame, {})[msg.tile] = msg
-                self.sizes[msg.tile] += len(payload)
+                self.sizes[msg.tile] += len(sample.payload)
             self._filed()
 
 

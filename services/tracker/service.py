@@ -44,7 +44,13 @@ from crowdtrack.net.session import open_session
 from crowdtrack.tiling import Grid
 from crowdtrack.tracking.config import TrackerConfig
 from crowdtrack.tracking.patches import features
-from crowdtrack.tracking.tiled import TileTracker, crop_margin, halo_width, stream_size
+from crowdtrack.tracking.tiled import (
+    TileTracker,
+    crop_margin,
+    halo_width,
+    model_check,
+    stream_size,
+)
 from crowdtrack.wire import keys
 from crowdtrack.wire.codec import WireError
 from crowdtrack.wire.drops import Drops
@@ -109,8 +115,11 @@ class WorkerCounters:
 class _Inbox:
     """Samples of the worker's subscriptions, parsed and filed by frame."""
 
-    def __init__(self, stream: str, log) -> None:
+    def __init__(self, stream: str, log, grid_rc: tuple[int, int] = (1, 1)) -> None:
         self.stream = stream
+        self.grid_rc = tuple(grid_rc)
+        self.tiles = grid_rc[0] * grid_rc[1]
+        self.model_check = None  # (ids, model state) -> problem or None, once models exist
         self.frames: dict[tuple[int, int], Frame] = {}
         self.pixels: dict[tuple[int, int], np.ndarray] = {}  # decoded, same keys
         self.states: dict[int, State] = {}
@@ -131,8 +140,12 @@ class _Inbox:
         """Parse and decode ``sample`` on the calling (zenoh) thread, outside the lock (a
         2 MB crop takes milliseconds to decode; the frame loop must not wait on it), then
         file it under the lock."""
-        msg = self.drops.accept(bytes(sample.payload), sample.key_expr, self.stream, (want,))
+        msg = self.drops.accept(sample.payload, sample.key_expr, self.stream, (want,))
         if msg is None:
+            return
+        problem = self.foreign(msg)
+        if problem is not None:
+            self.drops.drop(problem[0], f"{sample.key_expr}: {problem[1]}")
             return
         pixels = None
         if isinstance(msg, Frame):
@@ -154,6 +167,39 @@ class _Inbox:
                 return
         with self.lock:
             self._file(msg, pixels, str(sample.key_expr))
+
+    def foreign(self, msg) -> tuple[str, str] | None:
+        """``(category, reason)`` when a well-formed message does not fit this stream:
+        another tiling, a tile outside the grid, a model this worker's cannot take."""
+        if isinstance(msg, Frame) and tuple(msg.grid) != self.grid_rc:
+            return "wrong grid", (f"frame {msg.frame}: a {msg.grid[0]}x{msg.grid[1]} tiling, "
+                                  f"this worker's is {self.grid_rc[0]}x{self.grid_rc[1]}")
+        tile = getattr(msg, "tile", None)
+        if tile is not None and not 0 <= tile < self.tiles:
+            return "no such tile", (f"tile {tile} of a {self.grid_rc[0]}x{self.grid_rc[1]} "
+                                    f"grid (0..{self.tiles - 1})")
+        if isinstance(msg, Handoff) and msg.model is not None:
+            check = self.model_check
+            problem = check(msg.ids, unpack_model(msg.model)) if check is not None else None
+            if problem:
+                return "invalid model", f"frame {msg.frame}, tile {msg.tile}: {problem}"
+        return None
+
+    def set_model_check(self, check) -> None:
+        """From now on hand-offs and checkpoints must pass ``check(ids, model state)``
+        (None: fine; else the problem); those filed before are checked now."""
+        with self.lock:
+            self.model_check = check
+            bad = [(g, t) for g, hs in self.handoffs.items() for t, h in hs.items()
+                   if self.foreign(h) is not None]
+            for g, t in bad:
+                del self.handoffs[g][t]
+            stale = [t for t, h in self.checkpoints.items() if self.foreign(h) is not None]
+            for t in stale:
+                del self.checkpoints[t]
+        for _ in range(len(bad) + len(stale)):
+            self.drops.drop("invalid model", "a hand-off or checkpoint received before the "
+                            "seeds: its model does not fit this tracker's")
 
     def news(self, seen: int, timeout: float) -> int:
         """Wait until a message is filed after generation ``seen`` (at most ``timeout`` s);
@@ -240,7 +286,7 @@ def run_worker(stream: str, tiles: list[int], grid_text: str, config: TrackerCon
     if len(set(tiles)) != len(tiles):
         raise InputError(f"--tile: give each tile once ({tiles})")
     counters = WorkerCounters()
-    inbox = _Inbox(stream, log)
+    inbox = _Inbox(stream, log, (rows, cols))
     with ExitStack() as stack:
         session = stack.enter_context(open_session(zenoh))
         worker = str(session.zid())
@@ -420,6 +466,7 @@ def _serve(session, stream, tiles, grid_rc, config, inbox: _Inbox, links: _Links
         seeds = _seed_table(inbox.seeds)
         size = stream_size(seeds)
         halo = halo_width(config, size)
+        inbox.set_model_check(model_check(config, size))
         ctx = _Context(stream, None, grid_rc, config, size, halo, {}, inbox, links, counters,
                        wait_timeout, worker, stop, resend, log)
         _loop(ctx, None)
@@ -435,6 +482,7 @@ def _serve(session, stream, tiles, grid_rc, config, inbox: _Inbox, links: _Links
     grid = Grid(first.width, first.height, *grid_rc)
     size = stream_size(seeds)
     halo = halo_width(config, size)
+    inbox.set_model_check(model_check(config, size))
     trackers = {}
     for t in tiles:
         fr = inbox.frames[(t, 0)]
@@ -639,8 +687,11 @@ def _adopt(ctx: _Context, f: int, st) -> None:
         if a.checkpoint:
             try:
                 h = parse(a.checkpoint, expect=Handoff)
+                problem = ctx.inbox.foreign(h)
+                if problem is not None:
+                    raise WireError(problem[1], problem[0])
                 ck = (h.ids, unpack_model(h.model) if h.model is not None else None)
-            except WireError as exc:
+            except WireError as exc:  # the tile is still taken over: models from the crop
                 ctx.inbox.drops.drop(exc.category, f"checkpoint of tile {t}: {exc}")
         tt = TileTracker.resume(t, ctx.grid, ctx.config, st, ctx.inbox.pixels[(t, f)],
                                 tuple(fr.origin), ctx.size, ctx.halo, ck)

@@ -84,6 +84,7 @@ from crowdtrack.tracking.patches import Cut
 __all__ = ["KCF", "NCC"]
 
 _INVALID = -1.0  # NCC score of positions whose template would leave the window
+_MAX_CHANNELS = 8  # feature channels the compiled kernels take (MAXC in shared/_native.c)
 _CHUNK_BYTES = 2 << 20  # features per chunk of targets: big batches, cache-sized
 _POOLS: dict[int, ThreadPoolExecutor] = {}
 
@@ -329,6 +330,46 @@ class _Batched:
         kind = str(np.asarray(state.get("kind", "")))
         if kind != cls.kind:
             raise ValueError(f"from_state: state of a {kind!r} model, expected {cls.kind!r}")
+
+    def join_problem(self, state: Mapping[str, np.ndarray], n: int) -> str | None:
+        """Why ``state`` (:meth:`state` of a model of ``n`` targets, from another process:
+        a hand-off or checkpoint) cannot join this model, or None: another kind, other
+        parameters, other array shapes or feature channels. Nothing else is trusted."""
+        kind = str(np.asarray(state.get("kind", "")))
+        if kind != self.kind:
+            return f"a {kind!r} model, this tracker's is {self.kind!r}"
+        for k, mine in {**self._params(), "channels": self.channels}.items():
+            if k not in state:
+                return f"parameter {k!r} is missing"
+            theirs = np.asarray(state[k])
+            if theirs.ndim != 0:
+                return f"parameter {k!r} is not a single value"
+            if k == "channels" and mine is None:  # an empty model takes any channels
+                if theirs.dtype.kind not in "iu" or not 1 <= int(theirs) <= _MAX_CHANNELS:
+                    return f"{theirs} feature channels (1..{_MAX_CHANNELS})"
+                continue
+            mine = np.asarray(np.nan if mine is None else mine)
+            same = (str(theirs) == str(mine) if mine.dtype.kind == "U"
+                    else theirs.dtype.kind in "iuf" and bool(
+                        theirs == mine or (np.isnan(mine) and np.isnan(theirs))))
+            if not same:
+                return f"parameter {k!r} is {theirs}, this tracker's is {mine}"
+        c = int(np.asarray(state["channels"]))
+        for name, shape in self._wire_shapes(c).items():
+            a = state.get(name)
+            if a is None:
+                return f"array {name!r} is missing" if n else None
+            a = np.asarray(a)
+            if a.shape != (n, *shape) or a.dtype.kind not in "fc":
+                return (f"array {name!r} of shape {a.shape} and dtype {a.dtype}, expected "
+                        f"{(n, *shape)} numbers")
+            if not np.isfinite(a).all():
+                return f"array {name!r} has non-finite values"
+        return None
+
+    def _wire_shapes(self, channels: int) -> dict[str, tuple[int, ...]]:  # pragma: no cover
+        """The arrays of :meth:`state` and their shapes after the target axis."""
+        raise NotImplementedError
 
     @classmethod
     def from_state(cls, state: Mapping[str, np.ndarray]) -> _Batched:  # pragma: no cover
@@ -638,6 +679,10 @@ class KCF(_Batched):
             out["alphaf"] = self.alphaf.copy()
         return out
 
+    def _wire_shapes(self, channels: int) -> dict[str, tuple[int, ...]]:
+        w = self.window
+        return {"xf": (channels, w, w // 2 + 1), "alphaf": (w, w // 2 + 1)}
+
     @classmethod
     def from_state(cls, state: Mapping[str, np.ndarray]) -> KCF:
         """A model from :meth:`state`."""
@@ -800,6 +845,9 @@ class NCC(_Batched):
         if len(self) and not empty:
             out["templates"] = self.templates.copy()
         return out
+
+    def _wire_shapes(self, channels: int) -> dict[str, tuple[int, ...]]:
+        return {"templates": (channels, self.size, self.size)}
 
     @classmethod
     def from_state(cls, state: Mapping[str, np.ndarray]) -> NCC:

@@ -28,6 +28,7 @@ __all__ = [
     "LifecycleConfig",
     "MotionConfig",
     "NeighbourhoodConfig",
+    "PipelineConfig",
     "ProximityConfig",
     "SolverConfig",
     "NO_DETECT_HELP",
@@ -212,6 +213,42 @@ class ComputeConfig(_Model):
                          "on another; 1: everything on one thread, stage after stage")
 
 
+class PipelineConfig(_Model):
+    """The tracker workers' and the merger's waits and bounds (``crowdtrack tracker``,
+    ``merger``, ``run``; ``track`` uses ``max_targets``). Every buffer keyed by frame
+    holds at most ``frames_ahead`` frames past the last one done; what falls outside,
+    what is larger than ``max_message_mb`` and what names a tile outside the grid is
+    dropped and counted (docs/LIFECYCLE.md, "Faults")."""
+
+    wait_timeout: float = Field(120.0, gt=0.0, le=86400.0, description="s: a worker gives up "
+                                "when the seeds, the merger's state or a hand-off stay "
+                                "missing this long; the merger, when a tile has no worker at "
+                                "start")
+    tile_timeout: float = Field(60.0, gt=0.0, le=86400.0, description="s: the merger merges a "
+                                "frame without the tiles that have not answered this long "
+                                "after the first did (their targets coast, counted)")
+    relearn_wait: float = Field(2.0, gt=0.0, le=600.0, description="s: a worker waits this "
+                                "long for the models of targets entering from a dead tile, "
+                                "then learns them from its own crop")
+    checkpoint_every: int = Field(10, ge=1, le=100_000, description="frames: each tile's "
+                                  "region's models go to the merger this often (what a "
+                                  "worker taking the tile over starts from)")
+    move_timeout: float = Field(30.0, gt=0.0, le=3600.0, description="s: a tile moving to "
+                                "another worker (rebalancing) whose new worker is not ready "
+                                "this long stays where it is")
+    frames_ahead: int = Field(500, ge=8, le=1_000_000, description="frames past the last one "
+                              "done that a worker's crops, the merger's answers and births "
+                              "may be for; farther ones are dropped and counted (20 s at 25 "
+                              "frames/s)")
+    max_message_mb: float = Field(256.0, gt=0.0, le=16384.0, description="MB: larger "
+                                  "messages are dropped and counted before they are decoded "
+                                  "(a raw 4K frame is 25 MB)")
+    max_targets: int = Field(20_000, ge=1, le=10_000_000, description="people a stream may "
+                             "track at once: more seeds are refused up front, and births past "
+                             "it are dropped and counted (each costs ~50 kB of models and "
+                             "state)")
+
+
 class TrackerConfig(_Model):
     """Everything the tracker needs; TOML sections are the field names."""
 
@@ -232,6 +269,8 @@ class TrackerConfig(_Model):
                                      description="births of people entering the image")
     compute: ComputeConfig = Field(default_factory=ComputeConfig,
                                    description="threads (speed only, same tracks)")
+    pipeline: PipelineConfig = Field(default_factory=PipelineConfig,
+                                     description="the workers' and merger's waits and bounds")
 
     def with_terms(self, terms: set[str]) -> TrackerConfig:
         """A copy with exactly ``terms`` (names of :data:`TERMS`) switched on; the

@@ -43,8 +43,8 @@ from crowdtrack.tracking.config import TrackerConfig
 from crowdtrack.tracking.dynamics import PER_TARGET, Dynamics
 from crowdtrack.tracking.entries import MotionPeaks, Peaks, detect, user_id_problem
 from crowdtrack.tracking.pairwise import pair_matrix, proximity_pairs
-from crowdtrack.tracking.patches import fft_size
-from crowdtrack.tracking.tracker import FrameTracks, Tracker, detector_pool
+from crowdtrack.tracking.patches import feature_channels, fft_size
+from crowdtrack.tracking.tracker import FrameTracks, Tracker, detector_pool, make_model
 
 __all__ = ["MergeResult", "TileAnswer", "TileMerger", "TileTracker", "crop_margin",
            "halo_width", "stream_size"]
@@ -90,6 +90,15 @@ def _lookup(ids: np.ndarray, wanted: np.ndarray) -> tuple[np.ndarray, np.ndarray
         return np.zeros(len(wanted), np.int64), np.zeros(len(wanted), bool)
     found = ids[order][where] == wanted
     return order[where], found
+
+
+def model_check(config: TrackerConfig, size: float):
+    """``check(ids (K,), model state) -> str | None``: why a model received from another
+    process (a hand-off, a checkpoint) cannot join this stream's tile trackers — another
+    kind, other parameters, shapes or feature channels — or None when it can."""
+    template = make_model(config, fft_size(size, config.appearance.padding), size)
+    template.channels = len(feature_channels())
+    return lambda ids, state: template.join_problem(state, len(ids))
 
 
 @dataclass(frozen=True)
@@ -188,7 +197,8 @@ class TileTracker:
         sub = _subset(state, at)
         seeds = Seeds(ids=sub["ids"], xy=sub["pos"].reshape(-1, 2), wh=sub["wh"].reshape(-1, 2))
         obj.tracker = Tracker(seeds, crop, config, origin=crop_origin,
-                              image_size=(grid.width, grid.height), size=size, detector=False)
+                              image_size=(grid.width, grid.height), size=size, detector=False,
+                              resumed=True)
         obj.tracker.dyn.load(sub)
         obj._detector(size)
         obj.restored = 0

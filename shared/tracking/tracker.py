@@ -127,6 +127,8 @@ class Tracker:
             tile workers pass the stream's, so every tile scales alike).
         detector: find people entering the image in :meth:`step` (default:
             ``config.detector.enabled``; the tile workers find them in their own crops).
+        resumed: the seeds are targets of a stream under way (a tile taken over from
+            the merged state): ids the detector gave are theirs, not a user's mistake.
 
     Ids: seeds and births carry their users' ids, below ``detector.first_id`` while the
     detector is on (ValueError otherwise); detected targets are numbered from
@@ -145,6 +147,7 @@ class Tracker:
         image_size: tuple[int, int] | None = None,
         size: float | None = None,
         detector: bool | None = None,
+        resumed: bool = False,
     ) -> None:
         self.config = config
         self.on_problem = on_problem
@@ -158,10 +161,12 @@ class Tracker:
         self._ahead = None  # (ids, pixels, filters) of learn_ahead, until the next learn
         feats = features(first_frame)
         self._feats = (feats, np.asarray(origin, np.int64))  # the last frame's, and origin
-        problem = user_id_problem(config.detector, seeds.ids)
+        problem = None if resumed else user_id_problem(config.detector, seeds.ids)
         if problem:
             raise ValueError(f"seeds: {problem}")
-        self.ever = set(int(i) for i in self.dyn.ids)  # users' ids this tracker has used
+        first = config.detector.first_id
+        # users' ids this tracker has used (a resumed tile's detected ones are not users')
+        self.ever = set(int(i) for i in self.dyn.ids if not (resumed and i >= first))
         self.next_id = config.detector.first_id  # the next detected target's id
         if len(self.dyn):
             self.model.init(Cut(feats, self.dyn.pos - np.asarray(origin, float), self.window))

@@ -27,6 +27,10 @@ DTYPES = frozenset({
 })
 _ND_KEYS = frozenset({"nd", "dtype", "shape", "data"})
 _MAX_DIMS = 8
+#: msgpack containers larger than these are refused while decoding: a plain list costs
+#: ~8x its bytes as Python objects (numpy arrays travel as bin data, not lists)
+_MAX_LIST = 1 << 22
+_MAX_MAP = 1 << 16
 
 
 class WireError(ValueError):
@@ -111,7 +115,8 @@ def decode(data: bytes | bytearray | memoryview) -> Any:
         raise WireError("empty message", "undecodable")
     try:
         return msgpack.unpackb(bytes(data), raw=False, object_hook=_hook,
-                               strict_map_key=True)
+                               strict_map_key=True, max_array_len=_MAX_LIST,
+                               max_map_len=_MAX_MAP)
     except WireError:
         raise
     except msgpack.ExtraData:

@@ -29,6 +29,7 @@ from crowdtrack.wire.image import ENCODINGS, decode_image, encode_image
 from crowdtrack.wire.keys import chunk_problem
 
 __all__ = [
+    "MAX_FRAME",
     "MESSAGES",
     "SCHEMA_VERSION",
     "STATES",
@@ -44,6 +45,13 @@ __all__ = [
 
 #: The schema version this build writes and the only one it reads.
 SCHEMA_VERSION = 1
+
+#: The largest frame number a message may carry (2^53 - 1: exact as a float64 and in
+#: every JSON reader; 10^7 years of 25 frames/s).
+MAX_FRAME = 2**53 - 1
+
+#: Every int field fits int64 (numpy's index type); larger msgpack ints are refused.
+_INT64 = (-(2**63), 2**63 - 1)
 
 #: Track lifecycle states; a Tracks message carries the index (uint8) into this tuple.
 STATES = ("tentative", "active", "lost", "ended")
@@ -97,14 +105,20 @@ class Fields:
         return self.wire[name]
 
     def int(self, name: str, *, lo: int | None = None, hi: int | None = None) -> int:
-        """An int in ``[lo, hi]`` (bools are not ints here)."""
+        """An int in ``[lo, hi]`` and in int64's range (bools and floats are not ints)."""
         v = self.get(name)
-        if isinstance(v, bool) or not isinstance(v, int):
+        if type(v) is not int:
             raise self.error(name, f"{v!r} is not an int")
+        if not _INT64[0] <= v <= _INT64[1]:
+            raise self.error(name, f"{v} does not fit a 64-bit signed int")
         if (lo is not None and v < lo) or (hi is not None and v > hi):
             raise self.error(name, f"{v} is outside {lo if lo is not None else '-inf'}.."
                              f"{hi if hi is not None else 'inf'}")
         return v
+
+    def frame(self, name: str = "frame") -> int:
+        """A frame number: an int in ``[0, MAX_FRAME]``."""
+        return self.int(name, lo=0, hi=MAX_FRAME)
 
     def float(self, name: str) -> float:
         """A finite float (an int is accepted)."""
@@ -143,14 +157,19 @@ class Fields:
         """A list of ``n`` ints, each ``>= lo``."""
         v = self.get(name)
         if (not isinstance(v, list | tuple) or len(v) != n
-                or not all(isinstance(x, int) and not isinstance(x, bool) for x in v)):
-            raise self.error(name, f"{v!r} is not a list of {n} ints")
+                or not all(type(x) is int and _INT64[0] <= x <= _INT64[1] for x in v)):
+            raise self.error(name, f"{v!r} is not a list of {n} 64-bit ints")
         if lo is not None and any(x < lo for x in v):
             raise self.error(name, f"{list(v)} has a value below {lo}")
         return tuple(v)
 
-    def array(self, name: str, dtype: str, *, ndim: int = 1, finite: bool = True) -> np.ndarray:
-        """An array of ``dtype`` (a numpy type string) and ``ndim`` dimensions."""
+    def array(self, name: str, dtype: str, *, ndim: int = 1, shape: tuple | None = None,
+              finite: bool = True) -> np.ndarray:
+        """An array of ``dtype`` (a numpy type string) and ``ndim`` dimensions, or of
+        ``shape`` (ints where the size is fixed, None where it is free: ``(None, 2)``
+        for points)."""
+        if shape is not None:
+            ndim = len(shape)
         v = self.get(name)
         want = np.dtype(dtype)
         if isinstance(v, np.ndarray):
@@ -180,6 +199,10 @@ class Fields:
             raise self.error(name, f"{type(v).__name__} is not an array")
         if a.ndim != ndim:
             raise self.error(name, f"{a.ndim}-d array of shape {a.shape}, expected {ndim}-d")
+        if shape is not None and any(n is not None and a.shape[i] != n
+                                     for i, n in enumerate(shape)):
+            want_shape = "(" + ", ".join("N" if n is None else str(n) for n in shape) + ")"
+            raise self.error(name, f"array of shape {a.shape}, expected {want_shape}")
         if finite and want.kind == "f" and a.size:
             bad = np.flatnonzero(~np.isfinite(a.reshape(-1)))
             if bad.size:
@@ -347,7 +370,7 @@ class Frame(Message):
                               f"({h}, {w}, 3)")
         else:
             image = f.bytes("image")
-        return cls(stream=f.stream(), frame=f.int("frame", lo=0), ts=f.float("ts"),
+        return cls(stream=f.stream(), frame=f.frame(), ts=f.float("ts"),
                    width=width, height=height, image=image, size=(w, h), tile=tile,
                    origin=(x0, y0), grid=(rows, cols), margin=f.int("margin", lo=0),
                    encoding=encoding, published=f.float("published"))
@@ -395,7 +418,7 @@ class Seeds(Message):
         f.unique("ids", cols["ids"])
         f.positive("w", cols["w"])
         f.positive("h", cols["h"])
-        return cls(stream=f.stream(), frame=f.int("frame", lo=0), **cols)
+        return cls(stream=f.stream(), frame=f.frame(), **cols)
 
 
 @register
@@ -463,7 +486,7 @@ class Tracks(Message):
         if bad.size:
             raise f.error("state", f"code {cols['state'][bad[0]]} at index {int(bad[0])} is "
                           f"not one of 0..{len(STATES) - 1} ({', '.join(STATES)})")
-        return cls(stream=f.stream(), frame=f.int("frame", lo=0), ts=f.float("ts"),
+        return cls(stream=f.stream(), frame=f.frame(), ts=f.float("ts"),
                    published=f.float("published"), **cols)
 
 
@@ -484,7 +507,7 @@ def parse(data: bytes | bytearray | memoryview, expect: type[Message] | None = N
     if "v" not in wire:
         raise WireError("no schema version field 'v'", "version")
     v = wire["v"]
-    if v != SCHEMA_VERSION or isinstance(v, bool):
+    if type(v) is not int or v != SCHEMA_VERSION:
         raise WireError(f"unknown schema version {v!r} (this build speaks {SCHEMA_VERSION})",
                         "version")
     kind = wire.get("kind")

@@ -82,10 +82,11 @@ class Proposals(Message):
     peak_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     peak_strength: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
-    _ARRAYS: ClassVar[tuple[tuple[str, str, int], ...]] = (
-        ("ids", "<i8", 1), ("pos", "<f8", 2), ("score", "<f8", 1), ("border", "<i8", 1),
-        ("sizes", "<i8", 1), ("cand_pos", "<f8", 2), ("cand_cost", "<f8", 1),
-        ("cand_score", "<f8", 1), ("peak_xy", "<f8", 2), ("peak_strength", "<f8", 1))
+    _ARRAYS: ClassVar[tuple[tuple[str, str, tuple], ...]] = (
+        ("ids", "<i8", (None,)), ("pos", "<f8", (None, 2)), ("score", "<f8", (None,)),
+        ("border", "<i8", (None,)), ("sizes", "<i8", (None,)), ("cand_pos", "<f8", (None, 2)),
+        ("cand_cost", "<f8", (None,)), ("cand_score", "<f8", (None,)),
+        ("peak_xy", "<f8", (None, 2)), ("peak_strength", "<f8", (None,)))
     _OPTIONAL: ClassVar[dict[str, tuple[int, ...]]] = {"peak_xy": (0, 2), "peak_strength": (0,)}
 
     def to_wire(self) -> dict[str, Any]:
@@ -101,9 +102,9 @@ class Proposals(Message):
     @classmethod
     def from_wire(cls, wire: dict[str, Any]) -> Proposals:
         f = Fields(cls.kind, wire)
-        arrays = {name: (f.array(name, dtype, ndim=ndim) if name in wire
+        arrays = {name: (f.array(name, dtype, shape=shape) if name in wire
                          or name not in cls._OPTIONAL else np.zeros(cls._OPTIONAL[name], dtype))
-                  for name, dtype, ndim in cls._ARRAYS}
+                  for name, dtype, shape in cls._ARRAYS}
         f.same_length({k: arrays[k] for k in ("ids", "pos", "score")})
         f.same_length({k: arrays[k] for k in ("peak_xy", "peak_strength")})
         f.same_length({k: arrays[k] for k in ("border", "sizes")})
@@ -112,20 +113,26 @@ class Proposals(Message):
             raise WireError(f"{cls.kind}: candidate sizes sum to {int(arrays['sizes'].sum())}, "
                             f"{len(arrays['cand_cost'])} candidates sent")
         f.unique("ids", arrays["ids"])
-        return cls(stream=f.stream(), frame=f.int("frame", lo=0), tile=f.int("tile", lo=0),
+        if arrays["sizes"].size and int(arrays["sizes"].min()) < 1:
+            raise f.error("sizes", "a border target with no candidates")
+        rows, cols = f.ints("grid", 2, lo=1)
+        return cls(stream=f.stream(), frame=f.frame(), tile=f.int("tile", lo=0,
+                                                                   hi=rows * cols - 1),
                    ts=f.float("ts"), frame_published=f.float("frame_published"),
                    width=f.int("width", lo=1), height=f.int("height", lo=1),
-                   grid=f.ints("grid", 2, lo=1), worker=f.str("worker"),
+                   grid=(rows, cols), worker=f.str("worker"),
                    iterations=f.int("iterations", lo=0), seconds=f.float("seconds"),
                    targets=f.int("targets", lo=0), **arrays)
 
 
-#: State fields: name -> (dtype, ndim, finite)
-_STATE = {"ids": ("<i8", 1, True), "pos": ("<f8", 2, True), "wh": ("<f8", 2, True),
-          "vel": ("<f8", 2, True), "low": ("<i8", 1, True), "score": ("<f8", 1, True),
-          "age": ("<i8", 1, True), "history": ("<f8", 3, False), "learn": ("|b1", 1, True),
-          "edges": ("<i8", 2, True), "edge_len": ("<f8", 1, True), "ended": ("<i8", 1, True),
-          "hits": ("<i8", 1, True), "fresh": ("|b1", 1, True)}
+#: State fields: name -> (dtype, shape (None: any size), finite)
+_STATE = {"ids": ("<i8", (None,), True), "pos": ("<f8", (None, 2), True),
+          "wh": ("<f8", (None, 2), True), "vel": ("<f8", (None, 2), True),
+          "low": ("<i8", (None,), True), "score": ("<f8", (None,), True),
+          "age": ("<i8", (None,), True), "history": ("<f8", (None, None, 2), False),
+          "learn": ("|b1", (None,), True), "edges": ("<i8", (None, 2), True),
+          "edge_len": ("<f8", (None,), True), "ended": ("<i8", (None,), True),
+          "hits": ("<i8", (None,), True), "fresh": ("|b1", (None,), True)}
 #: State fields a sender may leave out (older builds): hits -> every target confirmed,
 #: fresh -> no model learnt afresh
 _STATE_OPTIONAL = ("hits", "fresh")
@@ -187,25 +194,26 @@ class State(Message):
         out = {**self._head(), "stream": self.stream, "frame": self.frame, "ts": self.ts}
         if self.moves:
             out["moves"] = [[m.tile, m.first, m.worker] for m in self.moves]
-        for name, (dtype, ndim, _) in _STATE.items():
+        for name, (dtype, shape, _) in _STATE.items():
             if name in _STATE_OPTIONAL and name not in self.arrays:
                 continue
             a = np.asarray(self.arrays[name], dtype)
-            out[name] = _arr(a.reshape((-1,) + a.shape[1:]) if ndim > 1 else a.reshape(-1))
+            out[name] = _arr(a.reshape((-1,) + a.shape[1:]) if len(shape) > 1
+                             else a.reshape(-1))
         return out
 
     @classmethod
     def from_wire(cls, wire: dict[str, Any]) -> State:
         f = Fields(cls.kind, wire)
-        arrays = {name: f.array(name, dtype, ndim=ndim, finite=finite)
-                  for name, (dtype, ndim, finite) in _STATE.items()
+        arrays = {name: f.array(name, dtype, shape=shape, finite=finite)
+                  for name, (dtype, shape, finite) in _STATE.items()
                   if name in wire or name not in _STATE_OPTIONAL}
         f.same_length({k: arrays[k] for k in ("ids", "pos", "wh", "vel", "low", "score", "age",
                                               "history", "learn", "hits", "fresh")
                        if k in arrays})
         f.same_length({k: arrays[k] for k in ("edges", "edge_len")})
         f.unique("ids", arrays["ids"])
-        return cls(stream=f.stream(), frame=f.int("frame", lo=0), ts=f.float("ts"),
+        return cls(stream=f.stream(), frame=f.frame(), ts=f.float("ts"),
                    arrays=arrays, moves=_moves(f))
 
     def dynamics(self) -> dict[str, np.ndarray]:
@@ -269,11 +277,39 @@ class Handoff(Message):
     def from_wire(cls, wire: dict[str, Any]) -> Handoff:
         f = Fields(cls.kind, wire)
         ids = f.array("ids", "<i8")
+        f.unique("ids", ids)
         model = f.get("model")
         if ids.size and not isinstance(model, dict):
             raise WireError(f"{cls.kind}: field 'model': missing for {ids.size} targets")
-        return cls(stream=f.stream(), frame=f.int("frame", lo=0), tile=f.int("tile", lo=0),
+        if ids.size:
+            _check_model(f, model, ids.size)
+        return cls(stream=f.stream(), frame=f.frame(), tile=f.int("tile", lo=0),
                    ids=ids, model=model if ids.size else None)
+
+
+def _check_model(f: Fields, model: dict, n: int) -> None:
+    """A packed model's shape (:func:`pack_model`): str keys; parameters are numbers or
+    text; every array (float or int, finite) has one row per target (``n``), complex
+    ones a trailing (real, imag) axis. Whether its parameters match the receiver's is
+    the receiver's check (:meth:`crowdtrack.tracking.appearance.KCF.join_problem`)."""
+    for k, v in model.items():
+        if not isinstance(k, str):
+            raise f.error("model", f"key {k!r} is not a string")
+        if v is None or isinstance(v, bool | str) or type(v) in (int, float):
+            if type(v) is float and not np.isfinite(v) and k != "padding":
+                raise f.error("model", f"parameter {k!r} is {v}")
+            continue
+        if not isinstance(v, np.ndarray):
+            raise f.error("model", f"{k!r} is a {type(v).__name__}, expected a number, text "
+                          "or an array")
+        if v.dtype.kind not in "iuf" or v.ndim < 1 or v.shape[0] != n:
+            raise f.error("model", f"{k!r}: array of dtype {v.dtype.str} and shape {v.shape}, "
+                          f"expected numbers with {n} rows (one per target)")
+        if k.endswith(".complex") and (v.ndim < 2 or v.shape[-1] != 2):
+            raise f.error("model", f"{k!r}: shape {v.shape}, expected a trailing (real, imag) "
+                          "axis")
+        if v.dtype.kind == "f" and not np.isfinite(v).all():
+            raise f.error("model", f"{k!r}: non-finite values")
 
 
 @register
@@ -315,7 +351,7 @@ class Assign(Message):
         if not isinstance(ck, bytes):
             raise WireError(f"{cls.kind}: field 'checkpoint': expected bytes")
         source = f.str("source") if "source" in wire else ""
-        return cls(stream=f.stream(), frame=f.int("frame", lo=0), tile=f.int("tile", lo=0),
+        return cls(stream=f.stream(), frame=f.frame(), tile=f.int("tile", lo=0),
                    worker=f.str("worker"), checkpoint=ck, source=source)
 
 
@@ -344,4 +380,4 @@ class Ready(Message):
     def from_wire(cls, wire: dict[str, Any]) -> Ready:
         f = Fields(cls.kind, wire)
         return cls(stream=f.stream(), tile=f.int("tile", lo=0), worker=f.str("worker"),
-                   frame=f.int("frame", lo=0))
+                   frame=f.frame())
