@@ -38,6 +38,22 @@ def default_tiles(workers: int) -> str:
     return f"{rows}x{math.ceil(2 * workers / rows)}"
 
 
+_RESTARTS = 3  # a worker slot restarted this often in one run means something is wrong
+
+
+def _without_tiles(argv: list[str]) -> list[str]:
+    """A tracker's arguments without its ``--tile T`` pairs (a spare)."""
+    out, skip = [], False
+    for a in argv:
+        if skip:
+            skip = False
+        elif a == "--tile":
+            skip = True
+        else:
+            out.append(a)
+    return out
+
+
 def _tiles_for(workers: int, tiles: int) -> list[list[int]]:
     """Tiles of each worker, round robin."""
     return [[t for t in range(tiles) if t % workers == w] for w in range(workers)]
@@ -48,8 +64,10 @@ class _Child:
         self.name = name
         self.log_path = log_dir / f"{name}.log"
         self._log = open(self.log_path, "w")  # noqa: SIM115 - closed in close()
+        self.argv = argv
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "crowdtrack", *argv],
+            # -P: a "crowdtrack" folder in the working directory does not shadow the package
+            [sys.executable, "-P", "-m", "crowdtrack", *argv],
             stdout=self._log, stderr=subprocess.STDOUT if not verbose else None,
             start_new_session=True)  # Ctrl-C reaches run only; run stops the children
 
@@ -94,6 +112,8 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
 
     if workers < 1:
         raise InputError(f"--workers {workers}: need at least one worker")
+    if frames is not None and frames < 1:
+        raise InputError(f"--frames {frames}: need at least one frame")
     tiles = tiles or default_tiles(workers)
     rows, cols = parse_tiles(tiles)
     cfg = load_config(config, no_detect=no_detect)
@@ -110,7 +130,8 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
         if problem:
             raise InputError(f"{what}: {problem}")
     info, _ = open_video(video)
-    check_seeds(seed_table, info.width, info.height, Path(seeds))
+    check_seeds(seed_table, info.width, info.height, Path(seeds),
+                max_targets=cfg.pipeline.max_targets)
     Grid(info.width, info.height, rows, cols)  # the tiles fit the image
     size = stream_size(seed_table)
     margin = crop_margin(cfg, size, halo_width(cfg, size))
@@ -153,11 +174,25 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
                 f"{'s' if workers > 1 else ''} (margin {margin} px), "
                 + ", ".join(f"{c.name} pid {c.proc.pid}" for c in children))
             ingest = children[-1]
+            restarts: dict[str, int] = {}
             while ingest.proc.poll() is None:
-                for c in children[:-1]:
-                    if c.proc.poll() is not None:
+                for k, c in enumerate(children[:-1]):
+                    if c.proc.poll() is None:
+                        continue
+                    base = c.name.split("+")[0]
+                    if c.name == "merger" or restarts.get(base, 0) >= _RESTARTS:
                         raise CrowdtrackError(f"{c.name} exited with code {c.proc.returncode} "
                                               f"before the end of the stream: {c.tail()}")
+                    # a dead worker: a new one on its port, as a spare; the merger gives it
+                    # the dead one's tiles (with their checkpoints) and the stream goes on
+                    restarts[base] = restarts.get(base, 0) + 1
+                    name = f"{base}+{restarts[base]}"
+                    children[k] = _Child(name, [*_without_tiles(argv[base]), *zenoh_args(base)],
+                                         Path(tmp), verbose)
+                    c.close()
+                    log(f"run: {c.name} exited with code {c.proc.returncode} "
+                        f"({c.tail(1)}); started {name} (pid {children[k].proc.pid}) to take "
+                        "its tiles over")
                 time.sleep(0.05)
             if ingest.proc.returncode != 0:
                 raise CrowdtrackError(f"ingest exited with code {ingest.proc.returncode}: "
@@ -180,6 +215,13 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
         summary = json.loads(stats_path.read_text()) if stats_path.is_file() else {}
         summary["wall_seconds"] = time.monotonic() - t0
         summary["workers"], summary["tiles"] = workers, tiles
+        want = min(x for x in (frames, info.frames) if x is not None) if (
+            frames is not None or info.frames is not None) else None
+        got = summary.get("frames", 0) + summary.get("skipped_frames", 0) + 1
+        if want is not None and got < want:
+            raise CrowdtrackError(f"the merger published tracks for {got} of the {want} "
+                                  f"frames; {out} is incomplete (run again with --verbose "
+                                  "to see the services' logs)")
         return summary
 
 

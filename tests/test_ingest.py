@@ -479,3 +479,19 @@ def test_live_credit_counts_frames_sent_not_source_indices():
     assert not credit.allows_live()
     credit.saw(57)
     assert credit.allows_live()
+
+
+def test_credit_ignores_tracks_of_frames_not_published_yet():
+    """A forged Tracks message for frame 10^9 must not open the window: tracks of frames
+    ingest has not sent cannot be the merger's (counted, ignored)."""
+    from crowdtrack.ingest.readiness import CreditWindow
+
+    credit = CreditWindow("s", 4)
+    credit.publishing(0)
+    credit.saw(10**9)
+    assert credit.seen == -1 and not credit.allows(5)
+    assert credit.errors["ahead of ingest"] == 1
+    for f in range(5):
+        credit.publishing(f)
+    credit.saw(1)
+    assert credit.seen == 1 and credit.allows(5) and not credit.allows(6)

@@ -61,6 +61,7 @@ class CreditWindow:
         self.errors: Counter[str] = Counter()
         self.first_error: dict[str, str] = {}
         self._seen = -1
+        self._newest = 0  # the newest frame being published (frame 0's tracks: the seeds)
         self._sent: deque[int] = deque()  # frames published whose tracks are not in yet
         self._cond = threading.Condition()
 
@@ -87,9 +88,21 @@ class CreditWindow:
             return
         self.saw(msg.frame)
 
-    def saw(self, frame: int) -> None:
-        """Record tracks of ``frame``."""
+    def publishing(self, frame: int) -> None:
+        """``frame`` is about to go out: tracks of it may come from now on."""
         with self._cond:
+            self._newest = max(self._newest, frame)
+
+    def saw(self, frame: int) -> None:
+        """Record tracks of ``frame``. Tracks of a frame not published yet cannot be the
+        merger's: counted (``ahead of ingest``) and ignored, so nothing a subscriber
+        publishes can open the window past what was sent."""
+        with self._cond:
+            if frame > self._newest:
+                self.errors["ahead of ingest"] += 1
+                self.first_error.setdefault("ahead of ingest", f"tracks of frame {frame}, "
+                                            f"ingest has published up to {self._newest}")
+                return
             if frame > self._seen:
                 self._seen = frame
                 self._cond.notify_all()
@@ -103,6 +116,7 @@ class CreditWindow:
         """Record that ``frame`` was published (for :meth:`allows_live`)."""
         with self._cond:
             self._sent.append(frame)
+            self._newest = max(self._newest, frame)
 
     def allows_live(self) -> bool:
         """Live mode: whether fewer than ``window`` published frames still await their

@@ -116,7 +116,8 @@ def _seeds_message(stream: str, path: str | Path, width: int, height: int) -> Se
         raise InputError(f"{path}: id {s.ids[i]} at ({x[i]:g}, {y[i]:g}) is outside the "
                          f"{width}x{height} video ({out.size} outside); is this the seeds "
                          "file of this video?")
-    return Seeds(stream=stream, frame=0, ids=s.ids, x=x, y=y, w=s.wh[:, 0], h=s.wh[:, 1])
+    return Seeds(stream=stream, frame=0, ids=s.ids, x=x, y=y, w=s.wh[:, 0], h=s.wh[:, 1],
+                 width=width, height=height)
 
 
 def run_ingest(source: str, stream: str, config: IngestConfig, *,
@@ -275,6 +276,7 @@ def _publish(video, stream: str, info, plan: IngestPlan, config: IngestConfig, p
                 if not ok:
                     raise CrowdtrackError(_stall_message(stream, f, credit, config))
         published = time.time()
+        credit.publishing(f)
         for t, ((x0, y0, x1, y1), pub) in enumerate(zip(plan.crops, publishers, strict=True)):
             crop = img[y0:y1, x0:x1]
             msg = Frame.from_image(stream, f, ts, crop, width=info.width, height=info.height,

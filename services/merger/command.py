@@ -44,12 +44,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", help="also write every frame's tracks to this CSV at the end "
                    "(frame,id,x,y,w,h,score,state)")
     p.add_argument("--stats", help="write counters, fps and latency as JSON at the end")
-    p.add_argument("--wait-timeout", type=float, default=120.0, metavar="S",
+    p.add_argument("--wait-timeout", type=float, metavar="S",
                    help="give up when a tile has no worker for S seconds at start "
-                   "(default 120)")
-    p.add_argument("--tile-timeout", type=float, default=60.0, metavar="S",
+                   "(default: [pipeline] wait_timeout, 120)")
+    p.add_argument("--tile-timeout", type=float, metavar="S",
                    help="merge a frame without the tiles that have not answered S seconds "
-                   "after the first did (their targets coast; counted; default 60)")
+                   "after the first did (their targets coast; counted; default: [pipeline] "
+                   "tile_timeout, 60)")
     p.add_argument("--checkpoint", metavar="FILE",
                    help="rewrite this file after every frame (the global state); started "
                    "with an existing one, the merger resumes after its frame")

@@ -41,7 +41,7 @@ from crowdtrack.net.presence import Presence, declare_token
 from crowdtrack.net.session import open_session
 from crowdtrack.tiling import Grid, parse_tiles
 from crowdtrack.tracking.command import tracks_table
-from crowdtrack.tracking.config import TrackerConfig
+from crowdtrack.tracking.config import PipelineConfig, TrackerConfig
 from crowdtrack.tracking.entries import Peaks
 from crowdtrack.tracking.tiled import TileAnswer, TileMerger, stream_size
 from crowdtrack.tracking.tracker import FrameTracks
@@ -127,8 +127,11 @@ class MergerCounters:
 
 
 class _Inbox:
-    def __init__(self, stream: str, log) -> None:
+    def __init__(self, stream: str, log, limits: PipelineConfig | None = None) -> None:
         self.stream = stream
+        self.limits = limits or PipelineConfig()
+        self.last = 0  # the last frame merged (frame 0: the seeds): the windows' start
+        self.held = 0  # ids in the births held
         self.lock = threading.Lock()
         self.changed = threading.Condition(self.lock)  # notified when a message is filed
         self.generation = 0  # messages filed so far: the merge loop wakes on a change
@@ -139,7 +142,8 @@ class _Inbox:
         self.checkpoints: dict[int, bytes] = {}  # tile -> its latest checkpoint (bytes)
         self.readies: list[Ready] = []  # workers ready to take a tile moving to them
         self.accepts = None  # (frame, tile, worker) -> bool: whose answers count (_Failover)
-        self.drops = Drops(f"{keys.ROOT}/{stream}/...", log)
+        self.drops = Drops(f"{keys.ROOT}/{stream}/...", log,
+                           max_bytes=int(self.limits.max_message_mb * 1e6))
         self.sizes: Counter = Counter()
 
     def forget_births_before(self, frame: int) -> None:
@@ -186,9 +190,31 @@ class _Inbox:
             self.drops.drop("too many ready messages", f"{sample.key_expr}: from worker "
                             f"{msg.worker[:8]}")
 
+    def _window(self, msg) -> tuple[str, str] | None:
+        """``(category, reason)`` for an answer or births outside the frames this merger
+        may still use: answers of frames merged already, anything more than
+        ``frames_ahead`` frames past the last merged, births past ``max_targets``."""
+        ahead = self.limits.frames_ahead
+        if isinstance(msg, Proposals) and msg.frame <= self.last:
+            return "already merged", f"frame {msg.frame} answered again (merged up to {self.last})"
+        if (msg.frame > self.last + ahead) and not (isinstance(msg, Seeds) and msg.frame == 0):
+            return "too far ahead", (f"frame {msg.frame}: more than {ahead} frames past the "
+                                     f"last merged, {self.last} ([pipeline] frames_ahead)")
+        if isinstance(msg, Seeds) and msg.frame > 0 and (
+                self.held + len(msg.ids) > self.limits.max_targets):
+            return "too many births", (f"frame {msg.frame}: {len(msg.ids)} more births "
+                                       f"while {self.held} wait ([pipeline] max_targets "
+                                       f"{self.limits.max_targets})")
+        return None
+
     def take(self, sample) -> None:
         msg = self._parse(sample, (Proposals, Seeds))
         if msg is None:
+            return
+        with self.lock:
+            problem = self._window(msg)
+        if problem is not None:
+            self.drops.drop(problem[0], f"{sample.key_expr}: {problem[1]}")
             return
         if (isinstance(msg, Proposals) and self.accepts is not None
                 and not self.accepts(msg.frame, msg.tile, msg.worker)):
@@ -204,6 +230,7 @@ class _Inbox:
                 if key not in self._births_seen:  # the same births live and replayed: once
                     self._births_seen.add(key)
                     self.births.append(msg)
+                    self.held += len(msg.ids)
             else:
                 self.proposals.setdefault(msg.frame, {})[msg.tile] = msg
                 self.sizes[msg.tile] += len(sample.payload)
@@ -229,6 +256,7 @@ def _births_for(inbox: _Inbox, merger: TileMerger, frame: int, counters, log):
     with inbox.lock:
         due = [m for m in inbox.births if m.frame <= frame]
         inbox.births = [m for m in inbox.births if m.frame > frame]
+        inbox.held = sum(len(m.ids) for m in inbox.births)
         # a replay only repeats births after a checkpoint: older keys can go (bounded)
         inbox.forget_births_before(frame - 64)
     if not due:
@@ -240,6 +268,11 @@ def _births_for(inbox: _Inbox, merger: TileMerger, frame: int, counters, log):
     xy = np.concatenate([np.stack([m.x, m.y], axis=1) for m in due])
     wh = np.concatenate([np.stack([m.w, m.h], axis=1) for m in due])
     born, refused = merger.check_births(ids, xy, wh)
+    room = max(inbox.limits.max_targets - len(merger.dyn), 0)
+    if len(born[0]) > room:  # the stream tracks at most max_targets people at once
+        refused[f"more than [pipeline] max_targets = {inbox.limits.max_targets} people"] = (
+            len(born[0]) - room)
+        born = tuple(a[:room] for a in born)
     for reason, n in refused.items():
         counters.dropped[f"seed: {reason}"] += n
         log(f"frame {frame}: refused {n} seed(s): {reason}")
@@ -257,7 +290,7 @@ def _answer(p: Proposals) -> TileAnswer:
 
 def run_merger(stream: str, grid_text: str, config: TrackerConfig, zenoh: ZenohOptions, *,
                out: str | Path | None = None, stats: str | Path | None = None,
-               wait_timeout: float = 120.0, tile_timeout: float = 60.0,
+               wait_timeout: float | None = None, tile_timeout: float | None = None,
                checkpoint: str | Path | None = None, log=_log,
                stop=lambda: False) -> MergerCounters:
     """Merge ``stream``'s tiles until ``stop()``; write ``out`` (tracks CSV) and ``stats``
@@ -273,12 +306,16 @@ def run_merger(stream: str, grid_text: str, config: TrackerConfig, zenoh: ZenohO
         wait_timeout: seconds to wait for a worker on every tile before giving up.
         tile_timeout: seconds to wait for a frame's last answers once the first is in;
             then the frame is merged without them (their targets coast; counted).
+        Both default to the configuration's ``[pipeline]`` values.
     """
     keys.check_stream(stream)
     rows, cols = parse_tiles(grid_text)
     tiles = rows * cols
+    limits = config.pipeline
+    wait_timeout = limits.wait_timeout if wait_timeout is None else wait_timeout
+    tile_timeout = limits.tile_timeout if tile_timeout is None else tile_timeout
     counters = MergerCounters()
-    inbox = _Inbox(stream, log)
+    inbox = _Inbox(stream, log, limits)
     frames: list[FrameTracks] | None = [] if out is not None else None  # only for --out
     with ExitStack() as stack:
         session = stack.enter_context(open_session(zenoh))
@@ -374,7 +411,6 @@ class _Failover:
       new worker's answer even before its liveliness token arrives (:meth:`expected`).
     """
 
-    PREPARE_TIMEOUT = 30.0  # s: a move whose new worker never gets ready is given up
 
     def __init__(self, stream, tiles, workers: Presence, assign_pub, inbox, counters, log,
                  trackers: Presence | None = None):
@@ -523,8 +559,9 @@ class _Failover:
                     why = f"worker {m.target[:8]} is gone"
                 elif m.source not in holders.get(t, set()):
                     why = f"worker {m.source[:8]} no longer serves it"
-                elif now - m.since > self.PREPARE_TIMEOUT:
-                    why = f"worker {m.target[:8]} not ready after {self.PREPARE_TIMEOUT:g} s"
+                elif now - m.since > self.inbox.limits.move_timeout:
+                    why = (f"worker {m.target[:8]} not ready after "
+                           f"{self.inbox.limits.move_timeout:g} s")
                 elif now - m.sent >= 1.0:
                     self._send_move(t, m, last, now)
             elif m.target not in alive:
@@ -641,6 +678,8 @@ def _serve(session, stream, grid_rc, config, inbox: _Inbox, tracks_pub, state_pu
     last = 0
     if checkpoint is not None and checkpoint.is_file():
         last, payload, merger = _load_checkpoint(checkpoint, config, grid_rc, stream)
+        with inbox.lock:
+            inbox.last = last
         if failover is not None:  # hand-overs in flight when the last merger stopped
             failover.restore(parse(payload, expect=State).moves, last)
         state_pub.put(payload)  # for workers that wait for it; applied state is ignored
@@ -754,3 +793,5 @@ def _serve(session, stream, grid_rc, config, inbox: _Inbox, tracks_pub, state_pu
         for g in [g for g in first_seen if g <= f]:
             first_seen.pop(g)
         last = f
+        with inbox.lock:
+            inbox.last = f

@@ -45,8 +45,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--config", help="tracker configuration (TOML, as for crowdtrack track; "
                    "the same file for every worker and the merger)")
     p.add_argument("--no-detect", action="store_true", help=NO_DETECT_HELP)
-    p.add_argument("--wait-timeout", type=float, default=120.0, metavar="S",
+    p.add_argument("--wait-timeout", type=float, metavar="S",
                    help="give up when the seeds, the merger's state or a hand-off are missing "
-                   "for S seconds (default 120)")
+                   "for S seconds (default: [pipeline] wait_timeout, 120)")
     add_zenoh_arguments(p)
     p.set_defaults(run=_run)

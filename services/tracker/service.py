@@ -42,7 +42,7 @@ from crowdtrack.net.options import ZenohOptions
 from crowdtrack.net.presence import Presence, declare_token
 from crowdtrack.net.session import open_session
 from crowdtrack.tiling import Grid
-from crowdtrack.tracking.config import TrackerConfig
+from crowdtrack.tracking.config import PipelineConfig, TrackerConfig
 from crowdtrack.tracking.patches import features
 from crowdtrack.tracking.tiled import (
     TileTracker,
@@ -115,17 +115,21 @@ class WorkerCounters:
 class _Inbox:
     """Samples of the worker's subscriptions, parsed and filed by frame."""
 
-    def __init__(self, stream: str, log, grid_rc: tuple[int, int] = (1, 1)) -> None:
+    def __init__(self, stream: str, log, grid_rc: tuple[int, int] = (1, 1),
+                 limits: PipelineConfig | None = None) -> None:
         self.stream = stream
         self.grid_rc = tuple(grid_rc)
         self.tiles = grid_rc[0] * grid_rc[1]
+        self.limits = limits or PipelineConfig()
+        self.done = -1  # the last frame tracked (a spare: the newest state): windows' start
         self.model_check = None  # (ids, model state) -> problem or None, once models exist
         self.frames: dict[tuple[int, int], Frame] = {}
         self.pixels: dict[tuple[int, int], np.ndarray] = {}  # decoded, same keys
         self.states: dict[int, State] = {}
         self.handoffs: dict[int, dict[int, Handoff]] = {}
         self.seeds: Seeds | None = None
-        self.drops = Drops(f"{keys.ROOT}/{stream}/...", log)
+        self.drops = Drops(f"{keys.ROOT}/{stream}/...", log,
+                           max_bytes=int(self.limits.max_message_mb * 1e6))
         self.lock = threading.Lock()  # callbacks run on zenoh's threads
         self.changed = threading.Condition(self.lock)  # notified when a message is filed
         self.generation = 0  # how many messages were filed: waits wake on a change
@@ -134,6 +138,7 @@ class _Inbox:
         self.others: list[Assign] = []  # tiles the merger gives another worker
         self.first_crop: dict[int, int] = {}  # tile -> first frame of its crops received
         self.checkpoints: dict[int, Handoff] = {}  # tile -> newest checkpoint (tiles taken)
+        self.alternates: dict[tuple[int, int], list] = {}  # other images' crops, pre-seeds
         self.worker = ""
 
     def take(self, sample, want: type) -> None:
@@ -151,8 +156,14 @@ class _Inbox:
         if isinstance(msg, Frame):
             with self.lock:
                 known = self.expect.get(msg.tile)
-                again = (msg.tile, msg.frame) in self.frames
-            if again:
+                size = self._image_size()
+                filed = self.frames.get((msg.tile, msg.frame))
+            if size is not None and (msg.width, msg.height) != size:
+                self.drops.drop("wrong size", f"{sample.key_expr}: frame {msg.frame} is of a "
+                                f"{msg.width}x{msg.height} image, the seeds say "
+                                f"{size[0]}x{size[1]}")
+                return
+            if filed is not None and (size is not None or _geometry(filed) == _geometry(msg)):
                 self.drops.drop("duplicate", f"{sample.key_expr}: frame {msg.frame} again")
                 return
             if known is not None and (msg.width, msg.height, tuple(msg.rect)) != known:
@@ -170,7 +181,20 @@ class _Inbox:
 
     def foreign(self, msg) -> tuple[str, str] | None:
         """``(category, reason)`` when a well-formed message does not fit this stream:
-        another tiling, a tile outside the grid, a model this worker's cannot take."""
+        another tiling, a tile outside the grid, a model this worker's cannot take, a
+        frame outside the window (crops: ``crops_ahead`` frames past the last one
+        tracked; states and hand-offs: ``frames_ahead``)."""
+        frame = getattr(msg, "frame", None)
+        if frame is not None and not isinstance(msg, Seeds | Assign):
+            if isinstance(msg, Frame) and frame <= self.done:
+                return "late", f"frame {frame}: frame {self.done} is tracked already"
+            ahead = (self.limits.crops_ahead if isinstance(msg, Frame)
+                     else self.limits.frames_ahead)
+            if frame > self.done + ahead:
+                return "too far ahead", (f"frame {frame}: more than {ahead} frames past frame "
+                                         f"{self.done} ([pipeline] "
+                                         f"{'crops' if isinstance(msg, Frame) else 'frames'}"
+                                         "_ahead)")
         if isinstance(msg, Frame) and tuple(msg.grid) != self.grid_rc:
             return "wrong grid", (f"frame {msg.frame}: a {msg.grid[0]}x{msg.grid[1]} tiling, "
                                   f"this worker's is {self.grid_rc[0]}x{self.grid_rc[1]}")
@@ -210,11 +234,22 @@ class _Inbox:
                 self.changed.wait(timeout)
             return self.generation
 
+    def _image_size(self) -> tuple[int, int] | None:
+        """The stream's image size as the seeds say it (None: not said yet)."""
+        s = self.seeds
+        return (s.width, s.height) if s is not None and s.width else None
+
     def _file(self, msg, pixels: np.ndarray | None, key: str) -> None:
         self.generation += 1
         self.changed.notify_all()
         if isinstance(msg, Frame):
-            if (msg.tile, msg.frame) in self.frames:  # the same crop twice, concurrently
+            k = (msg.tile, msg.frame)
+            if k in self.frames:  # the same crop twice, or another image's before the seeds
+                if self._image_size() is None and _geometry(self.frames[k]) != _geometry(msg):
+                    alt = self.alternates.setdefault(k, [])
+                    if len(alt) < 4:  # the seeds will say which image is this stream's
+                        alt.append((msg, pixels))
+                        return
                 self.drops.drop("duplicate", f"{key}: frame {msg.frame} again")
                 return
             self.frames[(msg.tile, msg.frame)] = msg
@@ -230,9 +265,28 @@ class _Inbox:
             self.handoffs.setdefault(msg.frame, {})[msg.tile] = msg
         elif isinstance(msg, Assign):
             (self.assigns if msg.worker == self.worker else self.others).append(msg)
+        elif isinstance(msg, Seeds) and msg.frame == 0 and self.seeds is None and msg.width:
+            self.seeds = msg  # says the image size: crops of another image go
+            self._keep_crops_of((msg.width, msg.height), key)
         elif isinstance(msg, Seeds) and msg.frame == 0 and self.seeds is None:
             self.seeds = msg  # the stream's first targets; later seeds are births: the
             # merger adds them to the state, and they join the tiles from there
+
+    def _keep_crops_of(self, size: tuple[int, int], key: str) -> None:
+        """The seeds said the image size: crops filed of another image are dropped (a
+        crop of this image held aside takes the place), counted as ``wrong size``."""
+        for k, fr in list(self.frames.items()):
+            if (fr.width, fr.height) == size:
+                continue
+            good = [(m, px) for m, px in self.alternates.get(k, []) if (m.width, m.height) == size]
+            self.drops.drop("wrong size", f"{key}: tile {k[0]} frame {k[1]} was of a "
+                            f"{fr.width}x{fr.height} image, the seeds say "
+                            f"{size[0]}x{size[1]}")
+            if good:
+                self.frames[k], self.pixels[k] = good[0]
+            else:
+                del self.frames[k], self.pixels[k]
+        self.alternates.clear()
 
     def newest(self) -> int:
         """The newest frame of which some crop has arrived (-1: none)."""
@@ -255,14 +309,20 @@ class _Inbox:
             self._forget(before)
 
     def _forget(self, before: int) -> None:
+        self.done = max(self.done, before)
         self.frames = {k: v for k, v in self.frames.items() if k[1] > before}
         self.pixels = {k: v for k, v in self.pixels.items() if k[1] > before}
         self.states = {k: v for k, v in self.states.items() if k >= before}
         self.handoffs = {k: v for k, v in self.handoffs.items() if k >= before}
 
 
+def _geometry(fr: Frame) -> tuple:
+    """What two crops of one tile and frame of the same stream share."""
+    return (fr.width, fr.height, tuple(fr.rect))
+
+
 def run_worker(stream: str, tiles: list[int], grid_text: str, config: TrackerConfig,
-               zenoh: ZenohOptions, *, wait_timeout: float = 120.0, log=_log,
+               zenoh: ZenohOptions, *, wait_timeout: float | None = None, log=_log,
                stop=lambda: False) -> WorkerCounters:
     """Serve ``tiles`` of ``stream`` until ``stop()`` is true or the process is interrupted.
 
@@ -273,7 +333,8 @@ def run_worker(stream: str, tiles: list[int], grid_text: str, config: TrackerCon
         config: the tracker configuration (the same as the merger's).
         zenoh: session options.
         wait_timeout: seconds to wait for the seeds and for each message a frame needs
-            before giving up with an error naming what is missing.
+            before giving up with an error naming what is missing (default: the
+            configuration's ``[pipeline] wait_timeout``).
     """
     from crowdtrack.tiling import parse_tiles
 
@@ -285,8 +346,10 @@ def run_worker(stream: str, tiles: list[int], grid_text: str, config: TrackerCon
                              f"0..{rows * cols - 1}")
     if len(set(tiles)) != len(tiles):
         raise InputError(f"--tile: give each tile once ({tiles})")
+    if wait_timeout is None:
+        wait_timeout = config.pipeline.wait_timeout
     counters = WorkerCounters()
-    inbox = _Inbox(stream, log, (rows, cols))
+    inbox = _Inbox(stream, log, (rows, cols), config.pipeline)
     with ExitStack() as stack:
         session = stack.enter_context(open_session(zenoh))
         worker = str(session.zid())
@@ -471,11 +534,12 @@ def _serve(session, stream, tiles, grid_rc, config, inbox: _Inbox, links: _Links
                        wait_timeout, worker, stop, resend, log)
         _loop(ctx, None)
         return
-    # frame 0 and the seeds (from the put before frame 0, or the ingest's queryable)
+    # the seeds (from the put before frame 0, or the ingest's queryable: they say the
+    # image size, so crops of another image sent first are not taken), then frame 0
+    if not _wait(inbox, query_seeds, f"seeds on {keys.seeds(stream)}", wait_timeout, stop):
+        return
     if not _wait(inbox, lambda: all((t, 0) in inbox.frames for t in tiles), "frame 0",
                  wait_timeout, stop):
-        return
-    if not _wait(inbox, query_seeds, f"seeds on {keys.seeds(stream)}", wait_timeout, stop):
         return
     seeds = _seed_table(inbox.seeds)
     first = inbox.frames[(tiles[0], 0)]
@@ -594,7 +658,6 @@ class _Context:
     stop: object
     resend: _Resender
     log: object
-    checkpoint_every: int = 10
     pending: dict = field(default_factory=dict)  # tile -> Assign (dead tile), not adopted yet
     incoming: dict = field(default_factory=dict)  # tile -> _Incoming (a move here)
 
@@ -823,7 +886,7 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
         # a dead tile's worker sends nothing: wait briefly, then learn those from the crop
         relearn = False
         if want and dead:
-            relearn = not _wait_until(inbox, have, 2.0, ctx.stop)
+            relearn = not _wait_until(inbox, have, ctx.config.pipeline.relearn_wait, ctx.stop)
         elif want and not _wait(inbox, have, f"models of entering targets {sorted(want)[:5]} after "
                                 f"frame {prev}", ctx.wait_timeout, ctx.stop):
             return False
@@ -833,7 +896,7 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
                   for h in received]
         for tt in trackers.values():
             tt.admit(st, offers, relearn=relearn)
-        if ctx.checkpoint_every and prev % ctx.checkpoint_every == 0:
+        if prev % ctx.config.pipeline.checkpoint_every == 0:
             for t in trackers:  # the region's models, for a worker taking over
                 ctx.links.ckpts[t].put(_checkpoint_msg(ctx, t, prev)[0])
         _release(ctx, f, prev, moves)

@@ -36,9 +36,17 @@ def tracks_table(rows) -> Tracks:
     )
 
 
-def check_seeds(seeds: Seeds, width: int, height: int, path: Path) -> None:
-    """Every seed's centre must lie inside the ``width x height`` image."""
+def check_seeds(seeds: Seeds, width: int, height: int, path: Path, *,
+                max_targets: int | None = None) -> None:
+    """Every seed's centre must lie inside the ``width x height`` image, and there may be
+    at most ``max_targets`` of them (``[pipeline] max_targets``)."""
     import numpy as np
+
+    if max_targets is not None and len(seeds.ids) > max_targets:
+        raise InputError(
+            f"{len(seeds.ids)} seeds for {path}, more than the {max_targets} people a stream may "
+            "track ([pipeline] max_targets in the configuration; each costs ~50 kB); is this "
+            "the right file? Raise the limit if the machine has the memory")
 
     x, y = seeds.xy[:, 0], seeds.xy[:, 1]
     out = np.flatnonzero((x < 0) | (y < 0) | (x >= width) | (y >= height))
@@ -67,7 +75,8 @@ def run_tracker(
     from crowdtrack.tracking.tracker import Tracker
 
     info, stream = open_video(video)
-    check_seeds(seeds, info.width, info.height, Path(str(video)))
+    check_seeds(seeds, info.width, info.height, Path(str(video)),
+                max_targets=config.pipeline.max_targets)
     total = frames or info.frames
     t0 = time.perf_counter()
     first = next(stream)

@@ -240,6 +240,9 @@ class PipelineConfig(_Model):
                               "done that a worker's crops, the merger's answers and births "
                               "may be for; farther ones are dropped and counted (20 s at 25 "
                               "frames/s)")
+    crops_ahead: int = Field(32, ge=2, le=10_000, description="frames of crops a worker "
+                             "holds past the last one it tracked (ingest's credit window is "
+                             "4); crops of later frames are dropped and counted")
     max_message_mb: float = Field(256.0, gt=0.0, le=16384.0, description="MB: larger "
                                   "messages are dropped and counted before they are decoded "
                                   "(a raw 4K frame is 25 MB)")

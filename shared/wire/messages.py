@@ -387,6 +387,8 @@ class Seeds(Message):
         ids: ``(N,)`` int64 target ids, unique.
         x, y: ``(N,)`` float64 target centres, px.
         w, h: ``(N,)`` float64 box sizes, px, > 0.
+        width, height: the stream's image size, px (optional fields; 0: not said).
+            Ingest says it in frame 0's seeds: a worker takes only crops of that image.
     """
 
     kind: ClassVar[str] = "seeds"
@@ -397,6 +399,8 @@ class Seeds(Message):
     y: np.ndarray
     w: np.ndarray
     h: np.ndarray
+    width: int = 0
+    height: int = 0
 
     def __post_init__(self) -> None:
         _coerce(self, ("ids",), "<i8")
@@ -406,8 +410,11 @@ class Seeds(Message):
         return int(self.ids.shape[0])
 
     def to_wire(self) -> dict[str, Any]:
-        return {**self._head(), "stream": self.stream, "frame": self.frame, "ids": self.ids,
-                "x": self.x, "y": self.y, "w": self.w, "h": self.h}
+        out = {**self._head(), "stream": self.stream, "frame": self.frame, "ids": self.ids,
+               "x": self.x, "y": self.y, "w": self.w, "h": self.h}
+        if self.width and self.height:
+            out["width"], out["height"] = self.width, self.height
+        return out
 
     @classmethod
     def from_wire(cls, wire: dict[str, Any]) -> Seeds:
@@ -418,7 +425,10 @@ class Seeds(Message):
         f.unique("ids", cols["ids"])
         f.positive("w", cols["w"])
         f.positive("h", cols["h"])
-        return cls(stream=f.stream(), frame=f.frame(), **cols)
+        size = {k: f.int(k, lo=1, hi=1 << 20) for k in ("width", "height") if k in wire}
+        if len(size) == 1:
+            raise WireError(f"{cls.kind}: field 'width' and 'height' come together")
+        return cls(stream=f.stream(), frame=f.frame(), **cols, **size)
 
 
 @register
