@@ -172,7 +172,8 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
                                        verbose))
             log(f"run: stream {stream}, {rows}x{cols} tiles on {workers} worker"
                 f"{'s' if workers > 1 else ''} (margin {margin} px), "
-                + ", ".join(f"{c.name} pid {c.proc.pid}" for c in children))
+                + ", ".join(f"{c.name} pid {c.proc.pid} (tcp/127.0.0.1:{ports[c.name]})"
+                            for c in children))
             ingest = children[-1]
             restarts: dict[str, int] = {}
             while ingest.proc.poll() is None:
@@ -187,12 +188,12 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
                     # the dead one's tiles (with their checkpoints) and the stream goes on
                     restarts[base] = restarts.get(base, 0) + 1
                     name = f"{base}+{restarts[base]}"
+                    why = f"{c.name} exited with code {c.proc.returncode} ({c.tail(1)})"
+                    c.close()
                     children[k] = _Child(name, [*_without_tiles(argv[base]), *zenoh_args(base)],
                                          Path(tmp), verbose)
-                    c.close()
-                    log(f"run: {c.name} exited with code {c.proc.returncode} "
-                        f"({c.tail(1)}); started {name} (pid {children[k].proc.pid}) to take "
-                        "its tiles over")
+                    log(f"run: {why}; started {name} (pid {children[k].proc.pid}) to take its "
+                        "tiles over")
                 time.sleep(0.05)
             if ingest.proc.returncode != 0:
                 raise CrowdtrackError(f"ingest exited with code {ingest.proc.returncode}: "

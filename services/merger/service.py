@@ -426,12 +426,27 @@ class _Failover:
     # ------------------------------------------------------------------ who is there
 
     def holders(self) -> dict[int, set[str]]:
-        """Tile -> the workers declaring they serve it (normally one)."""
+        """Tile -> the workers declaring they serve it (normally one). A tile given to
+        another worker (failover, a completed move) counts only its new worker (and the
+        one it is moving to): a worker it was taken from while it was gone (paused, cut
+        off) and that declares it again does not serve it (it lets it go on the next
+        State's ``owners``)."""
+        with self._lock:
+            owner = {t: w for t, (_, w) in self._owner.items()}
+            moving = {t: m.target for t, m in self._moves.items()}
         out: dict[int, set[str]] = {}
         for k in self.workers.keys():  # noqa: SIM118 - a method, not a dict
             *_, t, w = k.split("/")
-            out.setdefault(int(t), set()).add(w)
+            t = int(t)
+            if t in owner and w != owner[t] and moving.get(t) != w:
+                continue
+            out.setdefault(t, set()).add(w)
         return out
+
+    def owner_list(self) -> tuple[tuple[int, str], ...]:
+        """``(tile, worker)`` of the tiles given to a worker after the start (for State)."""
+        with self._lock:
+            return tuple((t, w) for t, (_, w) in sorted(self._owner.items()))
 
     def owners(self) -> dict[int, str]:
         """Live tile -> a worker serving it."""
@@ -763,7 +778,8 @@ def _serve(session, stream, grid_rc, config, inbox: _Inbox, tracks_pub, state_pu
         ts = next(iter(got.values())).ts
         payload = State(stream=stream, frame=f, ts=ts,
                         arrays={**result.state, "ended": result.tracks.ended},
-                        moves=failover.moves() if failover is not None else ()).encode()
+                        moves=failover.moves() if failover is not None else (),
+                        owners=failover.owner_list() if failover is not None else ()).encode()
         state_pub.put(payload)
         counters.state_bytes += len(payload)
         ft = result.tracks

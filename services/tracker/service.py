@@ -768,6 +768,27 @@ def _adopt(ctx: _Context, f: int, st) -> None:
                 "from its checkpoint)")
 
 
+def _left_behind(inbox: _Inbox, prev: int) -> bool:
+    """Whether the merger has published a State after ``prev`` but not ``prev``'s: it
+    merged the frame without this worker (its tiles were given away while it was
+    paused or cut off, or the answer came too late)."""
+    with inbox.lock:
+        return prev not in inbox.states and any(g > prev for g in inbox.states)
+
+
+def _let_go(ctx: _Context, tiles: list[int], why: str) -> None:
+    """Stop serving ``tiles`` without a hand-over (their new workers have them already):
+    a worker left with none is a spare the merger may give tiles again."""
+    for t in tiles:
+        ctx.trackers.pop(t, None)
+        ctx.resend.last.pop(t, None)
+        ctx.links.release(t)
+        with ctx.inbox.lock:
+            ctx.inbox.expect.pop(t, None)
+        ctx.counters.released += 1
+    ctx.log(f"let tile{'s' if len(tiles) > 1 else ''} {', '.join(map(str, tiles))} go: {why}")
+
+
 def _release(ctx: _Context, f: int, prev: int, moves) -> None:
     """Tiles the State of ``prev`` moves to another worker from a frame <= ``f``: publish
     the tile's region's models after ``prev`` (the hand-over checkpoint: the new worker
@@ -855,12 +876,25 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
     if prev >= 1:
         def state_in() -> bool:
             ctx.resend()  # a new merger (restarted) gets the answers again
-            return prev in inbox.states
+            return prev in inbox.states or _left_behind(inbox, prev)
 
         if not _wait(inbox, state_in, f"state of frame {prev} from the merger", ctx.wait_timeout,
                      ctx.stop):
             return False
+        if prev not in inbox.states:  # merged without us (paused, cut off): tiles moved on
+            _let_go(ctx, list(trackers), f"the merger is past frame {prev} without this "
+                    "worker's answers")
+            return True
         moves = inbox.states[prev].moves
+        taken = {t: w for t, w in inbox.states[prev].owners
+                 if t in trackers and w != ctx.worker
+                 and not any(m.tile == t and m.worker == ctx.worker for m in moves)}
+        if taken:
+            _let_go(ctx, sorted(taken), "given to worker(s) "
+                    + ", ".join(sorted({w[:8] for w in taken.values()}))
+                    + " while this one was away")
+            if not trackers:
+                return True
         st = inbox.states[prev].dynamics()
         for t, tt in trackers.items():
             ids, model = tt.handoff(tt.apply(st))
@@ -873,8 +907,10 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
         for tt in trackers.values():
             want.update(int(i) for i in tt.needs_models(st))
         moving = {m.tile for m in moves if ctx.links.alive(m.worker)}  # handed over, not dead
-        dead = (ctx.links.dead_tiles(ctx.grid.tiles) - set(trackers) - set(ctx.pending)
-                - moving)
+        # tiles nobody serves send no hand-offs: a dead worker's, and one given to this
+        # worker that it has not adopted yet (no crop of it in: it missed the frames ingest
+        # sent before it subscribed)
+        dead = ctx.links.dead_tiles(ctx.grid.tiles) - set(trackers) - moving
 
         def have() -> bool:
             got = set()

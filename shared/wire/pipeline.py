@@ -163,6 +163,20 @@ def _moves(f: Fields) -> tuple[Move, ...]:
     return tuple(out)
 
 
+def _owners(f: Fields) -> tuple[tuple[int, str], ...]:
+    """The optional ``owners`` field of a State: ``[[tile, worker], ...]``."""
+    raw = f.wire.get("owners", [])
+    if not isinstance(raw, list | tuple):
+        raise f.error("owners", f"{raw!r} is not a list")
+    out = []
+    for o in raw:
+        if (not isinstance(o, list | tuple) or len(o) != 2 or type(o[0]) is not int
+                or not 0 <= o[0] < 1 << 20 or not isinstance(o[1], str)):
+            raise f.error("owners", f"{o!r} is not [tile, worker]")
+        out.append((o[0], o[1]))
+    return tuple(out)
+
+
 @register
 @dataclass(frozen=True, eq=False)
 class State(Message):
@@ -181,6 +195,9 @@ class State(Message):
         moves: the tile hand-overs scheduled (:class:`Move`), listed in every State from
             the one after the merger fixed them until the new worker has answered
             (optional field: absent means none).
+        owners: ``(tile, worker)`` for every tile the merger gave to a worker after the
+            start (failover, a completed move): another worker still serving such a tile
+            (it was paused or cut off meanwhile) lets it go (optional field).
     """
 
     kind: ClassVar[str] = "state"
@@ -189,11 +206,14 @@ class State(Message):
     ts: float
     arrays: dict[str, np.ndarray]
     moves: tuple[Move, ...] = ()
+    owners: tuple[tuple[int, str], ...] = ()
 
     def to_wire(self) -> dict[str, Any]:
         out = {**self._head(), "stream": self.stream, "frame": self.frame, "ts": self.ts}
         if self.moves:
             out["moves"] = [[m.tile, m.first, m.worker] for m in self.moves]
+        if self.owners:
+            out["owners"] = [[t, w] for t, w in self.owners]
         for name, (dtype, shape, _) in _STATE.items():
             if name in _STATE_OPTIONAL and name not in self.arrays:
                 continue
@@ -214,7 +234,7 @@ class State(Message):
         f.same_length({k: arrays[k] for k in ("edges", "edge_len")})
         f.unique("ids", arrays["ids"])
         return cls(stream=f.stream(), frame=f.frame(), ts=f.float("ts"),
-                   arrays=arrays, moves=_moves(f))
+                   arrays=arrays, moves=_moves(f), owners=_owners(f))
 
     def dynamics(self) -> dict[str, np.ndarray]:
         """The arrays as :meth:`Dynamics.load` and the tile trackers take them."""
