@@ -277,3 +277,47 @@ def test_run_goes_on_when_a_worker_is_paused_and_resumed(tmp_path):
     tracks = read_tracks(out)
     assert sorted(set(tracks.frame.tolist())) == list(range(frames))
     _assert_same_people_at_the_end(tmp_path, video, seeds, tracks, frames)
+
+
+def test_run_refuses_frames_below_one_before_it_starts_anything(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "crowdtrack", "run", "nope.mp4", "--seeds",
+                        "nope.csv", "--out", str(tmp_path / "t.csv"), "--frames", "-1"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, r.stderr
+    assert "--frames -1: need at least one frame" in r.stderr
+    assert "pid" not in r.stdout  # no service was started
+
+
+def test_too_many_seeds_are_refused_up_front_not_after_minutes(tmp_path):
+    """100,000 seeds grew ``track`` to 21 GB and died in a MemoryError after 4 minutes:
+    more than ``[pipeline] max_targets`` are refused at once, naming the limit."""
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    cv2.imwrite(str(folder / "0000.png"), np.zeros((H, W, 3), np.uint8))
+    rng = np.random.default_rng(0)
+    n = 20_001
+    xy = rng.uniform(0, [W - 1, H - 1], (n, 2))
+    seeds = tmp_path / "seeds.csv"
+    seeds.write_text("id,x,y,w,h\n" + "".join(f"{i},{x:.1f},{y:.1f},12,12\n"
+                                              for i, (x, y) in enumerate(xy)))
+    for cmd in ("track", "run"):
+        r = subprocess.run([sys.executable, "-m", "crowdtrack", cmd, str(folder), "--seeds",
+                            str(seeds), "--out", str(tmp_path / "t.csv")],
+                           capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2, (cmd, r.stderr[-2000:])
+        assert "20001 seeds" in r.stderr and "max_targets" in r.stderr, r.stderr
+
+
+@pytest.mark.slow
+def test_a_crowdtrack_folder_in_the_working_directory_does_not_break_run(tmp_path):
+    """Run from the checkout's parent, ``python -m crowdtrack`` found the checkout's
+    ``crowdtrack`` folder first and every service died of an ImportError."""
+    frames = 8
+    folder, seeds = _scene(tmp_path, _walkers(frames))
+    (tmp_path / "crowdtrack" / "shared").mkdir(parents=True)
+    # -P for run itself, as the crowdtrack console script: its services are the question
+    r = subprocess.run([sys.executable, "-P", "-m", "crowdtrack", "run", str(folder), "--seeds",
+                        str(seeds), "--out", str(tmp_path / "t.csv")], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    assert sorted(set(read_tracks(tmp_path / "t.csv").frame.tolist())) == list(range(frames))

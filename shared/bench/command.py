@@ -237,10 +237,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     pl.set_defaults(run=_pipeline)
     fo = targets.add_parser(
         "failover",
-        help="kill -9 a worker, kill -9 and restart the merger: recovery, ids, accuracy",
+        help="kill -9 or pause a worker, kill -9 and restart the merger, forge messages: "
+        "recovery, ids, accuracy",
         description="Generate a scene, run it through merger + 2 tracker workers + ingest "
         "(real processes over zenoh on loopback) uninterrupted, with one worker killed "
-        "(SIGKILL) mid-stream, and with the merger killed and restarted from its checkpoint; "
+        "(SIGKILL) mid-stream, with it paused (SIGSTOP, then SIGCONT), with the merger killed "
+        "and restarted from its checkpoint, and with a hostile client forging messages; "
         "tabulate frames until the dead worker's tiles are answered again, the stream's gap, "
         "ids kept, acc@15 against the ground truth and the share of the uninterrupted run's "
         "points within 0.5/2/15 px (docs/LIFECYCLE.md).",
@@ -254,6 +256,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     fo.add_argument("--tiles", default="1x2", metavar="RxC", help="tiling (default 1x2)")
     fo.add_argument("--kill-at", type=int, default=80, metavar="F",
                     help="kill once the track stream has reached frame F (default 80)")
+    fo.add_argument("--pause", type=float, default=12.0, metavar="S",
+                    help="pause scenario: SIGSTOP the worker for S seconds (past zenoh's "
+                    "10 s lease); hostile scenario: forge messages for S seconds (default 12)")
     fo.add_argument("--births", choices=("gt", "none"), default="gt",
                     help="gt: a births file of every person arriving after frame 0, at its "
                     "first in-image frame (default); none: the seeds only")

@@ -10,8 +10,13 @@ three times:
 - ``worker``: the worker of the odd tiles is killed with SIGKILL once the track
   stream has reached frame ``--kill-at``; the merger assigns its tiles to the
   other worker with their last checkpoints;
+- ``pause``: the same worker gets SIGSTOP at that point and SIGCONT ``--pause`` seconds
+  later (its liveliness lapses, its tiles go to the other worker; woken, it lets them
+  go and is a spare the merger may give a tile again);
 - ``merger``: the merger (``--checkpoint FILE``) is killed with SIGKILL at the same
-  point and started again with the same command.
+  point and started again with the same command;
+- ``hostile``: for ``--pause`` seconds from that point a client publishes well-formed
+  forged messages on every key of the stream (:func:`_hostile`); nothing may change.
 
 Per scenario: frames until the killed worker's tiles are answered again (the
 worker log's ``frame F: took over tile T`` minus the last frame the stream had
@@ -24,7 +29,9 @@ within 0.5 / 2 / 15 px (:func:`point_agreement`).
 from __future__ import annotations
 
 import argparse
+import os
 import re
+import signal
 import tempfile
 import time
 from pathlib import Path
@@ -142,6 +149,12 @@ def _scenario(kind: str, scene: dict, args: argparse.Namespace, work: Path,
             t_kill = time.monotonic()
             if kind == "worker":
                 p.kill("w1")
+            elif kind == "pause":  # SIGSTOP: its liveliness lapses, its tiles go over
+                os.kill(p.procs["w1"].pid, signal.SIGSTOP)
+                time.sleep(args.pause)
+                os.kill(p.procs["w1"].pid, signal.SIGCONT)
+            elif kind == "hostile":
+                out["hostile_sent"] = _hostile(p, stream, args)
             else:
                 p.kill("merger")
                 p.start("merger", merger)
@@ -164,7 +177,7 @@ def _scenario(kind: str, scene: dict, args: argparse.Namespace, work: Path,
         out["stream_gap_s"] = (min(after) - max(before)) if after and before else None
         gaps = np.diff(sorted(arrived.values()))
         out["median_frame_interval_s"] = float(np.median(gaps)) if gaps.size else None
-    if kind == "worker":
+    if kind in ("worker", "pause"):
         took = took_over(logs["w0"])
         out["took_over"] = took
         m = re.findall(r"assigned to \S+ after frame (\d+)", logs["merger"])
@@ -174,6 +187,9 @@ def _scenario(kind: str, scene: dict, args: argparse.Namespace, work: Path,
             out["frames_until_answered"] = max(took[t] for t in dead) - out["kill_frame"]
         else:
             out["frames_until_answered"] = None
+    elif kind == "hostile":
+        out["frames_until_answered"] = None  # nothing stops: see the agreement
+        out["dropped"] = {n: _dropped(logs[n]) for n in ("merger", "w0", "w1", "ingest")}
     elif kind == "merger":
         out["resumed"] = "resuming from" in logs["merger"]
         m = re.findall(r"resuming from \S+ after frame (\d+)", logs["merger"])
@@ -193,6 +209,54 @@ def _scenario(kind: str, scene: dict, args: argparse.Namespace, work: Path,
     out["tracks"] = tracks_table(got)
     write_tracks(folder / "tracks.csv", out["tracks"])
     return out
+
+
+def _hostile(p, stream: str, args: argparse.Namespace) -> int:
+    """For ``args.pause`` seconds, publish well-formed forged messages on every key of the
+    running stream (what issue 12 found crashing or fooling the services): points of the
+    wrong width, a tile outside the grid, a bare model, states of another shape, tracks,
+    answers, births and crops for frame 10^9. Returns how many were sent."""
+    import numpy as np
+
+    from crowdtrack.wire.codec import encode
+    from crowdtrack.wire.messages import Frame, Seeds, Tracks
+    from crowdtrack.wire.pipeline import Handoff, Proposals
+
+    def forged(msg, **fields) -> bytes:
+        wire = msg.to_wire()
+        wire.update(fields)
+        return encode(wire)
+
+    key = f"crowdtrack/{stream}"
+    far = 10**9
+    prop = Proposals(stream=stream, frame=0, tile=0, ts=0.0, frame_published=0.0, width=8,
+                     height=8, grid=(1, 2), worker="x", ids=np.array([0]),
+                     pos=np.zeros((1, 2)), score=np.ones(1))
+    sent, end = 0, time.monotonic() + args.pause
+    while time.monotonic() < end:
+        f = p.last_frame() + 1
+        for k, payload in (
+                ("proposals/0", forged(prop, frame=f, pos=np.zeros((1, 3)))),
+                ("proposals/1", forged(prop, frame=far, tile=1)),
+                ("handoff/9", forged(Handoff(stream=stream, frame=f, tile=0,
+                                             ids=np.array([0])), tile=9,
+                                     model={"kind": "kcf"})),
+                ("tracks", Tracks(stream=stream, frame=far, ts=0.0, ids=[0], x=[1.0], y=[1.0],
+                                  w=[1.0], h=[1.0], score=[1.0], state=[1]).encode()),
+                ("seeds", Seeds(stream, far + sent, [10**5 + sent], [1.0], [1.0], [16.0],
+                                [16.0]).encode()),
+                ("frames/1", Frame.from_image(stream, far, 0.0, np.zeros((4, 4, 3), np.uint8),
+                                              width=8, height=8, tile=1, origin=(4, 0),
+                                              grid=(1, 2), margin=0).encode())):
+            p.put(f"{key}/{k}", payload)
+            sent += 1
+        time.sleep(0.01)
+    return sent
+
+
+def _dropped(log: str) -> list[str]:
+    """The drop categories a service's log names ("further X messages are counted")."""
+    return sorted(set(re.findall(r"further (.+?) messages are counted", log)))
 
 
 def _pct(v: float | None) -> float | str:
@@ -221,7 +285,7 @@ def run_failover_bench(args: argparse.Namespace) -> int:
             tracked |= set(read_births(scene["births"]).ids.tolist())
         tracked &= set(gt.ids.tolist())
         results = {}
-        for kind in ("reference", "worker", "merger"):
+        for kind in ("reference", "worker", "pause", "merger", "hostile"):
             print(f"failover: {kind} ...", flush=True)
             results[kind] = _scenario(kind, scene, args, work, margin)
     ref = results["reference"]["tracks"]

@@ -190,6 +190,13 @@ class Pipeline:
             preexec_fn=(lambda: os.nice(nice)) if nice else None)
         return self.procs[name]
 
+    def put(self, key: str, payload: bytes) -> None:
+        """Publish ``payload`` on ``key`` from the benchmark's own session, to the other
+        processes only (not back to its own subscribers)."""
+        import zenoh
+
+        self._session.put(key, payload, allowed_destination=zenoh.Locality.REMOTE)
+
     def kill(self, name: str, timeout: float = 10.0) -> None:
         """SIGKILL process ``name`` (kill -9) and reap it."""
         p = self.procs[name]

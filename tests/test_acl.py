@@ -1,0 +1,150 @@
+"""deploy/'s router configuration for real: TLS, user/password authentication and access
+control, on loopback (issue 12 item 10). A pipeline runs through the router with each
+service's own credentials; a reader receives the tracks; a reader's forged tracks,
+frames and seeds reach nobody, nor ingest's forged tracks; clients without
+credentials, with a wrong password or without TLS cannot connect."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from crowdtrack.net.session import free_port
+from crowdtrack.wire.messages import Frame, Seeds, Tracks
+
+DEPLOY = Path(__file__).resolve().parent.parent / "deploy"
+USERS = {"ingest": "i-secret", "tracker": "t-secret", "merger": "m-secret",
+         "viewer": "v-secret"}
+
+
+def _certs(d: Path) -> None:
+    """A CA and a router certificate for localhost / 127.0.0.1 (openssl)."""
+    assert shutil.which("openssl"), "openssl is needed to make the test's certificates"
+
+    def run(*args: str) -> None:
+        subprocess.run(["openssl", *args], check=True, capture_output=True, cwd=d)
+
+    run("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca-key.pem", "-out",
+        "ca.pem", "-days", "2", "-subj", "/CN=crowdtrack-test-ca")
+    run("req", "-newkey", "rsa:2048", "-nodes", "-keyout", "router-key.pem", "-out",
+        "router.csr", "-subj", "/CN=localhost")
+    (d / "ext.cnf").write_text("subjectAltName=DNS:localhost,IP:127.0.0.1\n")
+    run("x509", "-req", "-in", "router.csr", "-CA", "ca.pem", "-CAkey", "ca-key.pem",
+        "-CAcreateserial", "-out", "router-cert.pem", "-days", "2", "-extfile", "ext.cnf")
+
+
+def _router_config(d: Path, port: int) -> Path:
+    """deploy/zenoh-router.json5 with this test's certificates, users and port."""
+    text = (DEPLOY / "zenoh-router.json5").read_text()
+    for old, new in (("/etc/crowdtrack/tls/router-key.pem", d / "router-key.pem"),
+                     ("/etc/crowdtrack/tls/router-cert.pem", d / "router-cert.pem"),
+                     ("/etc/crowdtrack/tls/ca.pem", d / "ca.pem"),
+                     ("/etc/crowdtrack/users.txt", d / "users.txt"),
+                     ("tls/0.0.0.0:7447", f"tls/127.0.0.1:{port}")):
+        assert old in text, f"deploy/zenoh-router.json5 no longer has {old}"
+        text = text.replace(old, str(new))
+    (d / "users.txt").write_text("".join(f"{u}:{p}\n" for u, p in USERS.items()))
+    out = d / "router.json5"
+    out.write_text(text)
+    return out
+
+
+def _client_config(d: Path, port: int, user: str | None, password: str | None = None,
+                   tls: bool = True) -> Path:
+    """deploy/zenoh-client.json5 for ``user`` (None: no credentials; ``tls`` False: a
+    plain TCP endpoint)."""
+    text = (DEPLOY / "zenoh-client.json5").read_text()
+    endpoint = f"tls/localhost:{port}" if tls else f"tcp/127.0.0.1:{port}"
+    text = text.replace("tls/router.example:7447", endpoint)
+    text = text.replace("/etc/crowdtrack/tls/ca.pem", str(d / "ca.pem"))
+    auth = '    auth: { usrpwd: { user: "tracker", password: "change-me" } },\n'
+    assert auth in text, "deploy/zenoh-client.json5 changed its auth line"
+    text = text.replace(auth, "" if user is None else
+                        f'    auth: {{ usrpwd: {{ user: "{user}", password: '
+                        f'"{password or USERS[user]}" }} }},\n')
+    out = d / f"client-{user}-{password or 'ok'}-{'tls' if tls else 'tcp'}.json5"
+    out.write_text(text)
+    return out
+
+
+def _spawn(args: list[str], log: Path) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-P", "-m", "crowdtrack", *args],
+                            stdout=log.open("w"), stderr=subprocess.STDOUT)
+
+
+@pytest.mark.slow
+def test_only_each_service_may_publish_its_keys_through_the_tls_router(tmp_path):
+    import zenoh
+
+    from crowdtrack.io.tables import read_tracks
+    from crowdtrack.net.session import poll_until
+    from crowdtrack.wire.messages import parse
+
+    _certs(tmp_path)
+    port = free_port()
+    router = _spawn(["router", "--zenoh-config", str(_router_config(tmp_path, port))],
+                    tmp_path / "router.log")
+    scene = tmp_path / "scene"
+    r = subprocess.run([sys.executable, "-m", "crowdtrack", "synth", "concourse", "--out",
+                        str(scene), "--frames", "20", "--size", "640x400", "--target-size",
+                        "12", "--people", "40"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    procs: dict[str, subprocess.Popen] = {}
+    tiles = ["--stream", "acl", "--tiles", "1x1"]
+    try:
+        conf = {u: _client_config(tmp_path, port, u) for u in USERS}
+        # clients that must not get in (the router is up: the services below do)
+        for who, path in (("no credentials", _client_config(tmp_path, port, None)),
+                          ("a wrong password", _client_config(tmp_path, port, "viewer", "nope")),
+                          ("no TLS", _client_config(tmp_path, port, "viewer", tls=False))):
+            with pytest.raises(zenoh.ZError):
+                zenoh.open(zenoh.Config.from_file(str(path))).close()
+                pytest.fail(f"a client with {who} opened a session")
+        seen: dict[int, object] = {}
+        with zenoh.open(zenoh.Config.from_file(str(conf["viewer"]))) as reader, \
+                zenoh.open(zenoh.Config.from_file(str(conf["viewer"]))) as forger, \
+                zenoh.open(zenoh.Config.from_file(str(conf["ingest"]))) as rogue_ingest:
+            reader.declare_subscriber("crowdtrack/acl/tracks", lambda s: seen.__setitem__(
+                (m := parse(bytes(s.payload))).frame, m))
+            procs["merger"] = _spawn(["merger", *tiles, "--out", str(tmp_path / "out.csv"),
+                                      "--zenoh-config", str(conf["merger"])],
+                                     tmp_path / "merger.log")
+            procs["tracker"] = _spawn(["tracker", *tiles, "--tile", "0", "--zenoh-config",
+                                       str(conf["tracker"])], tmp_path / "tracker.log")
+            procs["ingest"] = _spawn(["ingest", str(scene / "video.mp4"), *tiles, "--seeds",
+                                      str(scene / "seeds.csv"), "--margin", "200", "--rate",
+                                      "10", "--zenoh-config", str(conf["ingest"])],
+                                     tmp_path / "ingest.log")
+            assert poll_until(lambda: len(seen) >= 3, 120.0), (tmp_path / "ingest.log").read_text()
+            forged_tracks = Tracks(stream="acl", frame=max(seen) + 1, ts=0.0, ids=[999_999],
+                                   x=[5.0], y=[5.0], w=[12.0], h=[12.0], score=[1.0],
+                                   state=[1]).encode()
+            for _ in range(5):
+                forger.put("crowdtrack/acl/tracks", forged_tracks)
+                rogue_ingest.put("crowdtrack/acl/tracks", forged_tracks)
+                forger.put("crowdtrack/acl/seeds", Seeds("acl", max(seen) + 2, [999_998],
+                                                         [50.0], [50.0], [12.0], [12.0]).encode())
+                forger.put("crowdtrack/acl/frames/0", Frame.from_image(
+                    "acl", max(seen) + 1, 0.0, np.zeros((400, 640, 3), np.uint8), width=640,
+                    height=400, tile=0, grid=(1, 1), margin=200).encode())
+                time.sleep(0.05)
+            assert procs["ingest"].wait(180) == 0, (tmp_path / "ingest.log").read_text()
+            assert poll_until(lambda: 19 in seen, 30.0)
+    finally:
+        for p in [*procs.values(), router]:
+            if p.poll() is None:
+                p.terminate()
+        for p in [*procs.values(), router]:
+            p.wait(30)
+    assert sorted(seen) == list(range(20)), sorted(seen)  # the reader got every frame
+    assert all(999_999 not in m.ids.tolist() for m in seen.values())  # no forged tracks
+    out = read_tracks(tmp_path / "out.csv")
+    assert 999_998 not in out.ids.tolist() and 999_999 not in out.ids.tolist()
+    logs = {n: (tmp_path / f"{n}.log").read_text() for n in procs}
+    assert "dropped: none" in logs["tracker"], logs["tracker"]  # the forged crops never came
