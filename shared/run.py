@@ -96,7 +96,8 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
                  tiles: str | None = None,
                  config: str | None = None, frames: int | None = None,
                  births: str | None = None, stats: str | None = None,
-                 verbose: bool = False, no_detect: bool = False, log=None) -> dict:
+                 verbose: bool = False, no_detect: bool = False, rate: float | None = None,
+                 log=None) -> dict:
     """Run the distributed pipeline on ``video``; returns the merger's stats. ``log``: where
     its lines go (default: stdout, flushed at once — a pipe reading them sees each line
     when it is said, e.g. the children's pids)."""
@@ -162,6 +163,7 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
         argv["ingest"] = ["ingest", video, "--stream", stream, "--seeds", str(seeds),
                           "--tiles", tiles, "--margin", str(margin),
                           *(["--frames", str(frames)] if frames else []),
+                          *(["--rate", f"{rate:g}"] if rate else []),
                           *(["--births", str(births)] if births else [])]
         children: list[_Child] = []
         t0 = time.monotonic()
@@ -229,7 +231,7 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
 def _run(args: argparse.Namespace) -> int:
     s = run_pipeline(args.video, args.seeds, args.out, workers=args.workers, tiles=args.tiles,
                      config=args.config, frames=args.frames, births=args.births,
-                     no_detect=args.no_detect,
+                     no_detect=args.no_detect, rate=args.rate,
                      stats=args.stats, verbose=args.verbose)
     lat = s.get("latency_p50_ms")
     print(f"{args.out}: {s.get('frames', 0) + 1} frames through {s['workers']} worker"
@@ -262,6 +264,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--frames", type=int, help="stop after this many frames")
     p.add_argument("--births", help="targets appearing later: CSV frame,id,x,y,w,h (as for "
                    "crowdtrack track --births)")
+    p.add_argument("--rate", type=float, metavar="FPS", help="feed at most FPS frames a "
+                   "second (as ingest --rate: paced, nothing dropped; default as fast as the "
+                   "pipeline goes)")
     p.add_argument("--stats", help="also write the merger's counters and latency as JSON")
     p.add_argument("--verbose", action="store_true", help="show the processes' logs")
     p.set_defaults(run=_run)

@@ -104,6 +104,9 @@ def client_config(connect: list[str]):
     conf.insert_json5("mode", '"peer"')
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("connect/endpoints", json.dumps(connect))
+    # the process it joins may not listen yet: retry every 0.1 s, not zenoh's 1-4 s
+    conf.insert_json5("connect/retry", json.dumps({"period_init_ms": 100, "period_max_ms": 200,
+                                                    "period_increase_factor": 1.0}))
     return conf
 
 

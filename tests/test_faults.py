@@ -203,30 +203,33 @@ def _synth(tmp: Path, frames: int) -> tuple[Path, Path]:
 @pytest.mark.slow
 def test_run_survives_a_killed_worker_with_detector_born_people_in_its_tile(tmp_path):
     """``crowdtrack run`` (2 workers, 1x2 tiles, the detector on) on a generated scene where
-    people walk in; one worker is killed mid-run: run starts a spare, the merger gives it
+    people walk in; one worker is killed at frame 15: run starts a spare, the merger gives it
     the dead worker's tile — holding people the detector found — and the run ends with
     every frame and the same people (it ended with rc 1 at 31 of 80 frames, and the
     surviving worker died taking over a detector-born id)."""
     from faults import Watch, client_config
 
-    frames = 60
+    frames = 40
     video, seeds = _synth(tmp_path, frames)
     out = tmp_path / "run.csv"
+    # paced: the test's session joins in time to act at the frame it means
     run = _Run([str(video), "--seeds", str(seeds), "--out", str(out), "--workers", "2",
-                "--tiles", "1x2", "--verbose"])
+                "--tiles", "1x2", "--verbose", "--rate", "8"])
     run.wait_started(60)
     with Watch(client_config([run.endpoints["merger"]]), run.stream) as watch:
-        faults = Faults(watch, pid_of=run.pids.__getitem__).at(20, "kill", "tracker1")
+        faults = Faults(watch, pid_of=run.pids.__getitem__).at(15, "kill", "tracker1")
         faults.start()
         rc = run.wait(600)
         faults.join(10)
         got = dict(watch.got)
     text = run.text()
+    (tmp_path / "run.log").write_text(text)
     assert rc == 0, text[-3000:]
     assert "started tracker1+1" in text and "took over tile 1" in text, text[-3000:]
     tracks = read_tracks(out)
     assert sorted(set(tracks.frame.tolist())) == list(range(frames))
     killed_at = faults.done[0][2]
+    assert killed_at <= 20, f"killed at frame {killed_at}: the test joined the stream late"
     assert any(i >= 1_000_000 for i in got[killed_at].ids), \
         "no detector-born person before the kill: the scene does not test it"
     _assert_same_people_at_the_end(tmp_path, video, seeds, tracks, frames)
@@ -257,22 +260,25 @@ def test_run_goes_on_when_a_worker_is_paused_and_resumed(tmp_path):
 
     from faults import Watch, client_config
 
-    frames = 60
+    frames = 40
     video, seeds = _synth(tmp_path, frames)
     out = tmp_path / "run.csv"
+    # paced: the test's session joins in time to act at the frame it means
     run = _Run([str(video), "--seeds", str(seeds), "--out", str(out), "--workers", "2",
-                "--tiles", "1x2", "--verbose"])
+                "--tiles", "1x2", "--verbose", "--rate", "8"])
     run.wait_started(60)
     with Watch(client_config([run.endpoints["merger"]]), run.stream) as watch:
         faults = (Faults(watch, pid_of=run.pids.__getitem__)
-                  .at(15, "pause", "tracker1")
-                  .at(15, lambda: time.sleep(12.0))
-                  .at(15, "resume", "tracker1"))
+                  .at(10, "pause", "tracker1")
+                  .at(10, lambda: time.sleep(12.0))
+                  .at(10, "resume", "tracker1"))
         faults.start()
         rc = run.wait(600)
         faults.join(10)
     text = run.text()
+    (tmp_path / "run.log").write_text(text)
     assert rc == 0, text[-4000:]
+    assert faults.done[0][2] <= 15, f"paused at frame {faults.done[0][2]}: joined late"
     assert "let tile 1 go" in text and "took over tile 1" in text, text[-4000:]
     tracks = read_tracks(out)
     assert sorted(set(tracks.frame.tolist())) == list(range(frames))

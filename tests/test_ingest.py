@@ -160,7 +160,7 @@ def test_ingest_publishes_exact_tile_crops(scene, video_frames, listener, encodi
         assert m.ts == pytest.approx(m.frame / 25.0)
     n = len(video_frames)
     assert f"{n} frames published ({n * grid.tiles} messages" in err
-    assert "dropped 0" in err and "0 decode errors" in err
+    assert "dropped 0" in err and "0 tracks messages dropped" in err
     assert "Traceback" not in err
 
 
@@ -196,7 +196,7 @@ def test_credit_window_readiness_and_seeds_query(scene, listener):
             if proc.poll() is None:
                 proc.kill()
     assert proc.returncode == 0, err
-    assert "8 frames published" in err and "1 decode errors" in err
+    assert "8 frames published" in err and "1 tracks messages dropped" in err
     assert "waiting up to 30 s for a merger" in err
 
 

@@ -43,7 +43,8 @@ class Counters:
             the source clock by more than a frame period).
         behind: frames dropped because the pipeline was more than ``window``
             frames behind (``--realtime``).
-        decode_errors: messages received on the tracks key that did not parse.
+        decode_errors: messages received on the tracks key that were dropped (did not
+            parse, or were of a frame not published yet).
         credit_wait: seconds spent waiting for credit (offline).
         seconds: wall time from frame 0 to the end.
     """
@@ -75,7 +76,7 @@ class Counters:
         return (f"stream {stream}: {self.frames} frames published ({self.messages} messages, "
                 f"{self.bytes / 1e6:.1f} MB) in {self.seconds:.1f} s ({rate:.1f} frames/s); "
                 f"dropped {self.late + self.behind} ({self.late} late, {self.behind} pipeline "
-                f"behind); {self.decode_errors} decode errors; {self.credit_wait:.1f} s "
+                f"behind); {self.decode_errors} tracks messages dropped; {self.credit_wait:.1f} s "
                 "waiting for credit")
 
 
