@@ -80,7 +80,8 @@ def _run(args: argparse.Namespace) -> int:
                                log=lambda text: print(text))
         tracks = read_tracks(tracks_path)
         fps = summary.get("fps", 0.0)
-        name = (f"BQP tracker over zenoh: ingest -> {summary['workers']} workers on "
+        n = summary["workers"]
+        name = (f"BQP tracker over zenoh: ingest -> {n} worker{'s' if n > 1 else ''} on "
                 f"{summary['tiles']} tiles -> merger; latency p50 "
                 f"{summary.get('latency_p50_ms') or 0:.0f} ms")
     write_tracks(tracks_path, tracks)
