@@ -134,7 +134,7 @@ def test_hostile_well_formed_messages_crash_nothing_and_change_nothing(tmp_path)
         assert ingest.wait(180) == 0, live.log("ingest")
         assert live.wait_frame(frames - 1, 60.0), live.newest()
         # our own forged tracks came back to us (without access control every subscriber
-        # sees them: docs/DEPLOY.md); the rest is the merger's
+        # sees them: deploy/README.md); the rest is the merger's
         got = {f: m for f, m in live.got.items() if f != 10**9}
     logs = {n: live.log(n) for n in ("merger", "w0", "w1", "ingest")}
     codes = {n: p.returncode for n, p in live.procs.items()}
