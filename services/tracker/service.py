@@ -475,19 +475,22 @@ class _Resender:
     def __init__(self, mergers: Presence, publishers: dict) -> None:
         self.mergers, self.publishers = mergers, publishers
         self.last: dict[int, bytes] = {}
-        self.known = mergers.keys()
+        self.ever = set(mergers.keys())  # every merger token seen
         self.resent = 0
 
     def sent(self, tile: int, payload: bytes) -> None:
         self.last[tile] = payload
 
     def __call__(self) -> None:
-        now = self.mergers.keys()
-        if now - self.known and self.last:
+        """Send the last answers again if a merger appeared after another one was seen
+        (the first one seen is the stream's own: its token may reach this worker after
+        the first answers went out, and needs nothing again)."""
+        now = set(self.mergers.keys())
+        if now - self.ever and self.ever and self.last:
             for t, payload in self.last.items():
                 self.publishers[t].put(payload)
             self.resent += 1
-        self.known = now
+        self.ever |= now
 
 
 _TICK = 0.05  # s: the longest a wait sleeps without news (stop, liveliness, time-outs)
