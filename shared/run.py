@@ -15,6 +15,7 @@ import functools
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -218,8 +219,9 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
         summary = json.loads(stats_path.read_text()) if stats_path.is_file() else {}
         summary["wall_seconds"] = time.monotonic() - t0
         summary["workers"], summary["tiles"] = workers, tiles
-        want = min(x for x in (frames, info.frames) if x is not None) if (
-            frames is not None or info.frames is not None) else None
+        # what ingest says it published (a container's frame count may be an estimate)
+        said = re.findall(r"(\d+) frames published", ingest.log_path.read_text(errors="replace"))
+        want = int(said[-1]) if said else None
         got = summary.get("frames", 0) + summary.get("skipped_frames", 0) + 1
         if want is not None and got < want:
             raise CrowdtrackError(f"the merger published tracks for {got} of the {want} "
