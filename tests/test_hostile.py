@@ -151,3 +151,27 @@ def test_plain_msgpack_seeds_with_a_float_frame_are_refused():
                          "x": [1.0], "y": [1.0], "w": [1.0], "h": [1.0]})
     with pytest.raises(WireError, match="'frame'.*not an int"):
         parse(raw)
+
+
+def test_a_spare_joining_a_long_stream_takes_its_states_and_crops():
+    """A spare (no frame tracked yet) joining at frame 5,000 takes the states of any frame
+    and crops near the newest state (its windows start there, not at frame -1); a worker
+    that tracked frame 5,000 refuses crops more than crops_ahead past it."""
+    from crowdtrack.tracker.service import _Inbox
+    from crowdtrack.wire.messages import Frame
+
+    inbox = _Inbox("s", lambda _: None, (1, 2))
+    st = State(stream="s", frame=5000, ts=0.1, arrays=_state_arrays())
+    assert inbox.foreign(st) is None
+    with inbox.lock:
+        inbox._file(st, None, "crowdtrack/s/state")
+
+    def crop(f):
+        return Frame.from_image("s", f, 0.0, np.zeros((H, 200, 3), np.uint8), width=W,
+                                height=H, tile=0, grid=(1, 2), margin=40)
+
+    assert inbox.foreign(crop(5001)) is None and inbox.foreign(crop(5032)) is None
+    assert inbox.foreign(crop(5033))[0] == "too far ahead"
+    inbox.forget(5000)  # tracked frame 5000
+    assert inbox.foreign(crop(5000))[0] == "late"
+    assert inbox.foreign(crop(5010)) is None

@@ -121,7 +121,8 @@ class _Inbox:
         self.grid_rc = tuple(grid_rc)
         self.tiles = grid_rc[0] * grid_rc[1]
         self.limits = limits or PipelineConfig()
-        self.done = -1  # the last frame tracked (a spare: the newest state): windows' start
+        self.done = -1  # the last frame tracked: the windows' start
+        self.newest_state = -1  # the newest State taken (a spare's windows start there)
         self.model_check = None  # (ids, model state) -> problem or None, once models exist
         self.frames: dict[tuple[int, int], Frame] = {}
         self.pixels: dict[tuple[int, int], np.ndarray] = {}  # decoded, same keys
@@ -190,9 +191,12 @@ class _Inbox:
                 return "late", f"frame {frame}: frame {self.done} is tracked already"
             ahead = (self.limits.crops_ahead if isinstance(msg, Frame)
                      else self.limits.frames_ahead)
-            if frame > self.done + ahead:
+            # from the last frame tracked; a spare (none tracked) takes states of any frame
+            # (it keeps only the newest) and crops and hand-offs near the newest state
+            ref = self.done if isinstance(msg, State) else max(self.done, self.newest_state)
+            if not (isinstance(msg, State) and self.done < 0) and frame > ref + ahead:
                 return "too far ahead", (f"frame {frame}: more than {ahead} frames past frame "
-                                         f"{self.done} ([pipeline] "
+                                         f"{ref} ([pipeline] "
                                          f"{'crops' if isinstance(msg, Frame) else 'frames'}"
                                          "_ahead)")
         if isinstance(msg, Frame) and tuple(msg.grid) != self.grid_rc:
@@ -257,6 +261,7 @@ class _Inbox:
             self.first_crop.setdefault(msg.tile, msg.frame)
         elif isinstance(msg, State):
             self.states[msg.frame] = msg
+            self.newest_state = max(self.newest_state, msg.frame)
         elif isinstance(msg, Handoff) and "/checkpoint/" in key:
             old = self.checkpoints.get(msg.tile)
             if old is None or msg.frame >= old.frame:
@@ -913,7 +918,9 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
         # tiles nobody serves send no hand-offs: a dead worker's, and one given to this
         # worker that it has not adopted yet (no crop of it in: it missed the frames ingest
         # sent before it subscribed)
-        dead = ctx.links.dead_tiles(ctx.grid.tiles) - set(trackers) - moving
+        # (its old worker's token may be back: paused, it woke and declares it again)
+        dead = ((ctx.links.dead_tiles(ctx.grid.tiles) | set(ctx.pending)) - set(trackers)
+                - moving)
 
         def have() -> bool:
             got = set()
