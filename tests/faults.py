@@ -17,30 +17,17 @@ import sys
 import threading
 import time
 from pathlib import Path
-from typing import Any
 
-from crowdtrack.bench.procs import Mesh
-from crowdtrack.wire.codec import encode
+from crowdtrack.bench.procs import Mesh, forge
 
-__all__ = ["Faults", "Hostile", "Live", "Watch", "client_config", "forge", "spawn"]
+__all__ = ["Faults", "Hostile", "Live", "Watch", "assert_on_truth", "client_config", "forge",
+           "spawn"]
 
 
 def spawn(args: list[str], log: Path) -> subprocess.Popen:
     """``crowdtrack args`` as a process, its output in ``log``."""
     return subprocess.Popen([sys.executable, "-P", "-m", "crowdtrack", *args],
                             stdout=log.open("w"), stderr=subprocess.STDOUT)
-
-
-def forge(msg, **fields: Any) -> bytes:
-    """``msg`` (a crowdtrack message) encoded with ``fields`` replaced or added: well-formed
-    msgpack, any content (a field set to ``...`` is removed)."""
-    wire = msg.to_wire()
-    for k, v in fields.items():
-        if v is ...:
-            wire.pop(k, None)
-        else:
-            wire[k] = v
-    return encode(wire)
 
 
 class Watch:
@@ -92,6 +79,19 @@ class Watch:
     def __exit__(self, *exc) -> None:
         self._sub.undeclare()
         self.session.close()
+
+
+def assert_on_truth(got: dict, truth) -> None:
+    """Every Tracks message in ``got`` (frame -> message) lists every person of ``truth``
+    ``(F, N, 2)`` (ids 0..N-1, ended rows aside), each within 4 px of its point."""
+    import numpy as np
+
+    ids = list(range(truth.shape[1]))
+    for f, msg in got.items():
+        live = msg.state != 3
+        assert sorted(msg.ids[live].tolist()) == ids, f"frame {f}: {msg.ids}"
+        for i, x, y in zip(msg.ids, msg.x, msg.y, strict=True):
+            assert np.hypot(x - truth[f, i, 0], y - truth[f, i, 1]) < 4.0, f"frame {f}: {i}"
 
 
 def client_config(connect: list[str]):

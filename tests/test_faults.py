@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 import pytest
 from drawn import people_frame
-from faults import Faults, Live, forge
+from faults import Faults, Live, assert_on_truth, forge
 
 from crowdtrack.io.tables import read_tracks
 from crowdtrack.wire.messages import Frame, Seeds, Tracks
@@ -51,11 +51,7 @@ def _walkers(frames: int, speed: float = 1.5) -> np.ndarray:
 def _on_truth(got: dict, truth: np.ndarray, frames: int) -> None:
     """Every frame arrived once, listing every person within 4 px."""
     assert sorted(got) == list(range(frames)), f"frames {sorted(got)[:5]}..{max(got)}"
-    for f, msg in got.items():
-        live = msg.state != 3
-        assert sorted(msg.ids[live].tolist()) == list(range(truth.shape[1])), f"frame {f}"
-        for i, x, y in zip(msg.ids, msg.x, msg.y, strict=True):
-            assert np.hypot(x - truth[f, i, 0], y - truth[f, i, 1]) < 4.0, f"frame {f}: {i}"
+    assert_on_truth(got, truth)
 
 
 def _model_of(n: int) -> dict:
@@ -200,6 +196,35 @@ def _synth(tmp: Path, frames: int) -> tuple[Path, Path]:
     return next(scene.glob("video.*")), scene / "seeds.csv"
 
 
+def _faulted_run(tmp_path: Path, frames: int, plan):
+    """``crowdtrack run`` (2 workers, 1x2 tiles, paced at 8 frames/s so the test's session
+    joins in time to act at the frame it means) on a generated scene, with the faults
+    ``plan(Faults)`` adds; asserts it ends with exit 0 and every frame. Returns the
+    video, seeds, run text, Tracks by frame, the tracks file and the Faults done."""
+    from types import SimpleNamespace
+
+    from faults import Watch, client_config
+
+    video, seeds = _synth(tmp_path, frames)
+    out = tmp_path / "run.csv"
+    run = _Run([str(video), "--seeds", str(seeds), "--out", str(out), "--workers", "2",
+                "--tiles", "1x2", "--verbose", "--rate", "8"])
+    run.wait_started(60)
+    with Watch(client_config([run.endpoints["merger"]]), run.stream) as watch:
+        faults = plan(Faults(watch, pid_of=run.pids.__getitem__))
+        faults.start()
+        rc = run.wait(600)
+        faults.join(10)
+        got = dict(watch.got)
+    text = run.text()
+    (tmp_path / "run.log").write_text(text)
+    assert rc == 0, text[-4000:]
+    tracks = read_tracks(out)
+    assert sorted(set(tracks.frame.tolist())) == list(range(frames))
+    return SimpleNamespace(video=video, seeds=seeds, text=text, got=got, tracks=tracks,
+                           faults=faults)
+
+
 @pytest.mark.slow
 def test_run_survives_a_killed_worker_with_detector_born_people_in_its_tile(tmp_path):
     """``crowdtrack run`` (2 workers, 1x2 tiles, the detector on) on a generated scene where
@@ -207,43 +232,27 @@ def test_run_survives_a_killed_worker_with_detector_born_people_in_its_tile(tmp_
     the dead worker's tile — holding people the detector found — and the run ends with
     every frame and the same people (it ended with rc 1 at 31 of 80 frames, and the
     surviving worker died taking over a detector-born id)."""
-    from faults import Watch, client_config
-
     frames = 40
-    video, seeds = _synth(tmp_path, frames)
-    out = tmp_path / "run.csv"
-    # paced: the test's session joins in time to act at the frame it means
-    run = _Run([str(video), "--seeds", str(seeds), "--out", str(out), "--workers", "2",
-                "--tiles", "1x2", "--verbose", "--rate", "8"])
-    run.wait_started(60)
-    with Watch(client_config([run.endpoints["merger"]]), run.stream) as watch:
-        faults = Faults(watch, pid_of=run.pids.__getitem__).at(15, "kill", "tracker1")
-        faults.start()
-        rc = run.wait(600)
-        faults.join(10)
-        got = dict(watch.got)
-    text = run.text()
-    (tmp_path / "run.log").write_text(text)
-    assert rc == 0, text[-3000:]
-    assert "started tracker1+1" in text and "took over tile 1" in text, text[-3000:]
-    tracks = read_tracks(out)
-    assert sorted(set(tracks.frame.tolist())) == list(range(frames))
-    killed_at = faults.done[0][2]
+    r = _faulted_run(tmp_path, frames, lambda f: f.at(15, "kill", "tracker1"))
+    assert "started tracker1+1" in r.text and "took over tile 1" in r.text, r.text[-3000:]
+    killed_at = r.faults.done[0][2]
     assert killed_at <= 20, f"killed at frame {killed_at}: the test joined the stream late"
-    assert any(i >= 1_000_000 for i in got[killed_at].ids), \
+    assert any(i >= 1_000_000 for i in r.got[killed_at].ids), \
         "no detector-born person before the kill: the scene does not test it"
-    _assert_same_people_at_the_end(tmp_path, video, seeds, tracks, frames)
+    _assert_same_people_at_the_end(tmp_path, r, frames)
 
 
-def _assert_same_people_at_the_end(tmp_path, video, seeds, tracks, frames) -> None:
-    """The users' people live at the last frame of ``tracks`` are those of one undisturbed
-    ``crowdtrack track`` (at most 5 % missing: a fault may lose someone at a border)."""
+def _assert_same_people_at_the_end(tmp_path, run, frames) -> None:
+    """The users' people live at the last frame of ``run`` (:func:`_faulted_run`) are those
+    of one undisturbed ``crowdtrack track`` (at most 5 % missing: a fault may lose
+    someone at a border)."""
     ref = tmp_path / "track.csv"
-    r = subprocess.run([sys.executable, "-m", "crowdtrack", "track", str(video), "--seeds",
-                        str(seeds), "--out", str(ref), "--quiet"], capture_output=True,
-                       text=True, timeout=300)
+    r = subprocess.run([sys.executable, "-m", "crowdtrack", "track", str(run.video),
+                        "--seeds", str(run.seeds), "--out", str(ref), "--quiet"],
+                       capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     ref_t = read_tracks(ref)
+    tracks = run.tracks
     last = frames - 1
     mine = set(tracks.ids[(tracks.frame == last) & (tracks.state != "ended")].tolist())
     theirs = set(ref_t.ids[(ref_t.frame == last) & (ref_t.state != "ended")].tolist())
@@ -258,31 +267,12 @@ def test_run_goes_on_when_a_worker_is_paused_and_resumed(tmp_path):
     the stream (it deadlocked: rc 1 at 33 of 80 frames). The run ends with every frame."""
     import time
 
-    from faults import Watch, client_config
-
     frames = 40
-    video, seeds = _synth(tmp_path, frames)
-    out = tmp_path / "run.csv"
-    # paced: the test's session joins in time to act at the frame it means
-    run = _Run([str(video), "--seeds", str(seeds), "--out", str(out), "--workers", "2",
-                "--tiles", "1x2", "--verbose", "--rate", "8"])
-    run.wait_started(60)
-    with Watch(client_config([run.endpoints["merger"]]), run.stream) as watch:
-        faults = (Faults(watch, pid_of=run.pids.__getitem__)
-                  .at(10, "pause", "tracker1")
-                  .at(10, lambda: time.sleep(12.0))
-                  .at(10, "resume", "tracker1"))
-        faults.start()
-        rc = run.wait(600)
-        faults.join(10)
-    text = run.text()
-    (tmp_path / "run.log").write_text(text)
-    assert rc == 0, text[-4000:]
-    assert faults.done[0][2] <= 15, f"paused at frame {faults.done[0][2]}: joined late"
-    assert "let tile 1 go" in text and "took over tile 1" in text, text[-4000:]
-    tracks = read_tracks(out)
-    assert sorted(set(tracks.frame.tolist())) == list(range(frames))
-    _assert_same_people_at_the_end(tmp_path, video, seeds, tracks, frames)
+    r = _faulted_run(tmp_path, frames, lambda f: f.at(10, "pause", "tracker1")
+                     .at(10, lambda: time.sleep(12.0)).at(10, "resume", "tracker1"))
+    assert r.faults.done[0][2] <= 15, f"paused at frame {r.faults.done[0][2]}: joined late"
+    assert "let tile 1 go" in r.text and "took over tile 1" in r.text, r.text[-4000:]
+    _assert_same_people_at_the_end(tmp_path, r, frames)
 
 
 def test_run_refuses_frames_below_one_before_it_starts_anything(tmp_path):

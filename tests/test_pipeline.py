@@ -16,6 +16,7 @@ import msgpack
 import numpy as np
 import pytest
 from drawn import people_frame
+from faults import Live, assert_on_truth
 
 from crowdtrack.bench.procs import Mesh
 from crowdtrack.io.tables import read_tracks
@@ -313,55 +314,6 @@ def test_births_from_a_file_run_equals_track(tmp_path):
         assert np.linalg.norm(_points(tracks, frames - 1)[i] - truth[-1, i]) < 3.0
 
 
-class _Live:
-    """A pipeline of real processes on a loopback mesh, with the test's own session
-    collecting every Tracks message by frame. ``start(name, args)`` spawns ``crowdtrack
-    args`` as peer ``name`` (log in ``tmp/<name>.log``); on exit every process is stopped
-    and waited for."""
-
-    def __init__(self, tmp: Path, stream: str, *names: str) -> None:
-        self.tmp, self.stream = tmp, stream
-        self.mesh = _Mesh(*names, "test")
-        self.got: dict = {}
-        self.procs: dict[str, subprocess.Popen] = {}
-
-    def __enter__(self) -> _Live:
-        from crowdtrack.wire.messages import parse
-
-        self._session = self.mesh.session("test")
-        session = self._session.__enter__()
-        self._sub = session.declare_subscriber(
-            f"crowdtrack/{self.stream}/tracks",
-            lambda s: self.got.__setitem__((m := parse(bytes(s.payload))).frame, m))
-        return self
-
-    def start(self, name: str, args: list[str]) -> subprocess.Popen:
-        self.procs[name] = _spawn([*args, *self.mesh.args(name)], self.tmp / f"{name}.log")
-        return self.procs[name]
-
-    def log(self, name: str) -> str:
-        return (self.tmp / f"{name}.log").read_text()
-
-    def __exit__(self, *exc) -> None:
-        for p in self.procs.values():
-            if p.poll() is None:
-                p.terminate()
-        for p in self.procs.values():
-            p.wait(30)
-        self._sub.undeclare()
-        self._session.__exit__(*exc)
-
-    def assert_on_truth(self, truth: np.ndarray) -> None:
-        """Every frame received lists every target (same ids), each within 4 px of its
-        person."""
-        ids = list(range(truth.shape[1]))
-        for f, msg in self.got.items():
-            live = msg.state != 3
-            assert sorted(msg.ids[live].tolist()) == ids, f"frame {f}: {msg.ids}"
-            for i, x, y in zip(msg.ids, msg.x, msg.y, strict=True):
-                assert np.hypot(x - truth[f, i, 0], y - truth[f, i, 1]) < 4.0, f"{f}: {i}"
-
-
 def _walkers(frames: int, speed: float, n: int) -> np.ndarray:
     """``(F, n, 2)``: people walking left and right across the 1x2 border at ``speed``."""
     t = np.arange(frames, dtype=float)
@@ -381,7 +333,7 @@ def test_merger_killed_and_restarted_resumes_from_its_checkpoint(tmp_path):
     folder, seeds = _scene(tmp_path, truth)
     tiles = ["--stream", "restart", "--tiles", "1x2"]
     merger = ["merger", *tiles, "--checkpoint", str(tmp_path / "merger.ckpt")]
-    with _Live(tmp_path, "restart", "merger", "tracker", "ingest") as live:
+    with Live(tmp_path, "restart", "merger", "tracker", "ingest") as live:
         live.start("merger", merger)
         live.start("tracker", ["tracker", *tiles, "--tile", "0", "--tile", "1"])
         ingest = live.start("ingest", ["ingest", str(folder), *tiles, "--seeds", str(seeds),
@@ -435,7 +387,7 @@ def test_births_put_while_the_merger_is_down_are_not_lost(tmp_path):
         for i, g in born_at.items()))
     tiles = ["--stream", "rebirth", "--tiles", "1x2"]
     merger = ["merger", *tiles, "--checkpoint", str(tmp_path / "merger.ckpt")]
-    with _Live(tmp_path, "rebirth", "merger", "tracker", "ingest") as live:
+    with Live(tmp_path, "rebirth", "merger", "tracker", "ingest") as live:
         live.start("merger", merger)
         live.start("tracker", ["tracker", *tiles, "--tile", "0", "--tile", "1"])
         ingest = live.start("ingest", ["ingest", str(folder), *tiles, "--seeds", str(seeds),
@@ -467,7 +419,7 @@ def test_worker_killed_its_tiles_move_to_the_other_and_ids_are_kept(tmp_path):
     truth = _walkers(frames, 1.5, 4)
     folder, seeds = _scene(tmp_path, truth)
     tiles = ["--stream", "failover", "--tiles", "1x2"]
-    with _Live(tmp_path, "failover", "merger", "w0", "w1", "ingest") as live:
+    with Live(tmp_path, "failover", "merger", "w0", "w1", "ingest") as live:
         live.start("merger", ["merger", *tiles])
         live.start("w0", ["tracker", *tiles, "--tile", "0"])
         live.start("w1", ["tracker", *tiles, "--tile", "1"])
@@ -482,7 +434,7 @@ def test_worker_killed_its_tiles_move_to_the_other_and_ids_are_kept(tmp_path):
     killed = int(re.search(r"assigned to \S+ after frame (\d+)", merger).group(1))
     assert took - killed <= 8  # within the credit window and a frame or two
     assert sorted(live.got) == list(range(frames))
-    live.assert_on_truth(truth)  # on their people throughout (coasting while unserved)
+    assert_on_truth(live.got, truth)  # on their people throughout (coasting while unserved)
 
 
 def _assert_equals_track(got: dict, folder: Path, seeds: Path, tmp: Path) -> float:
@@ -519,7 +471,7 @@ def test_a_worker_added_mid_stream_takes_a_tile_and_the_tracks_equal_one_process
     truth = _walkers(frames, 1.0, 4)
     folder, seeds = _scene(tmp_path, truth)
     tiles = ["--stream", "rebalance", "--tiles", "1x2"]
-    with _Live(tmp_path, "rebalance", "merger", "w0", "w1", "ingest") as live:
+    with Live(tmp_path, "rebalance", "merger", "w0", "w1", "ingest") as live:
         live.start("merger", ["merger", *tiles])
         live.start("w0", ["tracker", *tiles, "--tile", "0", "--tile", "1"])
         # paced (offline: nothing dropped) so that the stream outlasts a process start

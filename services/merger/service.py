@@ -35,6 +35,7 @@ from crowdtrack.errors import CrowdtrackError, InputError
 from crowdtrack.io.tables import Seeds as SeedTable
 from crowdtrack.io.tables import write_tracks
 from crowdtrack.net import qos
+from crowdtrack.net.changes import Changes
 from crowdtrack.net.health import Health
 from crowdtrack.net.options import ZenohOptions
 from crowdtrack.net.presence import Presence, declare_token
@@ -133,8 +134,7 @@ class _Inbox:
         self.last = 0  # the last frame merged (frame 0: the seeds): the windows' start
         self.held = 0  # ids in the births held
         self.lock = threading.Lock()
-        self.changed = threading.Condition(self.lock)  # notified when a message is filed
-        self.generation = 0  # messages filed so far: the merge loop wakes on a change
+        self.changes = Changes(self.lock)  # counts the messages filed: waits wake on it
         self.proposals: dict[int, dict[int, Proposals]] = {}
         self.seeds: Seeds | None = None
         self.births: list[Seeds] = []
@@ -150,20 +150,6 @@ class _Inbox:
         """Forget which births messages of frames before ``frame`` were taken (call with
         the lock held)."""
         self._births_seen = {k for k in self._births_seen if k[0] >= frame}
-
-    def news(self, seen: int, timeout: float) -> int:
-        """Wait until a message is filed after generation ``seen`` (at most ``timeout`` s);
-        the generation now. Read ``generation`` before looking at what came: what is
-        filed in between is not missed."""
-        with self.changed:
-            if self.generation == seen:
-                self.changed.wait(timeout)
-            return self.generation
-
-    def _filed(self) -> None:
-        """Count a message filed and wake the merge loop (the lock held)."""
-        self.generation += 1
-        self.changed.notify_all()
 
     def _parse(self, sample, kinds: tuple[type, ...]):
         """The sample's message if it is one of ``kinds`` of this stream, else None."""
@@ -185,7 +171,7 @@ class _Inbox:
             full = len(self.readies) >= 1000  # bounded; tick() empties it every loop
             if not full:
                 self.readies.append(msg)
-                self._filed()
+                self.changes.note()
         if full:
             self.drops.drop("too many ready messages", f"{sample.key_expr}: from worker "
                             f"{msg.worker[:8]}")
@@ -234,7 +220,7 @@ class _Inbox:
             else:
                 self.proposals.setdefault(msg.frame, {})[msg.tile] = msg
                 self.sizes[msg.tile] += len(sample.payload)
-            self._filed()
+            self.changes.note()
 
 
 def _tracks_msg(stream: str, frame: int, ts: float, ft: FrameTracks,
@@ -738,7 +724,7 @@ def _serve(session, stream, grid_rc, config, inbox: _Inbox, tracks_pub, state_pu
         log(f"{len(seeds.ids)} seeds; tracks of frame 0 published")
     t_start = time.monotonic()
     first_seen: dict[int, float] = {}
-    seen = inbox.generation
+    seen = inbox.changes.count
     while not stop():
         with inbox.lock:
             pending = {g: dict(ps) for g, ps in inbox.proposals.items() if g > last}
@@ -759,7 +745,7 @@ def _serve(session, stream, grid_rc, config, inbox: _Inbox, tracks_pub, state_pu
         if not done and not late:
             # woken by the next message, or after a tick for time-outs and liveliness
             wait = min([0.05, *(first_seen[g] + tile_timeout - now for g in pending)])
-            seen = inbox.news(seen, max(wait, 0.001))
+            seen = inbox.changes.wait(seen, max(wait, 0.001))
             continue
         f = min(done + late)
         got = pending[f]

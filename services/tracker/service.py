@@ -37,6 +37,7 @@ import numpy as np
 from crowdtrack.errors import CrowdtrackError, InputError
 from crowdtrack.io.tables import Seeds as SeedTable
 from crowdtrack.net import qos
+from crowdtrack.net.changes import Changes
 from crowdtrack.net.health import Health
 from crowdtrack.net.options import ZenohOptions
 from crowdtrack.net.presence import Presence, declare_token
@@ -132,8 +133,7 @@ class _Inbox:
         self.drops = Drops(f"{keys.ROOT}/{stream}/...", log,
                            max_bytes=int(self.limits.max_message_mb * 1e6))
         self.lock = threading.Lock()  # callbacks run on zenoh's threads
-        self.changed = threading.Condition(self.lock)  # notified when a message is filed
-        self.generation = 0  # how many messages were filed: waits wake on a change
+        self.changes = Changes(self.lock)  # counts the messages filed: waits wake on it
         self.expect: dict[int, tuple] = {}  # tile -> (width, height, crop rect) from frame 0
         self.assigns: list[Assign] = []  # tiles the merger gives this worker
         self.others: list[Assign] = []  # tiles the merger gives another worker
@@ -229,23 +229,13 @@ class _Inbox:
             self.drops.drop("invalid model", "a hand-off or checkpoint received before the "
                             "seeds: its model does not fit this tracker's")
 
-    def news(self, seen: int, timeout: float) -> int:
-        """Wait until a message is filed after generation ``seen`` (at most ``timeout`` s);
-        the generation now. Read ``generation`` before testing what is waited for: what
-        comes in between is not missed."""
-        with self.changed:
-            if self.generation == seen:
-                self.changed.wait(timeout)
-            return self.generation
-
     def _image_size(self) -> tuple[int, int] | None:
         """The stream's image size as the seeds say it (None: not said yet)."""
         s = self.seeds
         return (s.width, s.height) if s is not None and s.width else None
 
     def _file(self, msg, pixels: np.ndarray | None, key: str) -> None:
-        self.generation += 1
-        self.changed.notify_all()
+        self.changes.note()
         if isinstance(msg, Frame):
             k = (msg.tile, msg.frame)
             if k in self.frames:  # the same crop twice, or another image's before the seeds
@@ -504,17 +494,12 @@ _TICK = 0.05  # s: the longest a wait sleeps without news (stop, liveliness, tim
 def _wait(inbox: _Inbox, condition, what: str, timeout: float, stop) -> bool:
     """Wait until ``condition()`` (tested again whenever a message is filed, and every
     ``_TICK`` s); False if ``stop()``; CrowdtrackError on timeout."""
-    deadline = time.monotonic() + timeout
-    seen = inbox.generation
-    while not condition():
-        if stop():
-            return False
-        left = deadline - time.monotonic()
-        if left < 0:
-            raise CrowdtrackError(f"no {what} within {timeout:g} s; is the pipeline running "
-                                  "(ingest, merger, the other workers)?")
-        seen = inbox.news(seen, min(_TICK, left))
-    return True
+    if _wait_until(inbox, condition, timeout, stop):
+        return True
+    if stop():
+        return False
+    raise CrowdtrackError(f"no {what} within {timeout:g} s; is the pipeline running "
+                          "(ingest, merger, the other workers)?")
 
 
 def _seed_table(msg: Seeds) -> SeedTable:
@@ -616,7 +601,7 @@ def _idle(ctx: _Context) -> int | None:
     inbox = ctx.inbox
     ctx.counters.state = "waiting"
     ctx.log("no tiles: waiting for the merger to give this worker one")
-    seen = inbox.generation
+    seen = inbox.changes.count
     while not ctx.stop():
         ctx.take_assignments()
         ctx.send_ready()
@@ -635,7 +620,7 @@ def _idle(ctx: _Context) -> int | None:
             return max(fr.frame, newest if newest is not None else -1)
         if newest is not None:
             inbox.forget(newest)  # nothing to track: keep only what a hand-over may need
-        seen = inbox.news(seen, _TICK)
+        seen = inbox.changes.wait(seen, _TICK)
     return None
 
 
@@ -725,7 +710,7 @@ def _next_frame(ctx: _Context, prev: int) -> int | None:
     """The first frame after ``prev`` whose crops of every tile served (a spare: of the
     tiles coming to it) are in (live mode skips frames: ingest drops them whole); None
     when stopped or when there is nothing left to serve."""
-    seen = ctx.inbox.generation
+    seen = ctx.inbox.changes.count
     while not ctx.stop():
         ctx.take_assignments()
         ctx.send_ready()
@@ -735,7 +720,7 @@ def _next_frame(ctx: _Context, prev: int) -> int | None:
         g = ctx.inbox.first_complete(tiles, prev)
         if g is not None:
             return g
-        seen = ctx.inbox.news(seen, _TICK)
+        seen = ctx.inbox.changes.wait(seen, _TICK)
     return None
 
 
@@ -981,13 +966,13 @@ def _features_pool() -> ThreadPoolExecutor:
 
 
 def _wait_until(inbox: _Inbox, condition, timeout: float, stop) -> bool:
-    """Wait up to ``timeout`` s for ``condition()`` (as :func:`_wait`); its last value
-    (False when stopped)."""
+    """Wait up to ``timeout`` s for ``condition()``, tested again whenever a message is
+    filed and every ``_TICK`` s; its last value (False when stopped)."""
     deadline = time.monotonic() + timeout
-    seen = inbox.generation
+    seen = inbox.changes.count
     while not condition():
         left = deadline - time.monotonic()
         if stop() or left < 0:
             return False
-        seen = inbox.news(seen, min(_TICK, left))
+        seen = inbox.changes.wait(seen, min(_TICK, left))
     return True

@@ -218,14 +218,9 @@ def _hostile(p, stream: str, args: argparse.Namespace) -> int:
     answers, births and crops for frame 10^9. Returns how many were sent."""
     import numpy as np
 
-    from crowdtrack.wire.codec import encode
+    from crowdtrack.bench.procs import forge as forged
     from crowdtrack.wire.messages import Frame, Seeds, Tracks
     from crowdtrack.wire.pipeline import Handoff, Proposals
-
-    def forged(msg, **fields) -> bytes:
-        wire = msg.to_wire()
-        wire.update(fields)
-        return encode(wire)
 
     key = f"crowdtrack/{stream}"
     far = 10**9

@@ -25,7 +25,22 @@ import numpy as np
 
 from crowdtrack.errors import CrowdtrackError
 
-__all__ = ["Mesh", "Pipeline", "births_rows", "rss_kib", "tracks_table"]
+__all__ = ["Mesh", "Pipeline", "births_rows", "forge", "rss_kib", "tracks_table"]
+
+
+def forge(msg, **fields) -> bytes:
+    """``msg`` (a crowdtrack message) encoded with ``fields`` replaced or added — well-formed
+    msgpack, any content; a field set to ``...`` is removed (what a hostile client sends:
+    ``crowdtrack bench failover``'s hostile scenario, tests/faults.py)."""
+    from crowdtrack.wire.codec import encode
+
+    wire = msg.to_wire()
+    for k, v in fields.items():
+        if v is ...:
+            wire.pop(k, None)
+        else:
+            wire[k] = v
+    return encode(wire)
 
 
 def rss_kib(pid: int) -> int | None:
