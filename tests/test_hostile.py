@@ -163,8 +163,7 @@ def test_a_spare_joining_a_long_stream_takes_its_states_and_crops():
     inbox = _Inbox("s", lambda _: None, (1, 2))
     st = State(stream="s", frame=5000, ts=0.1, arrays=_state_arrays())
     assert inbox.foreign(st) is None
-    with inbox.lock:
-        inbox._file(st, None, "crowdtrack/s/state")
+    inbox._take("crowdtrack/s/state", (st, None, None), 0)
 
     def crop(f):
         return Frame.from_image("s", f, 0.0, np.zeros((H, 200, 3), np.uint8), width=W,

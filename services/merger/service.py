@@ -21,7 +21,6 @@ from __future__ import annotations
 import json
 import os
 import sys
-import threading
 import time
 from collections import Counter, deque
 from contextlib import ExitStack
@@ -31,12 +30,13 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
+from crowdtrack.cluster.schedule import Seen, TileSchedule
 from crowdtrack.errors import CrowdtrackError, InputError
 from crowdtrack.io.tables import Seeds as SeedTable
 from crowdtrack.io.tables import write_tracks
 from crowdtrack.net import qos
-from crowdtrack.net.changes import Changes
 from crowdtrack.net.health import Health
+from crowdtrack.net.mailbox import Mailbox
 from crowdtrack.net.options import ZenohOptions
 from crowdtrack.net.presence import Presence, declare_token
 from crowdtrack.net.session import open_session
@@ -128,53 +128,50 @@ class MergerCounters:
 
 
 class _Inbox:
+    """What the merger receives: parsed on zenoh's threads (:meth:`callback`), then filed
+    by the serving thread alone (:meth:`pump`), so nothing here needs a lock."""
+
     def __init__(self, stream: str, log, limits: PipelineConfig | None = None) -> None:
         self.stream = stream
         self.limits = limits or PipelineConfig()
         self.last = 0  # the last frame merged (frame 0: the seeds): the windows' start
         self.held = 0  # ids in the births held
-        self.lock = threading.Lock()
-        self.changes = Changes(self.lock)  # counts the messages filed: waits wake on it
         self.proposals: dict[int, dict[int, Proposals]] = {}
         self.seeds: Seeds | None = None
         self.births: list[Seeds] = []
         self._births_seen: set[tuple] = set()  # (frame, ids) of births messages taken
         self.checkpoints: dict[int, bytes] = {}  # tile -> its latest checkpoint (bytes)
         self.readies: list[Ready] = []  # workers ready to take a tile moving to them
-        self.accepts = None  # (frame, tile, worker) -> bool: whose answers count (_Failover)
+        self.accepts = None  # (frame, tile, worker) -> bool: whose answers count (schedule)
         self.drops = Drops(f"{keys.ROOT}/{stream}/...", log,
                            max_bytes=int(self.limits.max_message_mb * 1e6))
+        self.mailbox = Mailbox(_MAILBOX, self.drops)
         self.sizes: Counter = Counter()
 
-    def forget_births_before(self, frame: int) -> None:
-        """Forget which births messages of frames before ``frame`` were taken (call with
-        the lock held)."""
-        self._births_seen = {k for k in self._births_seen if k[0] >= frame}
+    def callback(self, kinds: tuple[type, ...]):
+        """A zenoh subscriber callback: parse the sample (drops counted) and hand it to
+        the serving thread."""
+        def receive(sample) -> None:
+            msg = self.drops.accept(sample.payload, sample.key_expr, self.stream, kinds)
+            if msg is not None:
+                raw = bytes(sample.payload) if isinstance(msg, Handoff) else None
+                self.mailbox.put(str(sample.key_expr), (msg, raw), len(sample.payload))
+        return receive
 
-    def _parse(self, sample, kinds: tuple[type, ...]):
-        """The sample's message if it is one of ``kinds`` of this stream, else None."""
-        return self.drops.accept(sample.payload, sample.key_expr, self.stream, kinds)
+    def pump(self, timeout: float) -> int:
+        """File what came (waiting up to ``timeout`` s for something); how many."""
+        return self.mailbox.pump(self._file, timeout)
 
-    def take_checkpoint(self, sample) -> None:
-        """A tile's checkpoint: kept as bytes (for an Assign), the latest per tile."""
-        msg = self._parse(sample, (Handoff,))
+    def take(self, sample) -> None:
+        """Parse and file a reply on the serving thread (queryable answers)."""
+        msg = self.drops.accept(sample.payload, sample.key_expr, self.stream,
+                                (Proposals, Seeds))
         if msg is not None:
-            with self.lock:
-                self.checkpoints[msg.tile] = bytes(sample.payload)
+            self._file(str(sample.key_expr), (msg, None), len(sample.payload))
 
-    def take_ready(self, sample) -> None:
-        """A worker holds the crops of a tile moving to it (for :class:`_Failover`)."""
-        msg = self._parse(sample, (Ready,))
-        if msg is None:
-            return
-        with self.lock:
-            full = len(self.readies) >= 1000  # bounded; tick() empties it every loop
-            if not full:
-                self.readies.append(msg)
-                self.changes.note()
-        if full:
-            self.drops.drop("too many ready messages", f"{sample.key_expr}: from worker "
-                            f"{msg.worker[:8]}")
+    def forget_births_before(self, frame: int) -> None:
+        """Forget which births messages of frames before ``frame`` were taken."""
+        self._births_seen = {k for k in self._births_seen if k[0] >= frame}
 
     def _window(self, msg) -> tuple[str, str] | None:
         """``(category, reason)`` for an answer or births outside the frames this merger
@@ -191,36 +188,42 @@ class _Inbox:
             return "too many births", (f"frame {msg.frame}: {len(msg.ids)} more births "
                                        f"while {self.held} wait ([pipeline] max_targets "
                                        f"{self.limits.max_targets})")
-        return None
-
-    def take(self, sample) -> None:
-        msg = self._parse(sample, (Proposals, Seeds))
-        if msg is None:
-            return
-        with self.lock:
-            problem = self._window(msg)
-        if problem is not None:
-            self.drops.drop(problem[0], f"{sample.key_expr}: {problem[1]}")
-            return
         if (isinstance(msg, Proposals) and self.accepts is not None
                 and not self.accepts(msg.frame, msg.tile, msg.worker)):
-            self.drops.drop("not the tile's worker", f"{sample.key_expr}: frame {msg.frame} "
-                            f"answered by worker {msg.worker[:8]}, not the one serving it")
+            return "not the tile's worker", (f"frame {msg.frame} answered by worker "
+                                             f"{msg.worker[:8]}, not the one serving it")
+        return None
+
+    def _file(self, key: str, item, nbytes: int) -> None:
+        msg, raw = item
+        if isinstance(msg, Handoff):  # a tile's checkpoint: kept as bytes for an Assign
+            self.checkpoints[msg.tile] = raw
             return
-        with self.lock:
-            if isinstance(msg, Seeds) and msg.frame == 0:
-                if self.seeds is None:
-                    self.seeds = msg
-            elif isinstance(msg, Seeds):  # births at run time: seen in frame msg.frame
-                key = (msg.frame, tuple(msg.ids.tolist()))
-                if key not in self._births_seen:  # the same births live and replayed: once
-                    self._births_seen.add(key)
-                    self.births.append(msg)
-                    self.held += len(msg.ids)
+        if isinstance(msg, Ready):  # a worker holds the crops of a tile moving to it
+            if len(self.readies) >= 1000:  # bounded; every loop empties it
+                self.drops.drop("too many ready messages", f"{key}: from worker "
+                                f"{msg.worker[:8]}")
             else:
-                self.proposals.setdefault(msg.frame, {})[msg.tile] = msg
-                self.sizes[msg.tile] += len(sample.payload)
-            self.changes.note()
+                self.readies.append(msg)
+            return
+        problem = self._window(msg)
+        if problem is not None:
+            self.drops.drop(problem[0], f"{key}: {problem[1]}")
+        elif isinstance(msg, Seeds) and msg.frame == 0:
+            if self.seeds is None:
+                self.seeds = msg
+        elif isinstance(msg, Seeds):  # births at run time: seen in frame msg.frame
+            k = (msg.frame, tuple(msg.ids.tolist()))
+            if k not in self._births_seen:  # the same births live and replayed: once
+                self._births_seen.add(k)
+                self.births.append(msg)
+                self.held += len(msg.ids)
+        else:
+            self.proposals.setdefault(msg.frame, {})[msg.tile] = msg
+            self.sizes[msg.tile] += nbytes
+
+
+_MAILBOX = 10_000  # messages waiting for the merger's thread at most (a flood: dropped)
 
 
 def _tracks_msg(stream: str, frame: int, ts: float, ft: FrameTracks,
@@ -239,12 +242,11 @@ def _tracks_msg(stream: str, frame: int, ts: float, ft: FrameTracks,
 def _births_for(inbox: _Inbox, merger: TileMerger, frame: int, counters, log):
     """The births of seeds messages for frames up to ``frame`` (a late one is applied now,
     logged), checked: refused ones counted in ``dropped`` by reason."""
-    with inbox.lock:
-        due = [m for m in inbox.births if m.frame <= frame]
-        inbox.births = [m for m in inbox.births if m.frame > frame]
-        inbox.held = sum(len(m.ids) for m in inbox.births)
-        # a replay only repeats births after a checkpoint: older keys can go (bounded)
-        inbox.forget_births_before(frame - 64)
+    due = [m for m in inbox.births if m.frame <= frame]
+    inbox.births = [m for m in inbox.births if m.frame > frame]
+    inbox.held = sum(len(m.ids) for m in inbox.births)
+    # a replay only repeats births after a checkpoint: older keys can go (bounded)
+    inbox.forget_births_before(frame - 64)
     if not due:
         return None
     for m in due:
@@ -305,8 +307,9 @@ def run_merger(stream: str, grid_text: str, config: TrackerConfig, zenoh: ZenohO
     frames: list[FrameTracks] | None = [] if out is not None else None  # only for --out
     with ExitStack() as stack:
         session = stack.enter_context(open_session(zenoh))
-        stack.enter_context(session.declare_subscriber(keys.proposals_any(stream), inbox.take))
-        stack.enter_context(session.declare_subscriber(keys.seeds(stream), inbox.take))
+        answers = inbox.callback((Proposals, Seeds))
+        stack.enter_context(session.declare_subscriber(keys.proposals_any(stream), answers))
+        stack.enter_context(session.declare_subscriber(keys.seeds(stream), answers))
         tracks_pub = stack.enter_context(qos.declare_publisher(session, keys.tracks(stream),
                                                                qos.TRACKS_OFFLINE))
         state_pub = stack.enter_context(qos.declare_publisher(session, keys.state(stream),
@@ -316,20 +319,20 @@ def run_merger(stream: str, grid_text: str, config: TrackerConfig, zenoh: ZenohO
                                    lambda: counters.report(inbox)))
         counters.state = "waiting"
 
-        def covered() -> set[int]:
-            return {int(k.split("/")[-2]) for k in workers.keys()}  # noqa: SIM118
+        def every_tile(live: set[str]) -> bool:
+            return set(range(tiles)) <= {int(k.split("/")[-2]) for k in live}
 
         log(f"stream {stream}: waiting for workers on all {tiles} tiles of {grid_text}")
         deadline = time.monotonic() + wait_timeout
-        while len(covered() & set(range(tiles))) < tiles:
+        while not workers.wait_until(every_tile, min(0.1, deadline - time.monotonic())):
             if stop():
                 return counters
             if time.monotonic() > deadline:
+                have = {int(k.split("/")[-2]) for k in workers.keys()}  # noqa: SIM118
                 raise CrowdtrackError(
-                    f"no worker for tiles {sorted(set(range(tiles)) - covered())} of "
+                    f"no worker for tiles {sorted(set(range(tiles)) - have)} of "
                     f"{grid_text} within {wait_timeout:g} s; start `crowdtrack tracker "
                     f"--stream {stream} --tiles {grid_text} --tile T` for each")
-            time.sleep(0.005)
         stack.enter_context(declare_token(session, keys.alive(stream, "merger",
                                                               str(session.zid()))))
         log("every tile has a worker; ready")
@@ -338,9 +341,9 @@ def run_merger(stream: str, grid_text: str, config: TrackerConfig, zenoh: ZenohO
             assign_pub = stack.enter_context(qos.declare_publisher(session, keys.assign(stream),
                                                                    qos.SEEDS))
             stack.enter_context(session.declare_subscriber(keys.checkpoint_any(stream),
-                                                           inbox.take_checkpoint))
+                                                           inbox.callback((Handoff,))))
             stack.enter_context(session.declare_subscriber(keys.ready_any(stream),
-                                                           inbox.take_ready))
+                                                           inbox.callback((Ready,))))
             trackers = stack.enter_context(Presence(session, keys.alive_any(stream, "tracker")))
             failover = _Failover(stream, tiles, workers, assign_pub, inbox, counters, log,
                                  trackers)
@@ -361,277 +364,61 @@ def run_merger(stream: str, grid_text: str, config: TrackerConfig, zenoh: ZenohO
     return counters
 
 
-@dataclass
-class _Move:
-    """A tile moving from ``source`` to ``target`` (rebalancing), decided after ``decided``;
-    ``first``: the hand-over frame, fixed once the target is ready."""
-
-    source: str
-    target: str
-    decided: int
-    first: int | None = None
-    sent: float = 0.0  # monotonic time the Assign was last sent
-    since: float = 0.0  # monotonic time decided
-
-
 class _Failover:
-    """Which worker answers which tile, frame by frame.
-
-    - A tile whose worker died (its liveliness token is gone) goes to the live worker
-      (``alive/tracker/<w>``, spares included) with the fewest tiles, with the tile's
-      last checkpoint; the Assign is sent again every second while the tile is
-      uncovered, and to another worker at once if the chosen one dies. Until one serves
-      it the merger does not wait for it (its targets coast, counted as missing).
-    - Rebalancing: while every tile is served, if the busiest worker serves at least two
-      tiles more than the least loaded one (e.g. a worker that joined with none), one
-      tile moves: an Assign naming the tile, the new worker and the ``source``; the new
-      worker subscribes to the tile's crops and answers :class:`Ready` with the first
-      frame it holds; the merger fixes the hand-over frame ``F = max(that + 1, last
-      merged + 2)`` and lists it in every State from the next one on (``moves``), so the
-      source reads it in the State it applies before frame F, whatever the timing: it
-      answers up to F - 1, checkpoints the tile after F - 1 and lets it go; the new
-      worker adopts it from State(F - 1) and that checkpoint and answers F. One move at a
-      time; the next is decided once it completes.
-    - Answers count only from the worker the schedule names for that frame
-      (:meth:`accepts`): no frame is answered twice for a tile, and a frame waits for the
-      new worker's answer even before its liveliness token arrives (:meth:`expected`).
-    """
-
+    """The tile schedule (:class:`crowdtrack.cluster.schedule.TileSchedule`: failover,
+    rebalancing, whose answers count) fed from the liveliness tokens and the Ready
+    messages, its orders published as Assign messages with the tile's last checkpoint.
+    Called by the serving thread only."""
 
     def __init__(self, stream, tiles, workers: Presence, assign_pub, inbox, counters, log,
                  trackers: Presence | None = None):
-        self.stream, self.tiles, self.workers = stream, tiles, workers
+        self.stream, self.workers, self.trackers = stream, workers, trackers
         self.pub, self.inbox, self.counters, self.log = assign_pub, inbox, counters, log
-        self.trackers = trackers  # every live worker's alive/tracker token
-        self._sent: dict[int, tuple[str, float]] = {}  # dead tile -> (assignee, when)
-        self._lock = threading.Lock()  # accepts() runs on zenoh's threads
-        self._moves: dict[int, _Move] = {}
-        self._owner: dict[int, tuple[int, str]] = {}  # tile -> (from frame, worker)
-        inbox.accepts = self.accepts
+        self.schedule = TileSchedule(tiles, move_timeout=inbox.limits.move_timeout, log=log)
+        inbox.accepts = self.schedule.accepts
 
-    # ------------------------------------------------------------------ who is there
-
-    def holders(self) -> dict[int, set[str]]:
-        """Tile -> the workers declaring they serve it (normally one). A tile given to
-        another worker (failover, a completed move) counts only its new worker (and the
-        one it is moving to): a worker it was taken from while it was gone (paused, cut
-        off) and that declares it again does not serve it (it lets it go on the next
-        State's ``owners``)."""
-        with self._lock:
-            owner = {t: w for t, (_, w) in self._owner.items()}
-            moving = {t: m.target for t, m in self._moves.items()}
-        out: dict[int, set[str]] = {}
+    def seen(self) -> Seen:
+        """The tile tokens (``alive/tile/<t>/<worker>``) and process tokens now."""
+        tokens = []
         for k in self.workers.keys():  # noqa: SIM118 - a method, not a dict
             *_, t, w = k.split("/")
-            t = int(t)
-            if t in owner and w != owner[t] and moving.get(t) != w:
-                continue
-            out.setdefault(t, set()).add(w)
-        return out
-
-    def owner_list(self) -> tuple[tuple[int, str], ...]:
-        """``(tile, worker)`` of the tiles given to a worker after the start (for State)."""
-        with self._lock:
-            return tuple((t, w) for t, (_, w) in sorted(self._owner.items()))
+            tokens.append((int(t), w))
+        procs = ([k.rsplit("/", 1)[-1] for k in self.trackers.keys()]  # noqa: SIM118
+                 if self.trackers is not None else [])
+        return Seen.of(tokens, procs)
 
     def owners(self) -> dict[int, str]:
         """Live tile -> a worker serving it."""
-        return {t: min(ws) for t, ws in self.holders().items()}
-
-    def live(self) -> set[int]:
-        """Tiles with a live worker."""
-        return set(self.holders())
-
-    def alive(self, holders: dict[int, set[str]] | None = None) -> set[str]:
-        """Every live worker: an ``alive/tracker`` token or a tile token."""
-        holders = self.holders() if holders is None else holders
-        out = {w for ws in holders.values() for w in ws}
-        if self.trackers is not None:
-            out |= {k.rsplit("/", 1)[-1] for k in self.trackers.keys()}  # noqa: SIM118
-        return out
-
-    # ------------------------------------------------------------------ answers
-
-    def accepts(self, frame: int, tile: int, worker: str) -> bool:
-        """Whether ``worker``'s answer for ``tile`` at ``frame`` counts: the source of a
-        move answers the frames before the hand-over, the new worker the others; after a
-        move or a failover, only the tile's new worker."""
-        with self._lock:
-            m = self._moves.get(tile)
-            owner = self._owner.get(tile)
-        if m is not None:
-            return worker == (m.target if m.first is not None and frame >= m.first
-                              else m.source)
-        if owner is not None and frame >= owner[0]:
-            return worker == owner[1]
-        return True
+        return {t: min(ws) for t, ws in self.schedule.holders(self.seen()).items()}
 
     def expected(self, frames) -> dict[int, set[int]]:
-        """Frame -> the tiles whose answers the merger waits for: those served, and a
-        moving tile's from the worker that answers that frame while it is alive."""
-        holders = self.holders()
-        alive = self.alive(holders)
-        with self._lock:
-            moves = {t: (m.first, m.source, m.target) for t, m in self._moves.items()
-                     if m.first is not None}
-        served = set(holders)
-        out = {}
-        for g in frames:
-            e = set(served)
-            for t, (first, source, target) in moves.items():
-                if (target if g >= first else source) in alive:
-                    e.add(t)
-                else:
-                    e.discard(t)
-            out[g] = e
-        return out
+        return self.schedule.expected(frames, self.seen())
 
     def moves(self) -> tuple[Move, ...]:
         """The hand-overs to list in the next State."""
-        with self._lock:
-            return tuple(Move(tile=t, first=m.first, worker=m.target)
-                         for t, m in sorted(self._moves.items()) if m.first is not None)
+        return tuple(Move(tile=t, first=f, worker=w) for t, f, w in self.schedule.moves())
+
+    def owner_list(self) -> tuple[tuple[int, str], ...]:
+        return self.schedule.owners()
 
     def restore(self, moves, last: int) -> None:
         """Hand-overs listed in the State a restarted merger resumes from."""
-        holders = self.holders()
-        with self._lock:
-            for m in moves:
-                src = sorted(holders.get(m.tile, set()) - {m.worker})
-                self._moves[m.tile] = _Move(source=src[0] if src else "", target=m.worker,
-                                            decided=last, first=m.first,
-                                            since=time.monotonic())
-
-    # ------------------------------------------------------------------ every loop
+        self.schedule.restore(((m.tile, m.first, m.worker) for m in moves), last,
+                              self.seen(), time.monotonic())
 
     def tick(self, last: int) -> None:
-        """After frame ``last`` was merged: fix hand-over frames of workers now ready,
-        follow the moves in flight, assign uncovered tiles, then rebalance."""
-        holders = self.holders()
-        alive = self.alive(holders)
-        now = time.monotonic()
-        self._readies(last)
-        self._follow(last, holders, alive, now)
-        with self._lock:
-            moving = {t: m for t, m in self._moves.items()}
-        covered = set(holders) | {t for t, m in moving.items()
-                                  if m.first is not None and m.target in alive}
-        dead = [t for t in range(self.tiles) if t not in covered]
-        for t in list(self._sent):
-            if t in holders:
-                self._sent.pop(t)
-        if dead:
-            self._assign(dead, last, holders, alive, moving, now)
-        elif not moving and not self._sent:
-            self._rebalance(last, holders, alive, now)
-
-    def _load(self, holders, alive, moving) -> dict[str, int]:
-        load = {w: 0 for w in alive}
-        for ws in holders.values():
-            for w in ws:
-                if w in load:
-                    load[w] += 1
-        for m in moving.values():  # a tile being handed over counts at its new worker
-            if m.first is not None and m.target in load and m.source in load:
-                load[m.target] += 1
-                load[m.source] -= 1
-        return load
-
-    def _readies(self, last: int) -> None:
-        with self.inbox.lock:
-            readies, self.inbox.readies = self.inbox.readies, []
+        """After frame ``last`` was merged: fix the hand-over frames of workers now ready,
+        then publish what the schedule decides."""
+        readies, self.inbox.readies = self.inbox.readies, []
         for r in readies:
-            with self._lock:
-                m = self._moves.get(r.tile)
-                if m is None or m.target != r.worker or m.first is not None:
-                    continue
-                m.first = max(r.frame + 1, last + 2)
-            self.log(f"tile {r.tile}: worker {r.worker[:8]} holds its crops from frame "
-                     f"{r.frame}; hand-over at frame {m.first} (after frame {last})")
-
-    def _follow(self, last: int, holders, alive, now: float) -> None:
-        """Moves in flight: re-send, complete, or give up (a worker died)."""
-        with self._lock:
-            moving = dict(self._moves)
-        for t, m in moving.items():
-            why = None
-            if m.first is None:
-                if m.target not in alive:
-                    why = f"worker {m.target[:8]} is gone"
-                elif m.source not in holders.get(t, set()):
-                    why = f"worker {m.source[:8]} no longer serves it"
-                elif now - m.since > self.inbox.limits.move_timeout:
-                    why = (f"worker {m.target[:8]} not ready after "
-                           f"{self.inbox.limits.move_timeout:g} s")
-                elif now - m.sent >= 1.0:
-                    self._send_move(t, m, last, now)
-            elif m.target not in alive:
-                why = f"worker {m.target[:8]} is gone"
-                if last >= m.first - 1:  # the source read the move: the tile fails over
-                    why += f" after State({m.first - 1}); the tile fails over"
-            elif m.target in holders.get(t, set()) and last >= m.first:
-                with self._lock:
-                    del self._moves[t]
-                    self._owner[t] = (m.first, m.target)
-                self.log(f"tile {t} moved to worker {m.target[:8]}: it answered from frame "
-                         f"{m.first}")
-                continue
-            if why is not None:
-                with self._lock:
-                    del self._moves[t]
-                self.log(f"move of tile {t} to worker {m.target[:8]} given up: {why}")
-
-    def _send_move(self, t: int, m: _Move, last: int, now: float) -> None:
-        with self.inbox.lock:
-            ck = self.inbox.checkpoints.get(t, b"")
-        self.pub.put(Assign(stream=self.stream, frame=last, tile=t, worker=m.target,
-                            checkpoint=ck, source=m.source).encode())
-        m.sent = now
-
-    def _assign(self, dead, last: int, holders, alive, moving, now: float) -> None:
-        """Give every uncovered tile to the least loaded live worker."""
-        if not alive:
-            return
-        load = self._load(holders, alive, moving)
-        for t in dead:
-            prev = self._sent.get(t)
-            if prev is not None and prev[0] in alive and now - prev[1] < 1.0:
-                continue
-            again = prev is not None and prev[0] in alive
-            w = prev[0] if again else min(load, key=lambda k: (load[k], k))
-            with self.inbox.lock:
-                ck = self.inbox.checkpoints.get(t, b"")
-            with self._lock:
-                self._owner[t] = (last + 1, w)
-            self.pub.put(Assign(stream=self.stream, frame=last, tile=t, worker=w,
-                                checkpoint=ck).encode())
-            if prev is None:
-                self.counters.failovers += 1
-            if not again:
-                self.log(f"tile {t} has no worker: assigned to {w[:8]} after frame {last} "
-                         f"({'with' if ck else 'without'} a checkpoint)"
-                         + (f"; {prev[0][:8]} is gone" if prev is not None else ""))
-            self._sent[t] = (w, now)
-            load[w] += 1
-
-    def _rebalance(self, last: int, holders, alive, now: float) -> None:
-        """Every tile served, nothing moving: move one tile of the busiest worker to the
-        least loaded one if they differ by two tiles or more."""
-        if len(alive) < 2 or any(len(ws) > 1 for ws in holders.values()):
-            return
-        load = self._load(holders, alive, {})
-        busiest = max(load, key=lambda w: (load[w], w))
-        idlest = min(load, key=lambda w: (load[w], w))
-        if load[busiest] - load[idlest] < 2:
-            return
-        t = max(t for t, ws in holders.items() if busiest in ws)
-        m = _Move(source=busiest, target=idlest, decided=last, since=now)
-        with self._lock:
-            self._moves[t] = m
-        self._send_move(t, m, last, now)
-        self.counters.rebalanced += 1
-        self.log(f"rebalancing after frame {last}: tile {t} moves from worker {busiest[:8]} "
-                 f"({load[busiest]} tiles) to worker {idlest[:8]} ({load[idlest]} tiles)")
+            self.schedule.ready(r.tile, r.worker, r.frame, last)
+        before = self.schedule.failovers, self.schedule.rebalanced
+        for o in self.schedule.tick(last, self.seen(), time.monotonic()):
+            self.pub.put(Assign(stream=self.stream, frame=o.frame, tile=o.tile,
+                                worker=o.worker, source=o.source,
+                                checkpoint=self.inbox.checkpoints.get(o.tile, b"")).encode())
+        self.counters.failovers += self.schedule.failovers - before[0]
+        self.counters.rebalanced += self.schedule.rebalanced - before[1]
 
 
 _EVER: dict[int, np.ndarray] = {}  # len(ever) -> its sorted array: re-sorted on change only
@@ -679,8 +466,7 @@ def _serve(session, stream, grid_rc, config, inbox: _Inbox, tracks_pub, state_pu
     last = 0
     if checkpoint is not None and checkpoint.is_file():
         last, payload, merger = _load_checkpoint(checkpoint, config, grid_rc, stream)
-        with inbox.lock:
-            inbox.last = last
+        inbox.last = last
         if failover is not None:  # hand-overs in flight when the last merger stopped
             failover.restore(parse(payload, expect=State).moves, last)
         state_pub.put(payload)  # for workers that wait for it; applied state is ignored
@@ -698,8 +484,7 @@ def _serve(session, stream, grid_rc, config, inbox: _Inbox, tracks_pub, state_pu
                 if reply.ok is not None:
                     answered = True
                     inbox.take(reply.ok)
-        with inbox.lock:
-            held = sum(len(m.ids) for m in inbox.births)
+        held = sum(len(m.ids) for m in inbox.births)
         log(f"births after frame {last} from ingest: {held}" if answered else
             "no answer from ingest's seeds queryable: births put while no merger ran "
             "(if any) are lost")
@@ -710,7 +495,7 @@ def _serve(session, stream, grid_rc, config, inbox: _Inbox, tracks_pub, state_pu
             for reply in session.get(keys.seeds(stream), timeout=0.5):
                 if reply.ok is not None:
                     inbox.take(reply.ok)
-            time.sleep(0.005)
+            inbox.pump(0.005)  # or from ingest's put
         s = inbox.seeds
         seeds = SeedTable(ids=s.ids, xy=np.stack([s.x, s.y], axis=1),
                           wh=np.stack([s.w, s.h], axis=1))
@@ -724,10 +509,9 @@ def _serve(session, stream, grid_rc, config, inbox: _Inbox, tracks_pub, state_pu
         log(f"{len(seeds.ids)} seeds; tracks of frame 0 published")
     t_start = time.monotonic()
     first_seen: dict[int, float] = {}
-    seen = inbox.changes.count
     while not stop():
-        with inbox.lock:
-            pending = {g: dict(ps) for g, ps in inbox.proposals.items() if g > last}
+        inbox.pump(0.0)
+        pending = {g: dict(ps) for g, ps in inbox.proposals.items() if g > last}
         now = time.monotonic()
         for g in pending:
             first_seen.setdefault(g, now)
@@ -745,7 +529,7 @@ def _serve(session, stream, grid_rc, config, inbox: _Inbox, tracks_pub, state_pu
         if not done and not late:
             # woken by the next message, or after a tick for time-outs and liveliness
             wait = min([0.05, *(first_seen[g] + tile_timeout - now for g in pending)])
-            seen = inbox.changes.wait(seen, max(wait, 0.001))
+            inbox.pump(max(wait, 0.001))
             continue
         f = min(done + late)
         got = pending[f]
@@ -789,11 +573,9 @@ def _serve(session, stream, grid_rc, config, inbox: _Inbox, tracks_pub, state_pu
         counters.skipped += f - last - 1
         counters.frame, counters.targets = f, len(ft.ids)
         counters.newest = max(pending)
-        with inbox.lock:
-            for g in [g for g in inbox.proposals if g <= f]:
-                inbox.proposals.pop(g)
+        for g in [g for g in inbox.proposals if g <= f]:
+            inbox.proposals.pop(g)
         for g in [g for g in first_seen if g <= f]:
             first_seen.pop(g)
         last = f
-        with inbox.lock:
-            inbox.last = f
+        inbox.last = f

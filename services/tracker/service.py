@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import functools
 import sys
-import threading
 import time
 from collections import Counter
 from concurrent.futures import ThreadPoolExecutor
@@ -34,11 +33,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from crowdtrack.cluster.hosting import Listen, TileHosting, left_behind
 from crowdtrack.errors import CrowdtrackError, InputError
 from crowdtrack.io.tables import Seeds as SeedTable
 from crowdtrack.net import qos
-from crowdtrack.net.changes import Changes
 from crowdtrack.net.health import Health
+from crowdtrack.net.mailbox import Mailbox
 from crowdtrack.net.options import ZenohOptions
 from crowdtrack.net.presence import Presence, declare_token
 from crowdtrack.net.session import open_session
@@ -114,7 +114,8 @@ class WorkerCounters:
 
 
 class _Inbox:
-    """Samples of the worker's subscriptions, parsed and filed by frame."""
+    """Samples of the worker's subscriptions: parsed and decoded on zenoh's threads
+    (:meth:`callback`), filed by frame by the serving thread alone (:meth:`pump`)."""
 
     def __init__(self, stream: str, log, grid_rc: tuple[int, int] = (1, 1),
                  limits: PipelineConfig | None = None) -> None:
@@ -132,59 +133,89 @@ class _Inbox:
         self.seeds: Seeds | None = None
         self.drops = Drops(f"{keys.ROOT}/{stream}/...", log,
                            max_bytes=int(self.limits.max_message_mb * 1e6))
-        self.lock = threading.Lock()  # callbacks run on zenoh's threads
-        self.changes = Changes(self.lock)  # counts the messages filed: waits wake on it
+        # callbacks parse and decode, the serving thread files (nothing here is locked)
+        self.mailbox = Mailbox(_MAILBOX, self.drops, _MAILBOX_BYTES)
         self.expect: dict[int, tuple] = {}  # tile -> (width, height, crop rect) from frame 0
-        self.assigns: list[Assign] = []  # tiles the merger gives this worker
-        self.others: list[Assign] = []  # tiles the merger gives another worker
+        self.assigns: list[Assign] = []  # tiles the merger gives (to this worker or others)
         self.first_crop: dict[int, int] = {}  # tile -> first frame of its crops received
         self.checkpoints: dict[int, Handoff] = {}  # tile -> newest checkpoint (tiles taken)
         self.alternates: dict[tuple[int, int], list] = {}  # other images' crops, pre-seeds
         self.worker = ""
 
-    def take(self, sample, want: type) -> None:
-        """Parse and decode ``sample`` on the calling (zenoh) thread, outside the lock (a
-        2 MB crop takes milliseconds to decode; the frame loop must not wait on it), then
-        file it under the lock."""
+    def callback(self, want: type):
+        """A zenoh subscriber callback: parse the sample, refuse what does not fit this
+        stream (:meth:`foreign`) and decode a crop (a 2 MB crop takes milliseconds: off
+        the serving thread), then hand it to the serving thread (:meth:`pump`)."""
+        def receive(sample) -> None:
+            item = self._receive(sample, want)
+            if item is not None:
+                pixels = item[1]
+                self.mailbox.put(str(sample.key_expr), item,
+                                 len(sample.payload) + (pixels.nbytes if pixels is not None
+                                                        else 0))
+        return receive
+
+    def _receive(self, sample, want: type):
+        """``(message, pixels or None, the model check it passed)``, or None (dropped)."""
         msg = self.drops.accept(sample.payload, sample.key_expr, self.stream, (want,))
         if msg is None:
-            return
+            return None
+        check = self.model_check
         problem = self.foreign(msg)
         if problem is not None:
             self.drops.drop(problem[0], f"{sample.key_expr}: {problem[1]}")
-            return
+            return None
         pixels = None
         if isinstance(msg, Frame):
-            with self.lock:
-                known = self.expect.get(msg.tile)
-                size = self._image_size()
-                filed = self.frames.get((msg.tile, msg.frame))
-            if size is not None and (msg.width, msg.height) != size:
-                self.drops.drop("wrong size", f"{sample.key_expr}: frame {msg.frame} is of a "
-                                f"{msg.width}x{msg.height} image, the seeds say "
-                                f"{size[0]}x{size[1]}")
-                return
-            if filed is not None and (size is not None or _geometry(filed) == _geometry(msg)):
-                self.drops.drop("duplicate", f"{sample.key_expr}: frame {msg.frame} again")
-                return
-            if known is not None and (msg.width, msg.height, tuple(msg.rect)) != known:
-                self.drops.drop("wrong size", f"{sample.key_expr}: frame {msg.frame} is a "
-                                f"{msg.width}x{msg.height} image cut at {tuple(msg.rect)}, "
-                                f"this stream's tile is {known}")
-                return
             try:  # a corrupt image is dropped, not fatal
                 pixels = msg.pixels()
             except WireError as exc:
                 self.drops.drop(exc.category, f"{sample.key_expr}: frame {msg.frame}: {exc}")
-                return
-        with self.lock:
-            self._file(msg, pixels, str(sample.key_expr))
+                return None
+        return msg, pixels, check
 
-    def foreign(self, msg) -> tuple[str, str] | None:
+    def take(self, sample, want: type) -> None:
+        """Parse and file ``sample`` on the serving thread (a query's reply)."""
+        item = self._receive(sample, want)
+        if item is not None:
+            self._take(str(sample.key_expr), item, 0)
+
+    def pump(self, timeout: float) -> int:
+        """File what came (waiting up to ``timeout`` s for the first); how many."""
+        return self.mailbox.pump(self._take, timeout)
+
+    def _take(self, key: str, item, nbytes: int) -> None:
+        """File a received message (the serving thread): checked again against what
+        this worker holds now (its windows moved on, the seeds came meanwhile)."""
+        msg, pixels, check = item
+        problem = self.foreign(msg, models=check is not self.model_check)
+        if problem is not None:
+            self.drops.drop(problem[0], f"{key}: {problem[1]}")
+            return
+        if isinstance(msg, Frame):
+            known = self.expect.get(msg.tile)
+            size = self._image_size()
+            filed = self.frames.get((msg.tile, msg.frame))
+            if size is not None and (msg.width, msg.height) != size:
+                self.drops.drop("wrong size", f"{key}: frame {msg.frame} is of a "
+                                f"{msg.width}x{msg.height} image, the seeds say "
+                                f"{size[0]}x{size[1]}")
+                return
+            if filed is not None and (size is not None or _geometry(filed) == _geometry(msg)):
+                self.drops.drop("duplicate", f"{key}: frame {msg.frame} again")
+                return
+            if known is not None and (msg.width, msg.height, tuple(msg.rect)) != known:
+                self.drops.drop("wrong size", f"{key}: frame {msg.frame} is a "
+                                f"{msg.width}x{msg.height} image cut at {tuple(msg.rect)}, "
+                                f"this stream's tile is {known}")
+                return
+        self._file(msg, pixels, key)
+
+    def foreign(self, msg, models: bool = True) -> tuple[str, str] | None:
         """``(category, reason)`` when a well-formed message does not fit this stream:
-        another tiling, a tile outside the grid, a model this worker's cannot take, a
-        frame outside the window (crops: ``crops_ahead`` frames past the last one
-        tracked; states and hand-offs: ``frames_ahead``)."""
+        another tiling, a tile outside the grid, a model this worker's cannot take
+        (``models``: checked), a frame outside the window (crops: ``crops_ahead`` frames
+        past the last one tracked; states and hand-offs: ``frames_ahead``)."""
         frame = getattr(msg, "frame", None)
         if frame is not None and not isinstance(msg, Seeds | Assign):
             if isinstance(msg, Frame) and frame <= self.done:
@@ -206,7 +237,7 @@ class _Inbox:
         if tile is not None and not 0 <= tile < self.tiles:
             return "no such tile", (f"tile {tile} of a {self.grid_rc[0]}x{self.grid_rc[1]} "
                                     f"grid (0..{self.tiles - 1})")
-        if isinstance(msg, Handoff) and msg.model is not None:
+        if models and isinstance(msg, Handoff) and msg.model is not None:
             check = self.model_check
             problem = check(msg.ids, unpack_model(msg.model)) if check is not None else None
             if problem:
@@ -216,15 +247,14 @@ class _Inbox:
     def set_model_check(self, check) -> None:
         """From now on hand-offs and checkpoints must pass ``check(ids, model state)``
         (None: fine; else the problem); those filed before are checked now."""
-        with self.lock:
-            self.model_check = check
-            bad = [(g, t) for g, hs in self.handoffs.items() for t, h in hs.items()
-                   if self.foreign(h) is not None]
-            for g, t in bad:
-                del self.handoffs[g][t]
-            stale = [t for t, h in self.checkpoints.items() if self.foreign(h) is not None]
-            for t in stale:
-                del self.checkpoints[t]
+        self.model_check = check
+        bad = [(g, t) for g, hs in self.handoffs.items() for t, h in hs.items()
+               if self.foreign(h) is not None]
+        for g, t in bad:
+            del self.handoffs[g][t]
+        stale = [t for t, h in self.checkpoints.items() if self.foreign(h) is not None]
+        for t in stale:
+            del self.checkpoints[t]
         for _ in range(len(bad) + len(stale)):
             self.drops.drop("invalid model", "a hand-off or checkpoint received before the "
                             "seeds: its model does not fit this tracker's")
@@ -235,7 +265,6 @@ class _Inbox:
         return (s.width, s.height) if s is not None and s.width else None
 
     def _file(self, msg, pixels: np.ndarray | None, key: str) -> None:
-        self.changes.note()
         if isinstance(msg, Frame):
             k = (msg.tile, msg.frame)
             if k in self.frames:  # the same crop twice, or another image's before the seeds
@@ -259,7 +288,10 @@ class _Inbox:
         elif isinstance(msg, Handoff):
             self.handoffs.setdefault(msg.frame, {})[msg.tile] = msg
         elif isinstance(msg, Assign):
-            (self.assigns if msg.worker == self.worker else self.others).append(msg)
+            if len(self.assigns) < 1000:  # bounded; every loop empties it
+                self.assigns.append(msg)
+            else:
+                self.drops.drop("too many assign messages", f"{key}: tile {msg.tile}")
         elif isinstance(msg, Seeds) and msg.frame == 0 and self.seeds is None and msg.width:
             self.seeds = msg  # says the image size: crops of another image go
             self._keep_crops_of((msg.width, msg.height), key)
@@ -285,23 +317,20 @@ class _Inbox:
 
     def newest(self) -> int:
         """The newest frame of which some crop has arrived (-1: none)."""
-        with self.lock:
-            return max((g for _, g in self.frames), default=-1)
+        return max((g for _, g in self.frames), default=-1)
 
     def first_complete(self, tiles, after: int) -> int | None:
         """The first frame after ``after`` with a crop of every one of ``tiles``."""
-        with self.lock:
-            have: dict[int, set[int]] = {}
-            for t, g in self.frames:
-                if g > after:
-                    have.setdefault(g, set()).add(t)
+        have: dict[int, set[int]] = {}
+        for t, g in self.frames:
+            if g > after:
+                have.setdefault(g, set()).add(t)
         done = [g for g, ts in have.items() if ts >= set(tiles)]
         return min(done) if done else None
 
     def forget(self, before: int) -> None:
         """Drop crops of frames up to ``before`` and states and hand-offs before it."""
-        with self.lock:
-            self._forget(before)
+        self._forget(before)
 
     def _forget(self, before: int) -> None:
         self.done = max(self.done, before)
@@ -353,13 +382,13 @@ def run_worker(stream: str, tiles: list[int], grid_text: str, config: TrackerCon
         for t in tiles:
             links.listen(t)
         stack.enter_context(session.declare_subscriber(keys.state(stream),
-                                                       lambda s: inbox.take(s, State)))
+                                                       inbox.callback(State)))
         stack.enter_context(session.declare_subscriber(keys.handoff_any(stream),
-                                                       lambda s: inbox.take(s, Handoff)))
+                                                       inbox.callback(Handoff)))
         stack.enter_context(session.declare_subscriber(keys.seeds(stream),
-                                                       lambda s: inbox.take(s, Seeds)))
+                                                       inbox.callback(Seeds)))
         stack.enter_context(session.declare_subscriber(keys.assign(stream),
-                                                       lambda s: inbox.take(s, Assign)))
+                                                       inbox.callback(Assign)))
         links.tiles_live = stack.enter_context(Presence(session, keys.tile_alive_any(stream)))
         links.workers = stack.enter_context(Presence(session, keys.alive_any(stream, "tracker")))
         mergers = stack.enter_context(Presence(session, keys.alive_any(stream, "merger")))
@@ -407,10 +436,10 @@ class _Links:
         s, st = self.session, self.stream
         if t not in self.subs:
             self.subs[t] = [s.declare_subscriber(keys.frames(st, t),
-                                                 lambda x: self.inbox.take(x, Frame))]
+                                                 self.inbox.callback(Frame))]
             if checkpoints:
                 self.subs[t].append(s.declare_subscriber(
-                    keys.checkpoint(st, t), lambda x: self.inbox.take(x, Handoff)))
+                    keys.checkpoint(st, t), self.inbox.callback(Handoff)))
         if t in self.props:
             return
         self.props[t] = self.stack.enter_context(qos.declare_publisher(
@@ -426,11 +455,10 @@ class _Links:
         """Stop receiving the tile's frames (its publishers stay declared)."""
         for sub in self.subs.pop(t, []):
             sub.undeclare()
-        with self.inbox.lock:
-            self.inbox.first_crop.pop(t, None)
-            self.inbox.checkpoints.pop(t, None)
-            for k in [k for k in self.inbox.frames if k[0] == t]:
-                del self.inbox.frames[k], self.inbox.pixels[k]
+        self.inbox.first_crop.pop(t, None)
+        self.inbox.checkpoints.pop(t, None)
+        for k in [k for k in self.inbox.frames if k[0] == t]:
+            del self.inbox.frames[k], self.inbox.pixels[k]
 
     def announce(self, t: int) -> None:
         """Tell the merger this worker serves ``t`` (its liveliness token)."""
@@ -488,6 +516,8 @@ class _Resender:
         self.ever |= now
 
 
+_MAILBOX = 4096  # messages waiting for the worker's thread at most (a flood: dropped)
+_MAILBOX_BYTES = 2 << 30  # and their bytes, decoded crops included
 _TICK = 0.05  # s: the longest a wait sleeps without news (stop, liveliness, time-outs)
 
 
@@ -523,7 +553,8 @@ def _serve(session, stream, tiles, grid_rc, config, inbox: _Inbox, links: _Links
         size = stream_size(seeds)
         halo = halo_width(config, size)
         inbox.set_model_check(model_check(config, size))
-        ctx = _Context(stream, None, grid_rc, config, size, halo, {}, inbox, links, counters,
+        ctx = _Context(stream, None, grid_rc, config, size, halo, TileHosting(worker, log=log),
+                       inbox, links, counters,
                        wait_timeout, worker, stop, resend, log)
         _loop(ctx, None)
         return
@@ -546,13 +577,13 @@ def _serve(session, stream, tiles, grid_rc, config, inbox: _Inbox, links: _Links
         _check_crop(fr, grid_rc, config, size, halo)
         trackers[t] = TileTracker(t, grid, config, seeds, inbox.pixels[(t, 0)], tuple(fr.origin),
                                   size, halo)
-        with inbox.lock:
-            inbox.expect[t] = (fr.width, fr.height, tuple(fr.rect))
+        inbox.expect[t] = (fr.width, fr.height, tuple(fr.rect))
     counters.state = "running"
     log(f"{len(seeds.ids)} seeds; halo {halo:.0f} px; targets per tile "
         + ", ".join(f"{t}: {len(trackers[t].ids)}" for t in tiles))
-    ctx = _Context(stream, grid, grid_rc, config, size, halo, trackers, inbox, links,
-                   counters, wait_timeout, worker, stop, resend, log)
+    ctx = _Context(stream, grid, grid_rc, config, size, halo,
+                   TileHosting(worker, trackers, log), inbox, links, counters, wait_timeout,
+                   worker, stop, resend, log)
     _loop(ctx, 0)
 
 
@@ -575,7 +606,7 @@ def _loop(ctx: _Context, prev: int | None) -> None:
     nothing to serve (``prev`` None: a spare) waits for the merger to give it a tile."""
     inbox, counters = ctx.inbox, ctx.counters
     while not ctx.stop():
-        if not ctx.trackers and not ctx.pending and not ctx.incoming:
+        if ctx.hosting.idle:
             prev = _idle(ctx)
         if prev is None:
             return
@@ -601,15 +632,13 @@ def _idle(ctx: _Context) -> int | None:
     inbox = ctx.inbox
     ctx.counters.state = "waiting"
     ctx.log("no tiles: waiting for the merger to give this worker one")
-    seen = inbox.changes.count
     while not ctx.stop():
         ctx.take_assignments()
         ctx.send_ready()
-        wanted = set(ctx.pending) | set(ctx.incoming)
-        with inbox.lock:
-            have = sorted((g, t) for t, g in inbox.frames if t in wanted)
-            fr = inbox.frames[have[0][::-1]] if have else None
-            newest = max(inbox.states, default=None)
+        wanted = set(ctx.hosting.waited())
+        have = sorted((g, t) for t, g in inbox.frames if t in wanted)
+        fr = inbox.frames[have[0][::-1]] if have else None
+        newest = max(inbox.states, default=None)
         if fr is not None:
             _check_crop(fr, ctx.grid_rc, ctx.config, ctx.size, ctx.halo)
             if ctx.grid is None:
@@ -620,16 +649,8 @@ def _idle(ctx: _Context) -> int | None:
             return max(fr.frame, newest if newest is not None else -1)
         if newest is not None:
             inbox.forget(newest)  # nothing to track: keep only what a hand-over may need
-        seen = inbox.changes.wait(seen, _TICK)
+        inbox.pump(_TICK)
     return None
-
-
-@dataclass
-class _Incoming:
-    """A tile the merger moves to this worker from ``source`` (rebalancing)."""
-
-    assign: Assign
-    ready_sent: bool = False
 
 
 @dataclass
@@ -642,7 +663,7 @@ class _Context:
     config: TrackerConfig
     size: float
     halo: float
-    trackers: dict
+    hosting: TileHosting
     inbox: _Inbox
     links: _Links
     counters: WorkerCounters
@@ -651,76 +672,47 @@ class _Context:
     stop: object
     resend: _Resender
     log: object
-    pending: dict = field(default_factory=dict)  # tile -> Assign (dead tile), not adopted yet
-    incoming: dict = field(default_factory=dict)  # tile -> _Incoming (a move here)
+
+    @property
+    def trackers(self) -> dict:
+        """Tile -> its tracker, for the tiles served."""
+        return self.hosting.serving
 
     def take_assignments(self) -> None:
-        """Tiles the merger gave this worker: listen to their frames now. A dead tile is
-        adopted when a crop of the frame being tracked is in (:func:`_adopt`); a tile
-        moved here is taken at the hand-over frame (:func:`_take`). A tile given to
-        another worker meanwhile is no longer waited for."""
-        with self.inbox.lock:
-            new, self.inbox.assigns = self.inbox.assigns, []
-            others, self.inbox.others = self.inbox.others, []
-        for a in others:
-            if a.tile in self.trackers or (a.tile not in self.pending
-                                           and a.tile not in self.incoming):
-                continue
-            self.pending.pop(a.tile, None)
-            self.incoming.pop(a.tile, None)
-            self.links.unlisten(a.tile)
-            self.log(f"tile {a.tile} went to worker {a.worker[:8]} instead")
-        for a in new:
-            t = a.tile
-            if t in self.trackers:
-                continue
-            if a.source:  # a move here; the merger repeats it until this worker is ready
-                if t in self.incoming:
-                    self.incoming[t].ready_sent = False
-                elif t not in self.pending:
-                    self.links.listen(t, checkpoints=True)
-                    self.incoming[t] = _Incoming(a)
-                    self.log(f"tile {t} moves here from worker {a.source[:8]} (decided after "
-                             f"frame {a.frame}): receiving its crops")
-                continue
-            if t in self.pending:
-                continue
-            self.incoming.pop(t, None)  # a move that failed: the tile's worker died
-            self.links.listen(t)
-            self.pending[t] = a
-            self.log(f"tile {t} assigned to this worker after frame {a.frame}")
+        """Tiles the merger gave (to this worker or another): listen to their frames as
+        :class:`TileHosting` says. A dead tile is adopted when a crop of the frame being
+        tracked is in (:func:`_adopt`); a tile moved here is taken at the hand-over frame
+        (:func:`_take`)."""
+        assigns, self.inbox.assigns = self.inbox.assigns, []
+        for a in assigns:
+            for step in self.hosting.assigned(a):
+                if isinstance(step, Listen):
+                    self.links.listen(step.tile, checkpoints=step.checkpoints)
+                else:
+                    self.links.unlisten(step.tile)
 
     def send_ready(self) -> None:
         """Tell the merger, for every tile moving here, from which frame on this worker
         holds its crops (it fixes the hand-over frame after that)."""
-        for t, inc in self.incoming.items():
-            if inc.ready_sent:
-                continue
-            with self.inbox.lock:
-                g0 = self.inbox.first_crop.get(t)
-            if g0 is None:
-                continue
+        for t, g0 in self.hosting.ready_due(self.inbox.first_crop):
             self.links.ready[t].put(Ready(stream=self.stream, tile=t, worker=self.worker,
                                           frame=g0).encode())
-            inc.ready_sent = True
-            self.log(f"tile {t}: crops received from frame {g0} on; ready to take it")
 
 
 def _next_frame(ctx: _Context, prev: int) -> int | None:
     """The first frame after ``prev`` whose crops of every tile served (a spare: of the
     tiles coming to it) are in (live mode skips frames: ingest drops them whole); None
     when stopped or when there is nothing left to serve."""
-    seen = ctx.inbox.changes.count
     while not ctx.stop():
         ctx.take_assignments()
         ctx.send_ready()
-        tiles = list(ctx.trackers) or list(ctx.pending) + list(ctx.incoming)
+        tiles = ctx.hosting.waited()
         if not tiles:
             return None
         g = ctx.inbox.first_complete(tiles, prev)
         if g is not None:
             return g
-        seen = ctx.inbox.changes.wait(seen, _TICK)
+        ctx.inbox.pump(_TICK)
     return None
 
 
@@ -735,10 +727,10 @@ def _checkpoint_msg(ctx: _Context, t: int, frame: int) -> tuple[bytes, int]:
 def _adopt(ctx: _Context, f: int, st) -> None:
     """Take over the pending tiles whose crop of frame ``f`` is in: state from the merger's
     last ``st``, models from the tile's checkpoint (the others learnt from the crop)."""
-    for t, a in list(ctx.pending.items()):
-        fr = ctx.inbox.frames.get((t, f))
-        if fr is None or st is None:
-            continue
+    if st is None:
+        return
+    for t, a in ctx.hosting.adoptable(lambda t: (t, f) in ctx.inbox.frames):
+        fr = ctx.inbox.frames[(t, f)]
         ck = None
         if a.checkpoint:
             try:
@@ -751,33 +743,22 @@ def _adopt(ctx: _Context, f: int, st) -> None:
                 ctx.inbox.drops.drop(exc.category, f"checkpoint of tile {t}: {exc}")
         tt = TileTracker.resume(t, ctx.grid, ctx.config, st, ctx.inbox.pixels[(t, f)],
                                 tuple(fr.origin), ctx.size, ctx.halo, ck)
-        ctx.trackers[t] = tt
-        with ctx.inbox.lock:
-            ctx.inbox.expect[t] = (fr.width, fr.height, tuple(fr.rect))
+        ctx.hosting.serve(t, tt)
+        ctx.inbox.expect[t] = (fr.width, fr.height, tuple(fr.rect))
         ctx.links.announce(t)
-        del ctx.pending[t]
         ctx.counters.adopted += 1
         ctx.log(f"frame {f}: took over tile {t} ({len(tt.ids)} targets, {tt.restored} models "
                 "from its checkpoint)")
-
-
-def _left_behind(inbox: _Inbox, prev: int) -> bool:
-    """Whether the merger has published a State after ``prev`` but not ``prev``'s: it
-    merged the frame without this worker (its tiles were given away while it was
-    paused or cut off, or the answer came too late)."""
-    with inbox.lock:
-        return prev not in inbox.states and any(g > prev for g in inbox.states)
 
 
 def _let_go(ctx: _Context, tiles: list[int], why: str) -> None:
     """Stop serving ``tiles`` without a hand-over (their new workers have them already):
     a worker left with none is a spare the merger may give tiles again."""
     for t in tiles:
-        ctx.trackers.pop(t, None)
+        ctx.hosting.stop(t)
         ctx.resend.last.pop(t, None)
         ctx.links.release(t)
-        with ctx.inbox.lock:
-            ctx.inbox.expect.pop(t, None)
+        ctx.inbox.expect.pop(t, None)
         ctx.counters.released += 1
     ctx.log(f"let tile{'s' if len(tiles) > 1 else ''} {', '.join(map(str, tiles))} go: {why}")
 
@@ -786,16 +767,13 @@ def _release(ctx: _Context, f: int, prev: int, moves) -> None:
     """Tiles the State of ``prev`` moves to another worker from a frame <= ``f``: publish
     the tile's region's models after ``prev`` (the hand-over checkpoint: the new worker
     starts from exactly these) and stop serving it; this worker answered up to ``prev``."""
-    for m in moves:
-        if m.worker == ctx.worker or m.tile not in ctx.trackers or f < m.first:
-            continue
+    for m in ctx.hosting.releases(moves, f):
         payload, n = _checkpoint_msg(ctx, m.tile, prev)
         ctx.links.ckpts[m.tile].put(payload)
-        del ctx.trackers[m.tile]
+        ctx.hosting.stop(m.tile)
         ctx.resend.last.pop(m.tile, None)
         ctx.links.release(m.tile)
-        with ctx.inbox.lock:
-            ctx.inbox.expect.pop(m.tile, None)
+        ctx.inbox.expect.pop(m.tile, None)
         ctx.counters.released += 1
         ctx.log(f"after frame {prev}: tile {m.tile} handed to worker {m.worker[:8]}, which "
                 f"answers from frame {m.first} ({n} models in the hand-over checkpoint)")
@@ -806,29 +784,28 @@ def _take(ctx: _Context, f: int, prev: int, st, moves) -> bool:
     state and the hand-over checkpoint their last worker published after ``prev`` (if it
     died first: its latest checkpoint, the others learnt from the crop). False if stopped."""
     inbox = ctx.inbox
-    for m in moves:
+    if st is None:
+        return True
+    for m in ctx.hosting.takes(moves, f):
         t = m.tile
-        if m.worker != ctx.worker or t not in ctx.incoming or f < m.first or st is None:
-            continue
-        source = ctx.incoming[t].assign.source
+        incoming = ctx.hosting.incoming[t].assign
+        source = incoming.source
         if not _wait(inbox, lambda t=t: (t, f) in inbox.frames, f"crop of frame {f} of tile {t} "
                      "(moving here)", ctx.wait_timeout, ctx.stop):
             return False
 
         def checkpoint_in(t=t) -> bool:
-            with inbox.lock:
-                h = inbox.checkpoints.get(t)
+            h = inbox.checkpoints.get(t)
             return h is not None and h.frame >= prev
 
         exact = _wait_until(inbox, lambda s=source: checkpoint_in() or not ctx.links.alive(s),
                             ctx.wait_timeout, ctx.stop) and checkpoint_in()
         if ctx.stop():
             return False
-        with inbox.lock:
-            h = inbox.checkpoints.get(t)
-        if h is None and ctx.incoming[t].assign.checkpoint:
+        h = inbox.checkpoints.get(t)
+        if h is None and incoming.checkpoint:
             try:
-                h = parse(ctx.incoming[t].assign.checkpoint, expect=Handoff)
+                h = parse(incoming.checkpoint, expect=Handoff)
             except WireError as exc:
                 inbox.drops.drop(exc.category, f"checkpoint of tile {t}: {exc}")
         if not exact:
@@ -840,14 +817,12 @@ def _take(ctx: _Context, f: int, prev: int, st, moves) -> bool:
         fr = inbox.frames[(t, f)]
         tt = TileTracker.resume(t, ctx.grid, ctx.config, st, inbox.pixels[(t, f)],
                                 tuple(fr.origin), ctx.size, ctx.halo, ck)
-        ctx.trackers[t] = tt
-        with inbox.lock:
-            inbox.expect[t] = (fr.width, fr.height, tuple(fr.rect))
+        ctx.hosting.serve(t, tt)
+        inbox.expect[t] = (fr.width, fr.height, tuple(fr.rect))
         for sub in ctx.links.subs.get(t, [])[1:]:  # its checkpoints: this worker's own now
             sub.undeclare()
         ctx.links.subs[t] = ctx.links.subs.get(t, [])[:1]
         ctx.links.announce(t)
-        del ctx.incoming[t]
         ctx.counters.taken += 1
         ctx.log(f"frame {f}: took over tile {t} from worker {source[:8]} ({len(tt.ids)} "
                 f"targets, {tt.restored} models from "
@@ -869,7 +844,7 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
     if prev >= 1:
         def state_in() -> bool:
             ctx.resend()  # a new merger (restarted) gets the answers again
-            return prev in inbox.states or _left_behind(inbox, prev)
+            return prev in inbox.states or left_behind(inbox.states, prev)
 
         if not _wait(inbox, state_in, f"state of frame {prev} from the merger", ctx.wait_timeout,
                      ctx.stop):
@@ -879,12 +854,11 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
                     "worker's answers")
             return True
         moves = inbox.states[prev].moves
-        taken = {t: w for t, w in inbox.states[prev].owners
-                 if t in trackers and w != ctx.worker
-                 and not any(m.tile == t and m.worker == ctx.worker for m in moves)}
+        owners = dict(inbox.states[prev].owners)
+        taken = ctx.hosting.given_away(owners.items(), moves)
         if taken:
-            _let_go(ctx, sorted(taken), "given to worker(s) "
-                    + ", ".join(sorted({w[:8] for w in taken.values()}))
+            _let_go(ctx, taken, "given to worker(s) "
+                    + ", ".join(sorted({owners[t][:8] for t in taken}))
                     + " while this one was away")
             if not trackers:
                 return True
@@ -904,14 +878,12 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
         # worker that it has not adopted yet (no crop of it in: it missed the frames ingest
         # sent before it subscribed)
         # (its old worker's token may be back: paused, it woke and declares it again)
-        dead = ((ctx.links.dead_tiles(ctx.grid.tiles) | set(ctx.pending)) - set(trackers)
-                - moving)
+        dead = ctx.hosting.unserved(ctx.links.dead_tiles(ctx.grid.tiles), moving)
 
         def have() -> bool:
             got = set()
-            with inbox.lock:
-                for h in inbox.handoffs.get(prev, {}).values():
-                    got.update(int(i) for i in h.ids)
+            for h in inbox.handoffs.get(prev, {}).values():
+                got.update(int(i) for i in h.ids)
             return want <= got
 
         # a dead tile's worker sends nothing: wait briefly, then learn those from the crop
@@ -921,8 +893,7 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
         elif want and not _wait(inbox, have, f"models of entering targets {sorted(want)[:5]} after "
                                 f"frame {prev}", ctx.wait_timeout, ctx.stop):
             return False
-        with inbox.lock:
-            received = list(inbox.handoffs.get(prev, {}).values())
+        received = list(inbox.handoffs.get(prev, {}).values())
         offers = [(h.ids, unpack_model(h.model) if h.model is not None else None)
                   for h in received]
         for tt in trackers.values():
@@ -969,10 +940,9 @@ def _wait_until(inbox: _Inbox, condition, timeout: float, stop) -> bool:
     """Wait up to ``timeout`` s for ``condition()``, tested again whenever a message is
     filed and every ``_TICK`` s; its last value (False when stopped)."""
     deadline = time.monotonic() + timeout
-    seen = inbox.changes.count
     while not condition():
         left = deadline - time.monotonic()
         if stop() or left < 0:
             return False
-        seen = inbox.changes.wait(seen, min(_TICK, left))
+        inbox.pump(min(_TICK, left))
     return True

@@ -54,6 +54,18 @@ class Presence:
         with self._changed:
             return set(self._live)
 
+    def wait_until(self, condition, timeout: float) -> bool:
+        """Block until ``condition(keys alive)`` holds (True) or ``timeout`` s pass
+        (False); woken by every token change, no polling."""
+        deadline = time.monotonic() + timeout
+        with self._changed:
+            while not condition(self._live):
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self._changed.wait(left)
+            return True
+
     def wait(self, timeout: float, count: int = 1) -> bool:
         """Block until at least ``count`` tokens are alive (True) or ``timeout`` s pass."""
         deadline = time.monotonic() + timeout

@@ -1,0 +1,182 @@
+"""Failover, rebalancing and tile hosting as state machines, in process: the merger's
+TileSchedule and the worker's TileHosting driven message by message, no zenoh, no
+threads, no clock (the time is an argument)."""
+
+from __future__ import annotations
+
+from crowdtrack.cluster.hosting import Listen, TileHosting, Unlisten, left_behind
+from crowdtrack.cluster.schedule import Order, Seen, TileSchedule
+from crowdtrack.wire.pipeline import Assign, Move
+
+
+def _seen(tokens, workers=()):
+    return Seen.of(tokens, workers)
+
+
+def _assign(o: Order) -> Assign:
+    return Assign(stream="s", frame=o.frame, tile=o.tile, worker=o.worker, checkpoint=b"",
+                  source=o.source)
+
+
+# ---------------------------------------------------------------- the merger's schedule
+
+
+def test_a_dead_workers_tile_goes_to_the_least_loaded_worker_and_only_its_answers_count():
+    s = TileSchedule(4)
+    start = _seen([(0, "a"), (1, "a"), (2, "b"), (3, "c")])
+    assert s.tick(5, start, now=0.0) == []  # every tile served, loads 2/1/1: no move
+    assert s.accepts(6, 3, "c")
+    dead_c = _seen([(0, "a"), (1, "a"), (2, "b")])
+    orders = s.tick(6, dead_c, now=1.0)
+    assert orders == [Order(tile=3, worker="b", frame=6)]  # b has 1 tile, a has 2
+    assert s.failovers == 1
+    assert s.owners() == ((3, "b"),)
+    assert not s.accepts(7, 3, "c") and s.accepts(7, 3, "b")
+    assert s.accepts(6, 3, "c")  # frames before the failover: the old worker's
+    # the merger does not wait for tile 3 until b declares it
+    assert s.expected([7], dead_c) == {7: {0, 1, 2}}
+    assert s.tick(7, dead_c, now=1.5) == []  # repeated only after `resend` s
+    assert s.tick(8, dead_c, now=2.1) == [Order(tile=3, worker="b", frame=8)]
+    assert s.failovers == 1  # the same failover, sent again
+    adopted = _seen([(0, "a"), (1, "a"), (2, "b"), (3, "b")])
+    assert s.tick(9, adopted, now=2.2) == []
+    assert s.expected([10], adopted) == {10: {0, 1, 2, 3}}
+
+
+def test_an_assigned_worker_that_dies_too_passes_the_tile_on_at_once():
+    s = TileSchedule(2)
+    s.tick(1, _seen([(0, "a"), (1, "b")], ["a", "b", "c"]), now=0.0)
+    assert s.tick(2, _seen([(0, "a")], ["a", "c"]), now=0.1) == [Order(1, "c", 2)]
+    # c dies before adopting: at once to a (no wait for the resend interval)
+    assert s.tick(3, _seen([(0, "a")], ["a"]), now=0.2) == [Order(1, "a", 3)]
+    assert s.owners() == ((1, "a"),)
+
+
+def test_a_paused_worker_coming_back_neither_counts_nor_is_waited_for():
+    """Its tile went to another worker while it was stopped; when its tokens return it
+    still declares the tile, but only the new owner's answers count and are waited for."""
+    s = TileSchedule(2)
+    s.tick(1, _seen([(0, "a"), (1, "b")]), now=0.0)
+    s.tick(2, _seen([(0, "a")], ["a"]), now=1.0)  # b paused: its tokens are gone
+    back = _seen([(0, "a"), (1, "a"), (1, "b")], ["a", "b"])
+    assert s.holders(back) == {0: {"a"}, 1: {"a"}}
+    assert s.expected([4], back) == {4: {0, 1}}
+    assert s.accepts(4, 1, "a") and not s.accepts(4, 1, "b")
+    # b serves nothing (its token for tile 1 does not count): a tile moves back to it
+    assert s.tick(4, back, now=2.0) == [Order(1, "b", 4, "a")]
+
+
+def test_a_worker_that_joins_gets_a_tile_handed_over_at_a_frame_every_state_names():
+    s = TileSchedule(4)
+    two = _seen([(t, "a") for t in range(4)], ["a"])
+    assert s.tick(10, two, now=0.0) == []
+    joined = _seen([(t, "a") for t in range(4)], ["a", "b"])
+    orders = s.tick(11, joined, now=1.0)
+    assert orders == [Order(tile=3, worker="b", frame=11, source="a")]
+    assert s.rebalanced == 1
+    assert s.moves() == ()  # not before b is ready
+    assert s.tick(12, joined, now=1.5) == []
+    assert s.tick(13, joined, now=2.0) == [Order(3, "b", 13, "a")]  # repeated every second
+    # b holds tile 3's crops from frame 12: the hand-over is 2 frames after the last merged
+    assert s.ready(3, "b", 12, last=13) == 15
+    assert s.ready(3, "b", 12, last=14) is None  # fixed once
+    assert s.moves() == ((3, 15, "b"),)
+    assert s.accepts(14, 3, "a") and not s.accepts(14, 3, "b")
+    assert s.accepts(15, 3, "b") and not s.accepts(15, 3, "a")
+    assert s.expected([14, 15], joined) == {14: {0, 1, 2, 3}, 15: {0, 1, 2, 3}}
+    assert s.tick(14, joined, now=2.5) == []  # in flight: nothing else decided
+    moved = _seen([(0, "a"), (1, "a"), (2, "a"), (3, "b")], ["a", "b"])
+    # the move is complete (b answers from 15) and, 3 tiles against 1, the next decided
+    assert s.tick(15, moved, now=3.0) == [Order(2, "b", 15, "a")]
+    assert s.owners() == ((3, "b"),) and s.moves() == ()
+    assert s.rebalanced == 2
+
+
+def test_a_move_is_given_up_when_the_new_worker_dies_or_stays_silent():
+    s = TileSchedule(2, move_timeout=5.0)
+    joined = _seen([(0, "a"), (1, "a")], ["a", "b"])
+    assert s.tick(1, joined, now=0.0) == [Order(1, "b", 1, "a")]
+    # b not ready after 5 s: that move is given up, and the next one decided at once
+    assert s.tick(2, joined, now=6.0) == [Order(1, "b", 2, "a")]
+    assert s.rebalanced == 2
+    assert s.ready(1, "b", 3, last=3) == 5
+    gone = _seen([(0, "a"), (1, "a")], ["a"])
+    # b died after the source read the move (last >= first - 1): the tile fails over
+    assert s.tick(4, gone, now=6.2) == []  # a still serves it
+    assert s.moves() == ()
+    assert s.expected([5], gone) == {5: {0, 1}}  # a still declares it: a serves it
+
+
+def test_a_restarted_merger_restores_the_moves_of_its_last_state():
+    s = TileSchedule(2)
+    seen = _seen([(0, "a"), (1, "a"), (1, "b")], ["a", "b"])
+    s.restore([(1, 20, "b")], last=18, seen=seen, now=0.0)
+    assert s.moves() == ((1, 20, "b"),)
+    assert s.accepts(19, 1, "a") and s.accepts(20, 1, "b") and not s.accepts(20, 1, "a")
+
+
+# ---------------------------------------------------------------- the worker's hosting
+
+
+def test_a_dead_tile_given_to_a_worker_is_listened_to_then_adopted():
+    h = TileHosting("w", {0: "tracker 0"})
+    assert h.assigned(Assign(stream="s", frame=7, tile=1, worker="w")) == [Listen(1)]
+    assert h.assigned(Assign(stream="s", frame=8, tile=1, worker="w")) == []  # repeated
+    assert h.waited() == [0]
+    assert h.adoptable(lambda t: False) == []
+    (t, a), = h.adoptable(lambda t: t == 1)
+    assert t == 1 and a.frame == 7
+    h.serve(1, "tracker 1")
+    assert h.serving == {0: "tracker 0", 1: "tracker 1"} and not h.pending
+    assert h.unserved({2}, set()) == {2}
+
+
+def test_a_tile_given_to_another_worker_instead_is_let_go():
+    h = TileHosting("w")
+    assert h.idle
+    h.assigned(Assign(stream="s", frame=3, tile=0, worker="w"))
+    assert not h.idle and h.waited() == [0]
+    assert h.unserved(set(), set()) == {0}  # pending: its hand-offs will not come
+    assert h.assigned(Assign(stream="s", frame=4, tile=0, worker="x")) == [Unlisten(0)]
+    assert h.idle
+    assert h.assigned(Assign(stream="s", frame=5, tile=1, worker="x")) == []  # not ours
+
+
+def test_a_tile_moving_here_says_ready_once_per_assign_and_is_taken_at_the_hand_over():
+    h = TileHosting("w")
+    move = Assign(stream="s", frame=10, tile=2, worker="w", source="v")
+    assert h.assigned(move) == [Listen(2, checkpoints=True)]
+    assert h.ready_due({}) == []  # no crop yet
+    assert h.ready_due({2: 11}) == [(2, 11)]
+    assert h.ready_due({2: 11}) == []
+    assert h.assigned(move) == []  # the merger repeats it: it did not get the Ready
+    assert h.ready_due({2: 11}) == [(2, 11)]
+    m = Move(tile=2, first=13, worker="w")
+    assert h.takes([m], 12) == [] and h.takes([m], 13) == [m]
+    h.serve(2, "tracker 2")
+    assert h.serving == {2: "tracker 2"} and not h.incoming
+
+
+def test_a_served_tile_is_released_at_its_hand_over_or_let_go_when_given_away():
+    h = TileHosting("v", {0: "t0", 1: "t1", 2: "t2"})
+    m = Move(tile=2, first=13, worker="w")
+    assert h.releases([m], 12) == [] and h.releases([m], 13) == [m]
+    assert h.stop(2) == "t2"
+    # while paused, tile 1 went to x: the State's owners say so
+    assert h.given_away([(1, "x"), (0, "v")], []) == [1]
+    # a tile the owners name another worker for, but moving here: kept
+    assert h.given_away([(0, "x")], [Move(tile=0, first=20, worker="v")]) == []
+
+
+def test_a_failed_move_turns_into_an_adoption():
+    h = TileHosting("w")
+    h.assigned(Assign(stream="s", frame=10, tile=2, worker="w", source="v"))
+    # the source died: the merger assigns the tile to this worker as a dead tile
+    assert h.assigned(Assign(stream="s", frame=12, tile=2, worker="w")) == [Listen(2)]
+    assert 2 in h.pending and 2 not in h.incoming
+
+
+def test_left_behind_when_the_merger_is_past_the_frame_without_its_state():
+    assert not left_behind([4, 5], 5)
+    assert not left_behind([3, 4], 5)
+    assert left_behind([6], 5)
