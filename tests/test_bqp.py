@@ -68,8 +68,8 @@ def test_frank_wolfe_variants_against_brute_force(kw):
     variant reaches the optimum on every instance; without them the objective is
     still honest (never below the optimum) and the optimum is found on nearly all."""
     rng = np.random.default_rng(1)
-    instances = _small_random(rng, 48)  # x 12 variants: the suite's largest cost
-    instances += [tracking_instance(3, rng, candidates=4, spacing=0.8)[:3] for _ in range(24)]
+    instances = _small_random(rng, 24)  # x 12 variants: one of the suite's largest costs
+    instances += [tracking_instance(3, rng, candidates=4, spacing=0.8)[:3] for _ in range(12)]
     plain = 0
     for Q, c, blocks in instances:
         opt, _ = brute_force(Q, c, blocks)

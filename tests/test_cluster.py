@@ -180,3 +180,36 @@ def test_left_behind_when_the_merger_is_past_the_frame_without_its_state():
     assert not left_behind([4, 5], 5)
     assert not left_behind([3, 4], 5)
     assert left_behind([6], 5)
+
+
+def test_the_source_dying_before_the_hand_over_is_fixed_fails_the_tile_over():
+    s = TileSchedule(2)
+    joined = _seen([(0, "a"), (1, "a")], ["a", "b"])
+    assert s.tick(1, joined, now=0.0) == [Order(1, "b", 1, "a")]
+    # a dies before b is ready: the move is dropped, both tiles go to b as dead tiles
+    assert s.tick(2, _seen([], ["b"]), now=0.5) == [Order(0, "b", 2), Order(1, "b", 2)]
+    assert s.moves() == () and s.owners() == ((0, "b"), (1, "b"))
+
+
+# ---------------------------------------------------------------- the services' FIFO
+
+
+def test_the_mailbox_hands_messages_over_in_order_and_counts_a_flood():
+    from crowdtrack.net.mailbox import Mailbox
+    from crowdtrack.wire.drops import Drops
+
+    logged = []
+    drops = Drops("crowdtrack/s/...", logged.append)
+    box = Mailbox(3, drops, max_bytes=100)
+    for i in range(5):
+        box.put("k", i, 10)
+    got = []
+    assert box.pump(lambda route, msg, n: got.append((route, msg, n)), 0.0) == 3
+    assert got == [("k", 0, 10), ("k", 1, 10), ("k", 2, 10)]
+    assert drops.counts["inbox full"] == 2 and len(logged) == 1  # the first one logged
+    box.put("k", "big", 101)  # more bytes than it may hold
+    assert drops.counts["inbox full"] == 3
+    box.put("k", "fits", 100)  # the bytes handed over are free again
+    box.wake()
+    assert box.get(0.0) == [("k", "fits", 100), ("wake", None, 0)]
+    assert box.get(0.01) == []

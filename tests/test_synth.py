@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import hashlib
 import json
+import subprocess
+import sys
 
 import pytest
 
@@ -30,8 +32,13 @@ def test_every_scene_generates_deterministically(tmp_path, scene, capsys):
     if scene in REAL and not _have_data():
         pytest.skip(f"real data not found in {', '.join(map(str, candidate_roots()))}")
     args = ["synth", scene, "--frames", "6", "--seed", "3"]
+    # the second copy in another process, at the same time (the two cores; a separate
+    # process also shows that nothing process-wide, like hash seeds, leaks in)
+    other = subprocess.Popen([sys.executable, "-m", "crowdtrack", *args, "--out",
+                              str(tmp_path / "b")], stdout=subprocess.DEVNULL,
+                             stderr=subprocess.PIPE, text=True)
     assert main([*args, "--out", str(tmp_path / "a")]) == 0
-    assert main([*args, "--out", str(tmp_path / "b")]) == 0
+    assert other.wait(300) == 0, other.stderr.read()
     a, b = _digest(tmp_path / "a"), _digest(tmp_path / "b")
     assert set(a) == {"video.mp4", "gt.csv", "seeds.csv", "scene.json"}
     assert a == b
