@@ -123,7 +123,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         description="Generate each scene (or use a scene directory), track it with the "
         "default configuration (or every ablation configuration), evaluate, tabulate.",
     )
-    t.add_argument("scenes", nargs="+", help="scene names (generated) or scene directories")
+    t.add_argument("scenes", nargs="*", help="scene names (generated) or scene directories")
+    t.add_argument("--split", choices=["tune", "report"],
+                   help="also every scene family of this half (docs/SCENES.md, \"Families\"): "
+                   "tune on 'tune', report on 'report'")
+    t.add_argument("--keep", metavar="DIR",
+                   help="generate scenes into DIR and reuse those already there")
     t.add_argument("--frames", type=int, default=None, help="frames per scene (default: all)")
     t.add_argument("--ablation", action="store_true",
                    help="B, +Mo, +SP, +Gr, all (NCC), all (KCF), all without the speed-up")

@@ -12,6 +12,7 @@ import tempfile
 from pathlib import Path
 
 from crowdtrack.bench.table import format_table, write_json
+from crowdtrack.errors import InputError
 
 __all__ = ["ABLATION", "run_tracker_bench"]
 
@@ -37,6 +38,20 @@ def _config(appearance: str, terms: tuple[str, ...], speedup: bool):
     })
 
 
+def _made(d: Path, frames: int | None, seed: int) -> bool:
+    """Whether ``d`` holds a scene generated with ``frames`` frames (or more) and ``seed``
+    asked for (``--keep``: scenes are generated once)."""
+    import json
+
+    try:
+        meta = json.loads((d / "scene.json").read_text())
+    except (OSError, ValueError):
+        return False
+    asked = meta.get("requested", {})
+    return (asked.get("seed", seed) == seed and meta.get("seed") is not None
+            and (frames is None or meta.get("frames", 0) >= frames))
+
+
 def run_tracker_bench(args: argparse.Namespace) -> int:
     """Generate (or reuse) each scene, run the configurations, evaluate, tabulate."""
     from crowdtrack.eval import evaluate, save_accuracy_plot
@@ -47,16 +62,25 @@ def run_tracker_bench(args: argparse.Namespace) -> int:
 
     names = list(ABLATION) if args.ablation else ["all (KCF)"]
     rows, results, curves = [], [], {}
+    scenes = list(args.scenes)
+    if getattr(args, "split", None):
+        from crowdtrack.scenes.names import FAMILY_NAMES
+
+        scenes += [n for n, s in FAMILY_NAMES.items() if s == args.split]
+    if not scenes:
+        raise InputError("give scene names or directories, or --split tune|report")
     with tempfile.TemporaryDirectory(prefix="crowdtrack-bench-") as tmp:
-        for scene in args.scenes:
+        keep = Path(args.keep) if getattr(args, "keep", None) else Path(tmp)
+        for scene in scenes:
             if Path(scene).is_dir():
                 files = find_scene(scene)
                 label = Path(scene).name
             else:
-                d = Path(tmp) / scene
-                synthesize(argparse.Namespace(scene=scene, out=d, people=None,
-                                              frames=args.frames, size=None, target_size=None,
-                                              fps=None, seed=args.seed))
+                d = keep / f"{scene}-seed{args.seed}"
+                if not _made(d, args.frames, args.seed):
+                    synthesize(argparse.Namespace(scene=scene, out=d, people=None,
+                                                  frames=args.frames, size=None,
+                                                  target_size=None, fps=None, seed=args.seed))
                 files, label = find_scene(d), scene
             gt, seeds = read_ground_truth(files.gt), read_seeds(files.seeds)
             for name in names:

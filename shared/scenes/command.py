@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 
 from crowdtrack.errors import InputError
 from crowdtrack.progress import Progress
-from crowdtrack.scenes.names import PRESET_NAMES, REAL_SCENES
+from crowdtrack.scenes.names import FAMILY_NAMES, PRESET_NAMES, REAL_SCENES
 
 if TYPE_CHECKING:
     import numpy as np
@@ -73,6 +73,34 @@ def _real_motion(scene: str, args: argparse.Namespace) -> tuple[Motion, np.ndarr
     return motion, background, w, h
 
 
+def _family(scene: str, args: argparse.Namespace) -> dict:
+    """A scene of the family ``scene`` (a fixed recipe: frames and seed only)."""
+    from crowdtrack.scenes.bodies import FamilyRenderer
+    from crowdtrack.scenes.families import FAMILIES, family_motion
+    from crowdtrack.scenes.scene import write_scene
+
+    fam = FAMILIES[scene]
+    for name in ("people", "size", "target_size", "fps"):
+        if getattr(args, name) is not None:
+            raise InputError(f"--{name.replace('_', '-')}: {scene} is a scene family with a "
+                             "fixed recipe (docs/SCENES.md, \"Families\"); give --frames and "
+                             "--seed only")
+    frames = 300 if args.frames is None else args.frames
+    if not 1 <= frames <= 100_000:
+        raise InputError(f"--frames: {frames} is outside 1..100000")
+    motion, sizes = family_motion(fam, frames, args.seed)
+    w, h = fam.size
+    renderer = FamilyRenderer(motion, w, h, seed=fam.seed(args.seed), view=fam.view,
+                              sizes=sizes, effects=fam.effects)
+    meta = {"scene": scene, "kind": "family", "split": fam.split, "about": fam.about,
+            "view": fam.view, "codec": fam.codec, "bitrate": fam.bitrate,
+            "sizes_px": [round(v, 1) for v in fam.sizes],
+            "requested": {"frames": args.frames, "seed": args.seed}}
+    return write_scene(motion, args.out, width=w, height=h, seed=fam.seed(args.seed),
+                       meta=meta, renderer=renderer, codec=fam.codec, bitrate=fam.bitrate,
+                       progress=Progress(f"synth {scene}"))
+
+
 def synthesize(args: argparse.Namespace) -> dict:
     """Generate the scene ``args.scene`` into ``args.out``; returns its scene.json summary."""
     from crowdtrack.scenes.crowd import PRESETS, layout, simulate
@@ -80,6 +108,8 @@ def synthesize(args: argparse.Namespace) -> dict:
 
     scene = args.scene
     walls, obstacles = None, None
+    if scene in FAMILY_NAMES:
+        return _family(scene, args)
     if scene in REAL_SCENES:
         motion, background, w, h = _real_motion(scene, args)
     elif scene in PRESETS:
@@ -94,7 +124,7 @@ def synthesize(args: argparse.Namespace) -> dict:
         w, h = w or preset.width, h or preset.height
         background = None
     else:
-        names = ", ".join(sorted(PRESETS) + sorted(REAL_SCENES))
+        names = ", ".join(sorted(PRESETS) + sorted(REAL_SCENES) + sorted(FAMILY_NAMES))
         raise InputError(f"unknown scene {scene!r}; choose one of {names}")
     meta = {
         "scene": scene,
@@ -131,7 +161,9 @@ def _run_data(args: argparse.Namespace) -> int:
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``synth`` and ``data``."""
-    names = sorted(PRESET_NAMES) + sorted(REAL_SCENES)
+    names = sorted(PRESET_NAMES) + sorted(REAL_SCENES) + sorted(FAMILY_NAMES)
+    tune = sorted(n for n, s in FAMILY_NAMES.items() if s == "tune")
+    report = sorted(n for n, s in FAMILY_NAMES.items() if s == "report")
     p = sub.add_parser(
         "synth",
         help="generate a crowd scene: video, ground truth and seeds",
@@ -139,6 +171,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             "Generate a crowd scene directory (video.mp4, gt.csv, seeds.csv, scene.json). "
             f"Simulated presets: {', '.join(sorted(PRESET_NAMES))}. Real-motion scenes (real "
             f"trajectories rendered on real backgrounds): {', '.join(sorted(REAL_SCENES))}. "
+            f"Scene families (another renderer, cameras, codecs; docs/SCENES.md): tuning "
+            f"{', '.join(tune)}; report {', '.join(report)}. "
             "Options left out take the scene's default. Same seed, same bytes."
         ),
     )

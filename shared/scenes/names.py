@@ -6,7 +6,7 @@ its order (tests/test_cli_startup.py checks they agree).
 
 from __future__ import annotations
 
-__all__ = ["PRESET_NAMES", "REAL_SCENES"]
+__all__ = ["FAMILY_NAMES", "PRESET_NAMES", "REAL_SCENES"]
 
 #: The simulated presets (``crowdtrack.scenes.crowd.simulate``), by name.
 PRESET_NAMES = ("marathon", "crossing", "concourse", "stadium")
@@ -16,4 +16,17 @@ REAL_SCENES = {
     "grand-central": (1920, 1080, 16.0),
     "ucy-students03": (720, 576, 20.0),
     "ucy-zara01": (720, 576, 22.0),
+}
+
+#: Scene families (``crowdtrack.scenes.families.FAMILIES``): name -> split.
+FAMILY_NAMES = {
+    "slant-concourse": "tune",
+    "blur-marathon": "tune",
+    "uniform-stadium": "tune",
+    "shake-crossing": "tune",
+    "slant-stadium": "report",
+    "counterflow-pillars": "report",
+    "stopgo-marathon": "report",
+    "tiny-concourse": "report",
+    "uniform-blur-crossing": "report",
 }

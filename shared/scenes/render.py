@@ -239,6 +239,11 @@ class Renderer:
             ang[fr, still[fr]] = ang[fr - 1, still[fr]]
         return ang
 
+    def truth(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(points (N, 2), sizes (N,))`` of the ground truth at ``frame``: where people
+        appear in the video (the camera jitter included), and their sizes, px."""
+        return self.motion.pos[frame] + self.jitter[frame], self.motion.size
+
     def render(self, frame: int) -> np.ndarray:
         """The ``(height, width, 3)`` uint8 BGR image of ``frame`` (jitter, noise included)."""
         pos = self.motion.pos[frame]

@@ -66,6 +66,9 @@ def write_scene(
     progress: Callable[[int, int], None] | None = None,
     walls: list[np.ndarray] | None = None,
     obstacles: np.ndarray | None = None,
+    renderer: Renderer | None = None,
+    codec: str = VIDEO_FOURCC,
+    bitrate: int = 0,
 ) -> dict:
     """Render ``motion`` and write a scene directory at ``out``.
 
@@ -80,6 +83,10 @@ def write_scene(
         style: rendering difficulty; None for the standard one.
         progress: called as ``progress(done, total)`` after each frame.
         walls, obstacles: the scene's structures in pixels, drawn on a procedural floor.
+        renderer: draws the frames and says where the ground truth is
+            (:meth:`Renderer.truth`); None: a :class:`Renderer` of ``motion``.
+        codec: ``"mp4v"`` (OpenCV's MPEG-4 Part 2 at its default rate), or ``"mpeg4"``
+            / ``"h264"`` at ``bitrate`` bits/s (PyAV).
 
     Returns:
         The scene.json content: ``meta`` plus measured ``people`` (ids ever in the
@@ -96,19 +103,17 @@ def write_scene(
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError(f"{out}: cannot create the scene directory ({exc.strerror})") from None
-    renderer = Renderer(motion, width, height, seed=seed, background=background, style=style,
-                        walls=walls, obstacles=obstacles)
+    if renderer is None:
+        renderer = Renderer(motion, width, height, seed=seed, background=background,
+                            style=style, walls=walls, obstacles=obstacles)
     video = out / "video.mp4"
     part = out / "video.part.mp4"
-    writer = cv2.VideoWriter(str(part), cv2.VideoWriter_fourcc(*VIDEO_FOURCC), motion.fps,
-                             (width, height))
-    if not writer.isOpened():
-        raise InputError(f"{part}: OpenCV cannot open a {VIDEO_FOURCC} video writer here")
+    writer = _VideoWriter(part, codec, motion.fps, (width, height), bitrate)
     frames, ids, xy, wh = [], [], [], []
     try:
         for f in range(motion.frames):
             writer.write(renderer.render(f))
-            p = motion.pos[f] + renderer.jitter[f]
+            p, size = renderer.truth(f)
             inside = np.flatnonzero(
                 np.isfinite(p[:, 0]) & (p[:, 0] >= 0) & (p[:, 0] < width)
                 & (p[:, 1] >= 0) & (p[:, 1] < height)
@@ -116,7 +121,7 @@ def write_scene(
             frames.append(np.full(inside.size, f, np.int64))
             ids.append(motion.ids[inside])
             xy.append(p[inside])
-            wh.append(np.repeat(motion.size[inside, None], 2, axis=1))
+            wh.append(np.repeat(size[inside, None], 2, axis=1))
             if progress is not None:
                 progress(f + 1, motion.frames)
     finally:
@@ -154,6 +159,57 @@ def write_scene(
     (out / "scene.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
     summary["seconds"] = round(time.perf_counter() - t0, 2)
     return summary
+
+
+class _VideoWriter:
+    """``video.part.mp4`` in one of the codecs :func:`write_scene` offers."""
+
+    def __init__(self, path: Path, codec: str, fps: float, size: tuple[int, int],
+                 bitrate: int) -> None:
+        self.path, self.codec = path, codec
+        if codec == VIDEO_FOURCC:
+            self._cv = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*codec), fps, size)
+            if not self._cv.isOpened():
+                raise InputError(f"{path}: OpenCV cannot open a {codec} video writer here")
+            return
+        if codec not in ("mpeg4", "h264"):
+            raise InputError(f"codec {codec!r}: choose mp4v, mpeg4 or h264")
+        try:
+            import av
+        except ImportError:
+            raise InputError("H.264 and rate-controlled MPEG-4 scenes need PyAV: pip install "
+                             "-e '.[scenes]'") from None
+        from fractions import Fraction
+
+        self._cv = None
+        self._out = av.open(str(path), "w")
+        rate = Fraction(fps).limit_denominator(1001)
+        self._stream = self._out.add_stream("libx264" if codec == "h264" else "mpeg4",
+                                            rate=rate)
+        self._stream.width, self._stream.height = size
+        self._stream.pix_fmt = "yuv420p"
+        self._stream.bit_rate = int(bitrate) or 3_000_000
+        # one thread, fixed settings: the same frames give the same bytes
+        self._stream.thread_count = 1
+        if codec == "h264":  # a camera's encoder: no B-frames, a key frame every 2 s
+            self._stream.options = {"bframes": "0", "g": str(max(1, round(2 * fps))),
+                                    "preset": "veryfast", "threads": "1"}
+        self._frame_type = av.VideoFrame
+
+    def write(self, img: np.ndarray) -> None:
+        if self._cv is not None:
+            self._cv.write(img)
+            return
+        for packet in self._stream.encode(self._frame_type.from_ndarray(img, format="bgr24")):
+            self._out.mux(packet)
+
+    def release(self) -> None:
+        if self._cv is not None:
+            self._cv.release()
+            return
+        for packet in self._stream.encode():
+            self._out.mux(packet)
+        self._out.close()
 
 
 def _lookalike_share(motion: Motion, appearance: np.ndarray) -> float:
