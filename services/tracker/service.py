@@ -844,6 +844,7 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
     if prev >= 1:
         def state_in() -> bool:
             ctx.resend()  # a new merger (restarted) gets the answers again
+            ctx.take_assignments()  # a tile given here: its crops from now on
             return prev in inbox.states or left_behind(inbox.states, prev)
 
         if not _wait(inbox, state_in, f"state of frame {prev} from the merger", ctx.wait_timeout,
@@ -881,6 +882,7 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
         dead = ctx.hosting.unserved(ctx.links.dead_tiles(ctx.grid.tiles), moving)
 
         def have() -> bool:
+            ctx.take_assignments()  # a dead tile given here meanwhile: its crops from now on
             got = set()
             for h in inbox.handoffs.get(prev, {}).values():
                 got.update(int(i) for i in h.ids)
