@@ -258,7 +258,8 @@ def test_pets2009_scene(tmp_path):
     d = tmp_path / "scene"
     assert json.loads((d / "scene.json").read_text()) == info
     assert set(info) == {"scene", "source", "width", "height", "fps", "frames", "people",
-                         "seeded", "video"}
+                         "seeded", "video", "target"}
+    assert info["target"] == "head"
     assert (info["scene"], info["width"], info["height"], info["fps"], info["frames"]) == (
         "pets2009", 768, 576, 10.0, 795)
     assert info["video"] == "video.avi"
@@ -280,6 +281,26 @@ def test_pets2009_scene(tmp_path):
     row = np.flatnonzero((gt.frame == 0) & (gt.ids == 9))[0]
     np.testing.assert_allclose(gt.xy[row], [514.711, 195.2731 - 0.4 * 75.17], atol=1e-3)
     np.testing.assert_allclose(gt.wh[row], [0.15 * 75.17] * 2, atol=1e-2)
+    # births.csv: every person not seeded, once, at the first frame annotated
+    births = np.genfromtxt(d / "births.csv", delimiter=",", names=True)
+    later = set(gt.ids.tolist()) - set(seeds.ids.tolist())
+    assert sorted(births["id"].astype(int)) == sorted(later)
+    for f, i in zip(births["frame"].astype(int), births["id"].astype(int), strict=True):
+        assert f == gt.frame[gt.ids == i].min() > 0
+
+
+def test_pets2009_scene_by_body_boxes(tmp_path):
+    _need("pets2009", "vtest.avi")
+    _need("pets2009", "PETS2009-S2L1.xml")
+    info = pets.pets2009_scene(tmp_path / "scene", target="body")
+    gt = read_ground_truth(tmp_path / "scene" / "gt.csv")
+    assert info["target"] == "body" and info["people"] == 19
+    # frame 0, id 9: the box itself, xc=514.7109 yc=195.2731 h=75.17
+    row = np.flatnonzero((gt.frame == 0) & (gt.ids == 9))[0]
+    np.testing.assert_allclose(gt.xy[row], [514.711, 195.273], atol=1e-3)
+    assert gt.wh[row, 1] == pytest.approx(75.17, abs=1e-2)
+    with pytest.raises(InputError, match="target 'feet'"):
+        pets.pets2009_ground_truth(target="feet")
 
 
 # --------------------------------------------------------------------------- missing / bad data

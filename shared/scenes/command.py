@@ -151,10 +151,12 @@ def _run_synth(args: argparse.Namespace) -> int:
 def _run_data(args: argparse.Namespace) -> int:
     from crowdtrack.scenes.pets import pets2009_scene
 
-    s = pets2009_scene(Path(args.out))
+    s = pets2009_scene(Path(args.out), target=args.target)
     print(
         f"{args.out}: PETS 2009 S2.L1 {s['width']}x{s['height']} {s['frames']} frames "
-        f"@ {s['fps']:g} fps; {s['people']} people ({s['seeded']} seeded)"
+        f"@ {s['fps']:g} fps; {s['people']} people ({s['seeded']} seeded), "
+        f"tracked by the {'head' if args.target == 'head' else 'body box'}; births.csv for "
+        "the others"
     )
     return 0
 
@@ -197,4 +199,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     d.add_argument("dataset", choices=["pets2009"], help="the dataset")
     d.add_argument("--out", required=True, type=Path, help="scene directory to write")
+    d.add_argument("--target", choices=["head", "body"], default="head",
+                   help="track people by their head point and box (default) or by the "
+                   "annotation's whole-body box")
     d.set_defaults(run=_run_data)

@@ -38,6 +38,7 @@ __all__ = [
     "PETS2009_HEAD_BOX",
     "PETS2009_HEAD_OFFSET",
     "PETS2009_SHAPE",
+    "TARGETS",
     "pets2009_ground_truth",
     "pets2009_scene",
 ]
@@ -111,22 +112,33 @@ def _video_info(path: Path) -> tuple[int, int, int, float]:
     return frames, width, height, fps
 
 
-def pets2009_ground_truth(*, frames: int | None = None) -> GroundTruth:
-    """Head-point ground truth of PETS 2009 S2.L1, every frame a person is annotated.
+TARGETS = ("head", "body")
+"""What a PETS 2009 person is tracked by: the head point and box, or the XML's body box."""
+
+
+def pets2009_ground_truth(*, frames: int | None = None, target: str = "head") -> GroundTruth:
+    """Ground truth of PETS 2009 S2.L1, every frame a person is annotated.
 
     Args:
         frames: keep frames ``< frames`` (the video length); None keeps all.
+        target: ``"head"``: the head point ``(xc, yc - 0.4 h)`` and head box ``(0.15 h,
+            0.15 h)``; ``"body"``: the XML's whole-body box, centre ``(xc, yc)`` and
+            ``(w, h)``.
 
     Returns:
-        :class:`GroundTruth` sorted by frame then id: ``xy`` the head point
-        ``(xc, yc - 0.4 h)`` and ``wh`` the head box ``(0.15 h, 0.15 h)``, pixels;
-        only points inside the 768x576 image.
+        :class:`GroundTruth` sorted by frame then id, pixels; only points inside the
+        768x576 image.
     """
+    if target not in TARGETS:
+        raise InputError(f"target {target!r}: choose one of {', '.join(TARGETS)}")
     path = data_path("pets2009", "PETS2009-S2L1.xml", what="the PETS 2009 S2.L1 ground truth")
     t = _boxes(path)
     x = t[:, 2]
-    y = t[:, 3] - PETS2009_HEAD_OFFSET * t[:, 5]
-    side = PETS2009_HEAD_BOX * t[:, 5]
+    if target == "head":
+        y = t[:, 3] - PETS2009_HEAD_OFFSET * t[:, 5]
+        bw = bh = PETS2009_HEAD_BOX * t[:, 5]
+    else:
+        y, bw, bh = t[:, 3], t[:, 4], t[:, 5]
     height, width = PETS2009_SHAPE
     keep = (x >= 0) & (x < width) & (y >= 0) & (y < height)
     if frames is not None:
@@ -139,16 +151,17 @@ def pets2009_ground_truth(*, frames: int | None = None) -> GroundTruth:
         i = order[dup[0]]
         raise InputError(f"{path}: frame {frame[i]}: object id {ids[i]} appears twice")
     xy = np.column_stack([x[keep], y[keep]])[order]
-    wh = np.column_stack([side[keep], side[keep]])[order]
+    wh = np.column_stack([bw[keep], bh[keep]])[order]
     return GroundTruth(frame=frame[order], ids=ids[order], xy=xy, wh=wh)
 
 
-def pets2009_scene(out_dir: Path) -> dict:
+def pets2009_scene(out_dir: Path, target: str = "head") -> dict:
     """Write the PETS 2009 S2.L1 scene directory and return its ``scene.json`` contents.
 
-    Writes ``out_dir/video.avi`` (a copy of ``vtest.avi``), ``gt.csv`` (head points,
-    :func:`pets2009_ground_truth`), ``seeds.csv`` (the people of frame 0 with their
-    head points and boxes) and ``scene.json``.
+    Writes ``out_dir/video.avi`` (a copy of ``vtest.avi``), ``gt.csv``
+    (:func:`pets2009_ground_truth` of ``target``), ``seeds.csv`` (the people of frame
+    0), ``births.csv`` (every later person at the first frame annotated: ``crowdtrack
+    track --births``) and ``scene.json``.
 
     Returns:
         dict with keys ``scene`` ("pets2009"), ``source``, ``width``, ``height``,
@@ -167,7 +180,7 @@ def pets2009_scene(out_dir: Path) -> dict:
             f"{video}: video is {width}x{height}, the ground truth is for "
             f"{PETS2009_SHAPE[1]}x{PETS2009_SHAPE[0]}"
         )
-    gt = pets2009_ground_truth(frames=frames)
+    gt = pets2009_ground_truth(frames=frames, target=target)
     first = gt.frame == 0
     if not np.any(first):
         raise InputError("PETS 2009 ground truth: no one annotated at frame 0, nothing to seed")
@@ -179,8 +192,16 @@ def pets2009_scene(out_dir: Path) -> dict:
     shutil.copyfile(video, out_dir / "video.avi")
     write_ground_truth(out_dir / "gt.csv", gt)
     write_seeds(out_dir / "seeds.csv", seeds)
+    order = np.lexsort((gt.frame, gt.ids))  # by id, then frame: each id's first row
+    first_row = order[np.r_[True, np.diff(gt.ids[order]) != 0]]
+    later = first_row[gt.frame[first_row] > 0]
+    later = later[np.lexsort((gt.ids[later], gt.frame[later]))]
+    (out_dir / "births.csv").write_text("frame,id,x,y,w,h\n" + "".join(
+        f"{f},{i},{x:.3f},{y:.3f},{w:.3f},{h:.3f}\n" for f, i, (x, y), (w, h)
+        in zip(gt.frame[later], gt.ids[later], gt.xy[later], gt.wh[later], strict=True)))
     info = {
         "scene": "pets2009",
+        "target": target,
         "source": _SOURCE,
         "width": width,
         "height": height,
