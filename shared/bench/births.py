@@ -39,7 +39,7 @@ def _one(name: str, opts: dict, frames: int, seed: int, work: Path, detect: bool
     if not (d / "gt.csv").exists():
         synthesize(argparse.Namespace(scene=name, out=d, people=None, frames=frames,
                                       size=opts["size"], target_size=None, fps=None,
-                                      seed=seed))
+                                      seed=seed))  # a family takes frames and seed only
     seeds = read_seeds(d / "seeds.csv")
     gt = read_ground_truth(d / "gt.csv")
     video = next(p for p in d.iterdir() if p.stem == "video")
@@ -54,19 +54,24 @@ def _one(name: str, opts: dict, frames: int, seed: int, work: Path, detect: bool
 
 def run_births_bench(args: argparse.Namespace) -> int:
     """Run, print the table, write JSON if asked."""
-    names = args.scenes or list(SCENES)
-    unknown = [n for n in names if n not in SCENES]
+    from crowdtrack.scenes.names import FAMILY_NAMES
+
+    split = getattr(args, "split", None)
+    names = list(args.scenes) + [n for n, s in FAMILY_NAMES.items() if s == split]
+    names = names or list(SCENES)
+    unknown = [n for n in names if n not in SCENES and n not in FAMILY_NAMES]
     if unknown:
         from crowdtrack.errors import InputError
 
         raise InputError(f"bench births: unknown scene {unknown[0]!r}; choose from "
-                         f"{', '.join(SCENES)}")
+                         f"{', '.join(SCENES)} or a scene family")
     rows = []
     with tempfile.TemporaryDirectory(prefix="crowdtrack-births-") as tmp:
         work = Path(args.out) if args.out else Path(tmp)
         for name in names:
             for detect in (True, False):
-                r = _one(name, SCENES[name], args.frames, args.seed, work, detect)
+                r = _one(name, SCENES.get(name, {"size": None}), args.frames, args.seed, work,
+                         detect)
                 rows.append(r)
                 print(f"  {name}: detect={detect} share {r['share']} false {r['false']} "
                       f"({r['seconds']:.0f} s)", flush=True)

@@ -114,6 +114,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "grand-central)")
     b.add_argument("--frames", type=int, default=200, help="frames per scene (default 200)")
     b.add_argument("--seed", type=int, default=11, help="scene seed (default 11)")
+    b.add_argument("--split", choices=["tune", "report"],
+                   help="also every scene family of this half (docs/SCENES.md, \"Families\")")
     b.add_argument("--out", help="keep the scenes in this folder")
     b.add_argument("--json", help="also write the results as JSON to this path")
     b.set_defaults(run=_births)
