@@ -156,8 +156,14 @@ class Hostile:
 
     def put(self, tail: str, payload) -> None:
         """Publish ``payload`` (bytes, or a message: encoded) on the stream's ``tail`` key."""
+        import zenoh
+
         data = payload if isinstance(payload, bytes | bytearray) else payload.encode()
-        self.session.put(self.key(tail), bytes(data))
+        # BLOCK, as the services' own publishers: zenoh's default for a put is to drop
+        # when a link's queue is full (crops fill them), and a lost forged message
+        # would make a test fail at random
+        self.session.put(self.key(tail), bytes(data),
+                         congestion_control=zenoh.CongestionControl.BLOCK)
         self.sent += 1
 
 

@@ -99,7 +99,12 @@ def test_hostile_well_formed_messages_crash_nothing_and_change_nothing(tmp_path)
         ingest = live.start("ingest", ["ingest", str(folder), *tiles, "--seeds", str(seeds),
                                        "--margin", "120", "--rate", "10"])
         assert live.wait_frame(3, 90.0)
-        p = Proposals(stream="hostile", frame=live.newest() + 1, tile=0, ts=0.0,
+        now = live.newest()  # before our own forged tracks (frame 10**9) come back to us
+        # first, while ingest is surely still publishing (under load the test's session
+        # may see frame 3 late): tracks that would release ingest's credit window
+        bad.put("tracks", Tracks(stream="hostile", frame=10**9, ts=0.0, ids=[0], x=[1.0],
+                                 y=[1.0], w=[1.0], h=[1.0], score=[1.0], state=[1]))
+        p = Proposals(stream="hostile", frame=now + 1, tile=0, ts=0.0,
                       frame_published=0.0, width=W, height=H, grid=(1, 2), worker="x",
                       ids=np.array([0]), pos=np.zeros((1, 2)), score=np.ones(1))
         bad.put("proposals/0", forge(p, pos=np.zeros((1, 3))))
@@ -108,7 +113,7 @@ def test_hostile_well_formed_messages_crash_nothing_and_change_nothing(tmp_path)
                                    model={"kind": "kcf"}))
         wrong = _model_of(1)
         wrong["window"] = 64
-        bad.put("handoff/0", Handoff(stream="hostile", frame=live.newest() + 1, tile=0,
+        bad.put("handoff/0", Handoff(stream="hostile", frame=now + 1, tile=0,
                                      ids=np.array([2]), model=wrong))
         n = 4
         st = State(stream="hostile", frame=10**6, ts=0.0, arrays={
@@ -117,9 +122,7 @@ def test_hostile_well_formed_messages_crash_nothing_and_change_nothing(tmp_path)
             "age": np.ones(n, np.int64), "history": np.zeros((n, 10, 2)),
             "learn": np.ones(n, bool), "edges": np.zeros((0, 2), np.int64),
             "edge_len": np.zeros(0), "ended": np.zeros(0, np.int64)})
-        bad.put("state", forge(st, pos=np.zeros((n, 7)), frame=live.newest()))
-        bad.put("tracks", Tracks(stream="hostile", frame=10**9, ts=0.0, ids=[0], x=[1.0],
-                                 y=[1.0], w=[1.0], h=[1.0], score=[1.0], state=[1]))
+        bad.put("state", forge(st, pos=np.zeros((n, 7)), frame=now))
         bad.put("proposals/1", forge(p, frame=10**9, tile=1))
         for k in range(5):  # births far ahead (they stayed in the merger forever)
             bad.put("seeds", Seeds("hostile", 10**9 + k, [500 + k], [10.0], [10.0], [SIZE],

@@ -387,11 +387,8 @@ class _Failover:
                  if self.trackers is not None else [])
         return Seen.of(tokens, procs)
 
-    def owners(self) -> dict[int, str]:
-        """Live tile -> a worker serving it."""
-        return {t: min(ws) for t, ws in self.schedule.holders(self.seen()).items()}
-
     def expected(self, frames) -> dict[int, set[int]]:
+        """Frame -> the tiles whose answers the merger waits for."""
         return self.schedule.expected(frames, self.seen())
 
     def moves(self) -> tuple[Move, ...]:
@@ -399,6 +396,7 @@ class _Failover:
         return tuple(Move(tile=t, first=f, worker=w) for t, f, w in self.schedule.moves())
 
     def owner_list(self) -> tuple[tuple[int, str], ...]:
+        """``(tile, worker)`` of the tiles given to a worker after the start (for State)."""
         return self.schedule.owners()
 
     def restore(self, moves, last: int) -> None:

@@ -140,7 +140,6 @@ class _Inbox:
         self.first_crop: dict[int, int] = {}  # tile -> first frame of its crops received
         self.checkpoints: dict[int, Handoff] = {}  # tile -> newest checkpoint (tiles taken)
         self.alternates: dict[tuple[int, int], list] = {}  # other images' crops, pre-seeds
-        self.worker = ""
 
     def callback(self, want: type):
         """A zenoh subscriber callback: parse the sample, refuse what does not fit this
@@ -377,7 +376,6 @@ def run_worker(stream: str, tiles: list[int], grid_text: str, config: TrackerCon
     with ExitStack() as stack:
         session = stack.enter_context(open_session(zenoh))
         worker = str(session.zid())
-        inbox.worker = worker
         links = _Links(session, stack, stream, worker, inbox)
         for t in tiles:
             links.listen(t)

@@ -21,7 +21,7 @@ All randomness from the scene seed, as in :mod:`crowdtrack.scenes.render`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -79,11 +79,11 @@ class FamilyRenderer(Renderer):
         self.view = view
         self.effects = effects or Effects()
         e = self.effects
+        style = style or RenderStyle()
         if e.shake_px > 0:  # the shake replaces the jitter (both are the camera moving)
-            style = RenderStyle(**{**(style or RenderStyle()).__dict__, "jitter_px": 0.0})
-        if view == "slant":  # no head-like clutter painted on a floor seen at a slant
-            style = RenderStyle(**{**(style or RenderStyle()).__dict__,
-                                   "clutter_per_person": 0.15})
+            style = replace(style, jitter_px=0.0)
+        if view == "slant":  # less head-like clutter on a floor seen at a slant
+            style = replace(style, clutter_per_person=0.15)
         super().__init__(motion, width, height, seed=seed, background=background, style=style,
                          walls=walls if view == "top" else None,
                          obstacles=obstacles if view == "top" else None)
