@@ -210,6 +210,5 @@ def test_the_mailbox_hands_messages_over_in_order_and_counts_a_flood():
     box.put("k", "big", 101)  # more bytes than it may hold
     assert drops.counts["inbox full"] == 3
     box.put("k", "fits", 100)  # the bytes handed over are free again
-    box.wake()
-    assert box.get(0.0) == [("k", "fits", 100), ("wake", None, 0)]
+    assert box.get(0.0) == [("k", "fits", 100)]
     assert box.get(0.01) == []

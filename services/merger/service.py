@@ -410,13 +410,12 @@ class _Failover:
         readies, self.inbox.readies = self.inbox.readies, []
         for r in readies:
             self.schedule.ready(r.tile, r.worker, r.frame, last)
-        before = self.schedule.failovers, self.schedule.rebalanced
         for o in self.schedule.tick(last, self.seen(), time.monotonic()):
             self.pub.put(Assign(stream=self.stream, frame=o.frame, tile=o.tile,
                                 worker=o.worker, source=o.source,
                                 checkpoint=self.inbox.checkpoints.get(o.tile, b"")).encode())
-        self.counters.failovers += self.schedule.failovers - before[0]
-        self.counters.rebalanced += self.schedule.rebalanced - before[1]
+        self.counters.failovers = self.schedule.failovers
+        self.counters.rebalanced = self.schedule.rebalanced
 
 
 _EVER: dict[int, np.ndarray] = {}  # len(ever) -> its sorted array: re-sorted on change only
@@ -509,7 +508,7 @@ def _serve(session, stream, grid_rc, config, inbox: _Inbox, tracks_pub, state_pu
     first_seen: dict[int, float] = {}
     while not stop():
         inbox.pump(0.0)
-        pending = {g: dict(ps) for g, ps in inbox.proposals.items() if g > last}
+        pending = {g: ps for g, ps in inbox.proposals.items() if g > last}
         now = time.monotonic()
         for g in pending:
             first_seen.setdefault(g, now)

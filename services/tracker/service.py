@@ -329,9 +329,6 @@ class _Inbox:
 
     def forget(self, before: int) -> None:
         """Drop crops of frames up to ``before`` and states and hand-offs before it."""
-        self._forget(before)
-
-    def _forget(self, before: int) -> None:
         self.done = max(self.done, before)
         self.frames = {k: v for k, v in self.frames.items() if k[1] > before}
         self.pixels = {k: v for k, v in self.pixels.items() if k[1] > before}
@@ -749,15 +746,21 @@ def _adopt(ctx: _Context, f: int, st) -> None:
                 "from its checkpoint)")
 
 
+def _stop_serving(ctx: _Context, t: int) -> None:
+    """Tile ``t`` is no longer served here: its tracker, last answer, token, crops
+    subscription and expected geometry go."""
+    ctx.hosting.stop(t)
+    ctx.resend.last.pop(t, None)
+    ctx.links.release(t)
+    ctx.inbox.expect.pop(t, None)
+    ctx.counters.released += 1
+
+
 def _let_go(ctx: _Context, tiles: list[int], why: str) -> None:
     """Stop serving ``tiles`` without a hand-over (their new workers have them already):
     a worker left with none is a spare the merger may give tiles again."""
     for t in tiles:
-        ctx.hosting.stop(t)
-        ctx.resend.last.pop(t, None)
-        ctx.links.release(t)
-        ctx.inbox.expect.pop(t, None)
-        ctx.counters.released += 1
+        _stop_serving(ctx, t)
     ctx.log(f"let tile{'s' if len(tiles) > 1 else ''} {', '.join(map(str, tiles))} go: {why}")
 
 
@@ -768,11 +771,7 @@ def _release(ctx: _Context, f: int, prev: int, moves) -> None:
     for m in ctx.hosting.releases(moves, f):
         payload, n = _checkpoint_msg(ctx, m.tile, prev)
         ctx.links.ckpts[m.tile].put(payload)
-        ctx.hosting.stop(m.tile)
-        ctx.resend.last.pop(m.tile, None)
-        ctx.links.release(m.tile)
-        ctx.inbox.expect.pop(m.tile, None)
-        ctx.counters.released += 1
+        _stop_serving(ctx, m.tile)
         ctx.log(f"after frame {prev}: tile {m.tile} handed to worker {m.worker[:8]}, which "
                 f"answers from frame {m.first} ({n} models in the hand-over checkpoint)")
 

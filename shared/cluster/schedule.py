@@ -66,7 +66,6 @@ class _Move:
 
     source: str
     target: str
-    decided: int
     first: int | None = None
     sent: float = 0.0
     since: float = 0.0
@@ -163,7 +162,7 @@ class TileSchedule:
         for t, first, worker in moves:
             src = sorted(holders.get(t, set()) - {worker})
             self._moves[t] = _Move(source=src[0] if src else "", target=worker,
-                                   decided=last, first=first, since=now)
+                                   first=first, since=now)
 
     def ready(self, tile: int, worker: str, frame: int, last: int) -> int | None:
         """``worker`` holds ``tile``'s crops from ``frame`` on (a Ready message), ``last``
@@ -273,7 +272,7 @@ class TileSchedule:
         if load[busiest] - load[idlest] < 2:
             return []
         t = max(t for t, ws in holders.items() if busiest in ws)
-        m = self._moves[t] = _Move(source=busiest, target=idlest, decided=last, since=now)
+        m = self._moves[t] = _Move(source=busiest, target=idlest, since=now)
         self.rebalanced += 1
         self.log(f"rebalancing after frame {last}: tile {t} moves from worker {busiest[:8]} "
                  f"({load[busiest]} tiles) to worker {idlest[:8]} ({load[idlest]} tiles)")

@@ -75,14 +75,6 @@ class Mailbox:
         ``handle(route, message, nbytes)``, oldest first; how many came."""
         items = self.get(timeout)
         for route, msg, nbytes in items:
-            if route != "wake":
-                handle(route, msg, nbytes)
+            handle(route, msg, nbytes)
         return len(items)
-
-    def wake(self) -> None:
-        """Wake the reader without a message (e.g. a liveliness change)."""
-        try:
-            self._q.put_nowait(("wake", None, 0))
-        except queue.Full:  # the reader has plenty to wake up for
-            return
 
