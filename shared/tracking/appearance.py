@@ -486,7 +486,7 @@ class KCF(_Batched):
         """Windowed zero-mean features ``(n, C, W, W)`` float32 and their |.|^2 ``(n,)`` of
         the patches at ``sl`` (a :class:`Cut`: cut straight from its image, compiled)."""
         w = self.window
-        if isinstance(patches, Cut):
+        if isinstance(patches, Cut) and patches.step is None:
             c = patches.centres[sl]
             img = patches.image
             cx = np.floor(np.clip(c[:, 0], -w, img.shape[1] + w) + 0.5).astype(np.int64)

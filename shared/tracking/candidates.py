@@ -55,24 +55,27 @@ class Candidates:
 
 
 def _axis_costs(origin: np.ndarray, target: np.ndarray, window: int, weight,
-                sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                sigma: np.ndarray, step: np.ndarray | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
     """The Gaussian cost ``weight |p - target|^2 / 2 sigma^2`` (the negative log of a
     Gaussian likelihood) over window positions p is separable: ``(N, W)`` parts along
-    the columns (x) and along the rows (y)."""
+    the columns (x) and along the rows (y). ``step``: ``(N,)`` image px per window px."""
     half = window // 2
     grid = np.arange(window, dtype=np.float64) - half
+    grid = grid[None, :] if step is None else step[:, None] * grid[None, :]
     scale = (weight / (2.0 * sigma**2))[:, None]
-    dx = origin[:, 0, None] + grid[None, :] - target[:, 0, None]
-    dy = origin[:, 1, None] + grid[None, :] - target[:, 1, None]
+    dx = origin[:, 0, None] + grid - target[:, 0, None]
+    dy = origin[:, 1, None] + grid - target[:, 1, None]
     return scale * dx**2, scale * dy**2
 
 
-def _axis_parts(n: int, w: int, origin, predicted, neighbour_predicted, motion, neighbourhood):
+def _axis_parts(n: int, w: int, origin, predicted, neighbour_predicted, motion, neighbourhood,
+                step=None):
     """``(N, W)`` row and column parts of the motion terms (see :func:`linear_cost_map`)."""
     cols, rows = np.zeros((n, w)), np.zeros((n, w))
     for target, term in [(predicted, motion), (neighbour_predicted, neighbourhood)]:
         if term is not None and target is not None:
-            cx, cy = _axis_costs(origin, target, w, term[0], term[1])
+            cx, cy = _axis_costs(origin, target, w, term[0], term[1], step)
             cols += cx
             rows += cy
     return rows, cols
@@ -83,24 +86,33 @@ def candidates(
     neighbour_predicted: np.ndarray | None, radius: np.ndarray, *,
     motion: tuple[float, np.ndarray] | None, neighbourhood: tuple[float, np.ndarray] | None,
     stride: int, speedup: bool, extrema: int, samples_step: int,
+    step: np.ndarray | None = None,
 ) -> Candidates:
     """:func:`select_candidates` on :func:`linear_cost_map` in one step; with the speed-up,
     one compiled pass that never builds the ``(N, W, W)`` cost map (the same
-    candidates and costs)."""
+    candidates and costs). ``step``: ``(N,)`` image px per window px of each target's
+    window (windows cut at the target's own scale, :class:`~crowdtrack.tracking.patches.Cut`;
+    default 1); ``radius`` stays in image px."""
     n, w, _ = response.shape
     if not speedup:
         cost = linear_cost_map(response, origin, predicted, neighbour_predicted,
-                               motion=motion, neighbourhood=neighbourhood)
+                               motion=motion, neighbourhood=neighbourhood, step=step)
         return select_candidates(cost, response, origin, radius, stride=stride, speedup=False,
-                                 extrema=extrema, samples_step=samples_step)
+                                 extrema=extrema, samples_step=samples_step, step=step)
     rows, cols = _axis_parts(n, w, origin, predicted, neighbour_predicted, motion,
-                             neighbourhood)
-    r = np.clip(np.floor(radius).astype(np.int64), 1, w // 2 - 1)
+                             neighbourhood, step)
+    r = np.clip(np.floor(radius if step is None else radius / step).astype(np.int64),
+                1, w // 2 - 1)
     offset, cost, score, sizes = native.select_candidates(response, rows, cols, r, extrema,
                                                           samples_step)
     target = np.repeat(np.arange(n), sizes)
-    pos = origin[target].astype(np.float64) + (offset - w // 2)
+    pos = origin[target].astype(np.float64) + _scaled(offset - w // 2, step, target)
     return Candidates(offset=offset, pos=pos, cost=cost, score=score, sizes=sizes)
+
+
+def _scaled(d: np.ndarray, step: np.ndarray | None, target: np.ndarray) -> np.ndarray:
+    """Window offsets ``d`` ``(M, 2)`` of targets ``target`` ``(M,)`` in image px."""
+    return d if step is None else d * step[target, None]
 
 
 def linear_cost_map(
@@ -111,6 +123,7 @@ def linear_cost_map(
     *,
     motion: tuple[float, np.ndarray] | None,
     neighbourhood: tuple[float, np.ndarray] | None,
+    step: np.ndarray | None = None,
 ) -> np.ndarray:
     """``(N, W, W)`` linear cost ``-response + zeta c_m + eta c_nm``.
 
@@ -122,10 +135,11 @@ def linear_cost_map(
         motion: ``(zeta, sigma (N,) px)`` or None when the term is off; zeta a scalar or
             ``(N,)`` per target.
         neighbourhood: ``(eta, sigma (N,) px)`` or None when the term is off; eta likewise.
+        step: ``(N,)`` image px per window px (default 1).
     """
     n, w, _ = response.shape
     rows, cols = _axis_parts(n, w, origin, predicted, neighbour_predicted, motion,
-                             neighbourhood)
+                             neighbourhood, step)
     cost = rows[:, :, None] + cols[:, None, :]
     cost -= response
     return cost
@@ -154,8 +168,10 @@ def select_candidates(
     speedup: bool,
     extrema: int,
     samples_step: int,
+    step: np.ndarray | None = None,
 ) -> Candidates:
-    """Candidates inside the search region ``|offset| <= radius`` (px, per target).
+    """Candidates inside the search region ``|offset| <= radius`` (image px, per target;
+    ``step``: ``(N,)`` image px per window px, default 1).
 
     Dense: a grid of ``stride`` px over the largest region (offsets beyond a
     target's own radius are clipped onto its border; repeats are kept once).
@@ -164,7 +180,8 @@ def select_candidates(
     """
     n, w, _ = cost.shape
     half = w // 2
-    r = np.clip(np.floor(radius).astype(np.int64), 1, half - 1)
+    r = np.clip(np.floor(radius if step is None else radius / step).astype(np.int64),
+                1, half - 1)
     if speedup:
         big = int(r.max())  # work on the window's central (2 big + 1)^2 crop only
         lo0 = half - big
@@ -206,7 +223,7 @@ def select_candidates(
     target = np.broadcast_to(np.arange(n)[:, None], key.shape)[first]
     rows, cols = np.divmod(key[first], w)
     offset = np.stack([cols, rows], axis=-1).astype(np.int64)
-    pos = origin[target].astype(np.float64) + (offset - half)
+    pos = origin[target].astype(np.float64) + _scaled(offset - half, step, target)
     return Candidates(offset=offset, pos=pos, cost=cost[target, rows, cols],
                       score=response[target, rows, cols].astype(np.float64),
                       sizes=first.sum(axis=1).astype(np.int64))

@@ -64,6 +64,10 @@ class AppearanceConfig(_Model):
                                     "the response at the chosen location is below this")
     crowded_distance: float = Field(0.6, ge=0.0, le=3.0, description="no model update when "
                                     "another target is closer than this, in target sizes")
+    scale: bool = Field(False, description="cut each target's filter window at its own size "
+                        "(its box over the stream's size, in quarter octaves, 1/3..3x), so "
+                        "near and far people under perspective fill their windows alike; off: "
+                        "every window at the stream's size in image pixels")
 
 
 class CandidateConfig(_Model):
@@ -92,6 +96,15 @@ class MotionConfig(_Model):
     coast: float = Field(0.0, ge=0.0, le=1.0, description="factor on smoothing for a "
                          "low-confidence frame: a move without appearance evidence teaches the "
                          "velocity less (0 = keep the velocity)")
+    flow: Literal["off", "first", "always"] = Field(
+        "first", description="predict each target's move by optical flow at its position "
+        "(pyramidal Lucas-Kanade, forward-backward checked): 'always' centres the search "
+        "window and the motion term on it wherever the check passes, 'first' only while the "
+        "velocity is unknown (a seed's or birth's first move), 'off' uses constant velocity "
+        "alone (the paper's motion term)")
+    flow_check: float = Field(1.0, gt=0.0, le=20.0, description="forward-backward check, "
+                              "px: a flow move whose backward flow lands farther than this "
+                              "from its start is not used")
 
 
 class NeighbourhoodConfig(_Model):

@@ -27,6 +27,7 @@ __all__ = [
     "feature_channels",
     "features",
     "fft_size",
+    "scaled_patches",
 ]
 
 #: Chroma gain: the chroma channels are ``(a - 128) / 255 * CHROMA_GAIN`` and the same
@@ -160,9 +161,13 @@ class Cut:
     wherever they take a ``(N, W, W, C)`` patch array and cut chunk by chunk, so the
     patches of thousands of targets (64 MB at 2,500 targets of W = 40, C = 4) never
     exist at once and each chunk is still in cache when its FFTs run.
+
+    ``step`` ``(N,)``: each target's window at its own scale, ``step`` image px per
+    window px (:func:`scaled_patches`); None (default): every window at 1 px.
     """
 
-    def __init__(self, image: np.ndarray, centres: np.ndarray, window: int) -> None:
+    def __init__(self, image: np.ndarray, centres: np.ndarray, window: int,
+                 step: np.ndarray | None = None) -> None:
         img = np.asarray(image)
         self.image = np.ascontiguousarray(img[:, :, None] if img.ndim == 2 else img,
                                           dtype=np.float32)
@@ -170,6 +175,11 @@ class Cut:
         if not np.isfinite(self.centres).all():
             raise ValueError("Cut: centres contain NaN or infinity")
         self.window = int(window)
+        self.step = None if step is None else np.asarray(step, np.float64).reshape(-1)
+        if self.step is not None and self.step.shape != (len(self.centres),):
+            raise ValueError(f"Cut: step has shape {self.step.shape}, expected "
+                             f"({len(self.centres)},)")
+        self._half: np.ndarray | None = None  # the image at half resolution, when needed
 
     @property
     def shape(self) -> tuple[int, int, int, int]:
@@ -180,7 +190,69 @@ class Cut:
         return len(self.centres)
 
     def __getitem__(self, rows) -> np.ndarray:
-        return extract_patches(self.image, self.centres[rows], self.window)
+        if self.step is None:
+            return extract_patches(self.image, self.centres[rows], self.window)
+        step = self.step[rows]
+        if self._half is None and (step >= 2.0).any():
+            self._half = _pyr_down(self.image)
+        return scaled_patches(self.image, self.centres[rows], self.window, step,
+                              half=self._half)
+
+
+def _pyr_down(image: np.ndarray) -> np.ndarray:
+    """``(H/2, W/2, C)`` float32: ``image`` blurred and halved (one Gaussian pyramid level)."""
+    out = cv2.pyrDown(image) if image.shape[2] <= 4 else np.stack(
+        [cv2.pyrDown(image[:, :, k]) for k in range(image.shape[2])], axis=-1)
+    return np.ascontiguousarray(out.reshape(out.shape[0], out.shape[1], image.shape[2]))
+
+
+def scaled_patches(image: np.ndarray, centres: np.ndarray, window: int, step: np.ndarray,
+                   *, half: np.ndarray | None = None) -> np.ndarray:
+    """Square patches around many centres, each at its own scale (one ``cv2.remap``).
+
+    Patch pixel ``(r, c)`` of target i is the image, bilinearly interpolated, at the
+    rounded centre (as :func:`extract_patches` rounds it) plus ``(c - W // 2, r - W // 2)
+    x step[i]`` px; at ``step`` 1 that is the image pixel itself, bit for bit what
+    :func:`extract_patches` cuts. Windows with ``step >= 2`` are sampled from ``half``
+    (the image one pyramid level down, :func:`cv2.pyrDown`), so shrinking does not alias.
+    Pixels beyond the image repeat the border.
+
+    Args:
+        image: ``(H, W, C)`` float32 features, C <= 4 per remap (more are split).
+        centres: ``(N, 2)`` centres ``(x, y)``, px.
+        window: patch side W, px.
+        step: ``(N,)`` image px per patch px, > 0.
+        half: the half-resolution image (computed here when needed and not given).
+
+    Returns:
+        ``(N, W, W, C)`` float32.
+    """
+    img = image if image.ndim == 3 else image[:, :, None]
+    c = np.asarray(centres, np.float64).reshape(-1, 2)
+    step = np.asarray(step, np.float64).reshape(-1)
+    n, ch, h, w = len(c), img.shape[2], img.shape[0], img.shape[1]
+    cx = np.floor(np.clip(c[:, 0], -window, w + window) + 0.5)
+    cy = np.floor(np.clip(c[:, 1], -window, h + window) + 0.5)
+    grid = np.arange(window, dtype=np.float64) - window // 2
+    out = np.empty((n, window, window, ch), np.float32)
+    low = step >= 2.0
+    for pick, src, k in ((~low, img, 1.0), (low, half, 0.5)):
+        if not pick.any():
+            continue
+        if src is None:
+            src = _pyr_down(img)
+        i = np.flatnonzero(pick)
+        # pyrDown's pixel j is the full image's 2j: a point x is at x / 2 there
+        sx = (cx[i, None] + step[i, None] * grid[None, :]) * k  # (n, W) column coordinates
+        sy = (cy[i, None] + step[i, None] * grid[None, :]) * k  # (n, W) row coordinates
+        mx = np.broadcast_to(sx[:, None, :], (len(i), window, window)).reshape(-1, window)
+        my = np.broadcast_to(sy[:, :, None], (len(i), window, window)).reshape(-1, window)
+        mx, my = mx.astype(np.float32), my.astype(np.float32)
+        for c0 in range(0, ch, 4):
+            part = np.ascontiguousarray(src[:, :, c0:c0 + 4])
+            got = cv2.remap(part, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            out[i, :, :, c0:c0 + 4] = got.reshape(len(i), window, window, -1)
+    return out
 
 
 def _is_fast(n: int) -> bool:

@@ -41,6 +41,7 @@ from crowdtrack.tracking.candidates import Candidates, candidates, subpixel_shif
 from crowdtrack.tracking.config import TrackerConfig
 from crowdtrack.tracking.dynamics import Dynamics
 from crowdtrack.tracking.entries import MotionPeaks, Peaks, detect, user_id_problem
+from crowdtrack.tracking.flow import FlowMoves, grey
 from crowdtrack.tracking.pairwise import candidate_pairs
 from crowdtrack.tracking.patches import Cut, features, fft_size
 
@@ -161,6 +162,11 @@ class Tracker:
         self._ahead = None  # (ids, pixels, filters) of learn_ahead, until the next learn
         feats = features(first_frame)
         self._feats = (feats, np.asarray(origin, np.int64))  # the last frame's, and origin
+        m = config.motion
+        self.flow = (FlowMoves(self.size, m.flow_check)
+                     if m.enabled and m.flow != "off" else None)
+        if self.flow is not None:
+            self.flow.keep(grey(first_frame), origin)
         problem = None if resumed else user_id_problem(config.detector, seeds.ids)
         if problem:
             raise ValueError(f"seeds: {problem}")
@@ -169,7 +175,8 @@ class Tracker:
         self.ever = set(int(i) for i in self.dyn.ids if not (resumed and i >= first))
         self.next_id = config.detector.first_id  # the next detected target's id
         if len(self.dyn):
-            self.model.init(Cut(feats, self.dyn.pos - np.asarray(origin, float), self.window))
+            self.model.init(Cut(feats, self.dyn.pos - np.asarray(origin, float), self.window,
+                                self.steps(self.dyn.wh)))
         if len(self.dyn) >= 2:
             self.dyn.rebuild_groups()
         on = config.detector.enabled if detector is None else detector
@@ -267,13 +274,19 @@ class Tracker:
         feats = features(frame_bgr) if feats is None else feats
         self._feats = (feats, off)
         self._ahead = None
+        known = d.motion_known()
         predicted = d.predicted()
+        if self.flow is not None:  # the measured move, where it passes the check
+            move, ok = self.flow.moves(grey(frame_bgr), d.pos, origin,
+                                       known == 0 if cfg.motion.flow == "first" else None)
+            predicted = np.where(ok[:, None], d.pos + move, predicted)
+            known = np.maximum(known, ok)
         origin_px = np.rint(predicted).astype(np.int64)
-        response = self.model.respond(Cut(feats, origin_px - off, self.window), keep=True)
+        step = self.steps(d.wh)
+        response = self.model.respond(Cut(feats, origin_px - off, self.window, step), keep=True)
         self._origin = origin_px
         size = d.wh.mean(axis=1)
         nb_pred = d.neighbour_prediction() if cfg.neighbourhood.enabled else None
-        known = d.motion_known()
         c = cfg.candidates
         cand = candidates(
             response, origin_px, predicted, nb_pred, c.radius * size,
@@ -281,8 +294,9 @@ class Tracker:
                     if cfg.motion.enabled else None),
             neighbourhood=((cfg.neighbourhood.weight * known, cfg.neighbourhood.sigma * size)
                            if cfg.neighbourhood.enabled else None),
-            stride=c.stride, speedup=c.speedup, extrema=c.extrema, samples_step=c.samples_step)
-        Q = self.pair_matrix(cand)
+            stride=c.stride, speedup=c.speedup, extrema=c.extrema, samples_step=c.samples_step,
+            step=step)
+        Q = self.pair_matrix(cand, step)
         s = cfg.solver
         result = solve_bqp(Q, cand.cost, cand.sizes, method=s.method, eps=s.eps,
                            max_iter=s.max_iter, convexify=s.convexify, kicks=s.kicks,
@@ -292,7 +306,8 @@ class Tracker:
         pick = cand.starts + result.choice
         new = cand.pos[pick].copy()
         if c.subpixel:
-            new += subpixel_shift(response, cand.offset[pick])
+            shift = subpixel_shift(response, cand.offset[pick])
+            new += shift if step is None else shift * step[:, None]
         return Proposal(pos=new, score=cand.score[pick], candidates=cand,
                         choice=result.choice, iterations=result.iterations,
                         objective=result.objective, response=response)
@@ -304,10 +319,25 @@ class Tracker:
         self._feats = (features(frame_bgr) if feats is None else feats,
                        np.asarray(origin, np.int64))
         self._ahead = None
+        if self.flow is not None:
+            self.flow.keep(grey(frame_bgr), origin)
 
-    def pair_matrix(self, cand: Candidates) -> sp.csr_matrix:
+    def steps(self, wh: np.ndarray) -> np.ndarray | None:
+        """``(N,)`` image px per window px of the targets of box sizes ``wh`` ``(N, 2)``:
+        each target's window cut at its own size (``appearance.scale``), its size over the
+        tracker's in quarter octaves (1 within 9 %), clipped to 1/3..3. None when every
+        window is at 1 px (scale off, or every target within 9 % of the size)."""
+        if not self.config.appearance.scale or not len(wh):
+            return None
+        ratio = np.asarray(wh, np.float64).reshape(-1, 2).mean(axis=1) / self.size
+        step = np.clip(2.0 ** (np.round(4.0 * np.log2(np.maximum(ratio, 1e-3))) / 4.0),
+                       1.0 / 3.0, 3.0)
+        return None if np.all(step == 1.0) else step
+
+    def pair_matrix(self, cand: Candidates, step: np.ndarray | None = None) -> sp.csr_matrix:
         """``Q = P - G`` over the candidates of this tracker's targets (one compiled pass,
-        :func:`~crowdtrack.tracking.pairwise.candidate_pairs`)."""
+        :func:`~crowdtrack.tracking.pairwise.candidate_pairs`); ``step`` as
+        :meth:`steps` gave for the windows searched."""
         cfg, d = self.config, self.dyn
         p, g = cfg.proximity, cfg.group
         prox = None
@@ -319,8 +349,9 @@ class Tracker:
             group = (edges, length, g.sigma * self.size, g.weight)
         # every candidate lies within the search radius (Chebyshev) of its window centre
         half = self.window // 2
-        r = float(np.clip(np.floor(cfg.candidates.radius * d.wh.mean(axis=1)), 1, half - 1).max()
-                  if len(d) else 1.0)
+        s = np.ones(len(d)) if step is None else step
+        r = float((np.clip(np.floor(cfg.candidates.radius * d.wh.mean(axis=1) / s), 1, half - 1)
+                   * s).max() if len(d) else 1.0)
         reach = 2.0 * r + p.cutoff * p.sigma * self.size
         return candidate_pairs(cand.pos, cand.sizes, self._origin, reach, proximity=prox,
                                group=group)
@@ -368,7 +399,7 @@ class Tracker:
         if out.any() or not np.isfinite(xy).all():
             raise ValueError(f"birth: id {ids[np.flatnonzero(out)[0]] if out.any() else '?'} "
                              f"is outside the {self.width}x{self.height} image or not finite")
-        self._learn_new(xy)
+        self._learn_new(xy, wh)
         self.dyn.born(ids, xy, wh, tentative=tentative)
         self._origin = np.concatenate([self._origin, np.rint(xy).astype(np.int64)])
         self._remember(ids)
@@ -387,17 +418,24 @@ class Tracker:
             return
         feats, off = self._feats
         new = make_model(self.config, self.window, self.size)
-        new.init(Cut(feats, self.dyn.pos[which] - off, self.window))
+        new.init(Cut(feats, self.dyn.pos[which] - off, self.window,
+                     self._steps_of(self.dyn.wh, which)))
         rows = np.flatnonzero(which)
         for name in self.model._ARRAYS:
             getattr(self.model, name)[rows] = getattr(new, name)
         self._origin[rows] = np.rint(self.dyn.pos[rows]).astype(np.int64)
 
-    def _learn_new(self, xy: np.ndarray) -> None:
-        """Append models learnt from the last frame's pixels at ``xy`` ``(K, 2)`` px."""
+    def _steps_of(self, wh: np.ndarray, rows) -> np.ndarray | None:
+        """:meth:`steps` of the targets ``rows`` of ``wh`` (None: all at 1 px)."""
+        step = self.steps(wh)
+        return None if step is None else step[rows]
+
+    def _learn_new(self, xy: np.ndarray, wh: np.ndarray) -> None:
+        """Append models learnt from the last frame's pixels at ``xy`` ``(K, 2)`` px for
+        targets of box sizes ``wh`` ``(K, 2)``."""
         feats, off = self._feats
         new = make_model(self.config, self.window, self.size)
-        new.init(Cut(feats, xy - off, self.window))
+        new.init(Cut(feats, xy - off, self.window, self.steps(wh)))
         if len(self.model):
             self.model.extend(new)
         else:
@@ -406,7 +444,8 @@ class Tracker:
     def relearn(self, state) -> None:
         """Append targets (per-target arrays as in :meth:`Dynamics.state`) whose models are
         lost: learnt again from the last frame's pixels at their positions."""
-        self._learn_new(np.asarray(state["pos"], np.float64).reshape(-1, 2))
+        self._learn_new(np.asarray(state["pos"], np.float64).reshape(-1, 2),
+                        np.asarray(state["wh"], np.float64).reshape(-1, 2))
         self.add(state)
         self._remember(state["ids"])
 
@@ -431,7 +470,8 @@ class Tracker:
         feats, off = self._feats
         px = np.floor(pos + 0.5)
         fresh = ~np.all(px == self._origin, axis=1)
-        filters = self.model.prepare_update(Cut(feats, pos - off, self.window), fresh)
+        filters = self.model.prepare_update(Cut(feats, pos - off, self.window,
+                                                self.steps(self.dyn.wh)), fresh)
         self._ahead = (self.dyn.ids.copy(), px, filters)
 
     def learn(self, ok: np.ndarray) -> None:
@@ -460,4 +500,5 @@ class Tracker:
             self.model.update_from_last(ok & same, rate=a.learning_rate)
         fresh = ok & ~same
         if fresh.any():
-            self.model.update(Cut(feats, pos - off, self.window), fresh, rate=a.learning_rate)
+            self.model.update(Cut(feats, pos - off, self.window, self.steps(self.dyn.wh)),
+                              fresh, rate=a.learning_rate)
