@@ -96,6 +96,15 @@ FAMILIES: dict[str, Family] = {f.name: f for f in (
     Family("shake-crossing", "tune", "counter-flow from above, camera shake 2.5 px and "
            "flicker", "crossing", view="top", ground=(1280, 720), ground_target=14.0,
            effects=Effects(shake_px=2.5, flicker=0.06)),
+    Family("pillars-concourse", "tune", "concourse from above, 5 pillars and signs in front, "
+           "H.264 at 3 Mbit/s", "concourse", view="top", ground=(1280, 720),
+           ground_target=12.0, effects=Effects(occluders=5)),
+    Family("stopgo-crossing", "tune", "counter-flow from above in stop-and-go waves, "
+           "auto-exposure flicker", "crossing", view="top", ground=(1280, 720),
+           ground_target=14.0, stop_go=0.8, effects=Effects(flicker=0.04)),
+    Family("small-marathon", "tune", "marathon from above with people 9 px small, H.264 at "
+           "2 Mbit/s", "marathon", view="top", ground=(1280, 720), ground_target=9.0,
+           bitrate=2_000_000),
     # ---------------------------------------------------------------- report half
     Family("slant-stadium", "report", "stadium crowd seen at a slant, perspective 8 to 30 px, "
            "H.264 at 2 Mbit/s", "stadium", ground=(1920, 1080), ground_target=12.0,

@@ -102,6 +102,15 @@ class MotionConfig(_Model):
         "window and the motion term on it wherever the check passes, 'first' only while the "
         "velocity is unknown (a seed's or birth's first move), 'off' uses constant velocity "
         "alone (the paper's motion term)")
+    hold: bool = Field(False, description="a target whose chosen location has a "
+                       "low-confidence response (below lifecycle.min_score) moves to its "
+                       "prediction instead: with no appearance evidence it coasts rather "
+                       "than slide along an occluder's edge (helps behind pillars, but a "
+                       "track that drifted off its person cannot find it again: off by "
+                       "default, docs/TRACKER.md)")
+    hold_after: int = Field(0, ge=0, le=1000, description="hold only targets already "
+                            "low-confident for this many frames before (a one-frame dip moves "
+                            "as the joint solve says)")
     flow_check: float = Field(1.0, gt=0.0, le=20.0, description="forward-backward check, "
                               "px: a flow move whose backward flow lands farther than this "
                               "from its start is not used")

@@ -308,6 +308,9 @@ class Tracker:
         if c.subpixel:
             shift = subpixel_shift(response, cand.offset[pick])
             new += shift if step is None else shift * step[:, None]
+        if cfg.motion.enabled and cfg.motion.hold:  # no appearance evidence: coast
+            hold = (cand.score[pick] < cfg.lifecycle.min_score) & (d.low >= cfg.motion.hold_after)
+            new[hold] = predicted[hold]
         return Proposal(pos=new, score=cand.score[pick], candidates=cand,
                         choice=result.choice, iterations=result.iterations,
                         objective=result.objective, response=response)
