@@ -140,3 +140,33 @@ def test_a_target_gone_for_good_is_lost_then_ends():
     assert "lost" in [s.get(0) for s in states[8:20]]
     assert ended_at is not None and 15 <= ended_at <= 25
     assert all(s[1] == "active" for s in states)
+
+
+def test_hold_carries_two_people_behind_a_pillar():
+    """Two people walk behind a pillar drawn in front of them (hidden for ~28 frames).
+    Their models find nothing there: without ``motion.hold`` the tracks stay at the
+    pillar's edge and the people walk out of them; with it they coast on their velocity
+    and are found again when the people come out."""
+    import cv2
+
+    def frame(points, seed):
+        img = _frame(points, shape=(120, 200), seed=seed)
+        cv2.rectangle(img, (90, 0), (112, 119), (90, 110, 100), -1)
+        cv2.rectangle(img, (90, 0), (112, 119), (130, 150, 140), 1)
+        return img
+
+    f = 70
+    t = np.arange(f)[:, None]
+    truth = np.stack([np.concatenate([50 + 1.2 * t, 60 + 0.3 * t], axis=1),
+                      np.concatenate([50 + 1.2 * t, np.full_like(t, 90.0)], axis=1)], axis=1)
+    final = {}
+    for hold in (False, True):
+        cfg = TrackerConfig.model_validate({"motion": {"hold": hold},
+                                            "detector": {"enabled": False}})
+        tracker = Tracker(Seeds(ids=np.arange(2), xy=truth[0], wh=np.full((2, 2), SIZE)),
+                          frame(truth[0], 0), cfg)
+        for k in range(1, f):
+            out = tracker.step(frame(truth[k], k))
+        final[hold] = np.abs(out.xy - truth[-1]).max()
+    assert final[True] < 1.0
+    assert final[False] > 2 * SIZE
