@@ -8,7 +8,7 @@ import pytest
 from drawn import people_frame
 
 from crowdtrack.io.tables import Seeds
-from crowdtrack.tracking.candidates import candidates
+from crowdtrack.tracking.candidates import candidates, linear_cost_map, select_candidates
 from crowdtrack.tracking.config import TrackerConfig
 from crowdtrack.tracking.flow import FlowMoves
 from crowdtrack.tracking.patches import Cut, extract_patches, scaled_patches
@@ -104,6 +104,16 @@ def test_candidates_of_scaled_windows_are_in_image_pixels():
                                    * step[target, None])
         inside = np.abs(cand.pos - origin[target]).max(axis=1)
         assert (inside <= np.maximum(radius[target], step[target]) + 1e-9).all()
+    # the compiled speed-up and the cost map's give the same candidates at every step
+    ref = select_candidates(linear_cost_map(response, origin, origin.astype(float), None,
+                                            motion=None, neighbourhood=None, step=step),
+                            response, origin, radius, stride=2, speedup=True, extrema=3,
+                            samples_step=2, step=step)
+    fast = candidates(response, origin, origin.astype(float), None, radius, motion=None,
+                      neighbourhood=None, stride=2, speedup=True, extrema=3, samples_step=2,
+                      step=step)
+    np.testing.assert_array_equal(fast.sizes, ref.sizes)
+    np.testing.assert_allclose(fast.pos, ref.pos)
 
 
 def test_window_steps_follow_each_target_size_in_quarter_octaves():

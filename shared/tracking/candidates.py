@@ -202,8 +202,8 @@ def select_candidates(
         best = np.argmin(masked.reshape(n, -1), axis=1)
         top = np.where(missing, best[:, None], top)
         rows, cols = np.divmod(top, side)  # (N, m) in the crop
-        step = np.array([-samples_step, 0, samples_step])
-        dy, dx = np.meshgrid(step, step, indexing="ij")
+        ring = np.array([-samples_step, 0, samples_step])
+        dy, dx = np.meshgrid(ring, ring, indexing="ij")
         rows = lo0 + rows[:, :, None] + dy.ravel()[None, None, :]
         cols = lo0 + cols[:, :, None] + dx.ravel()[None, None, :]
         rows = rows.reshape(n, -1)
