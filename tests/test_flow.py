@@ -125,3 +125,14 @@ def test_window_steps_follow_each_target_size_in_quarter_octaves():
     assert tracker.steps(np.full((3, 2), SIZE * 1.05)) is None  # within 9 %: 1 px
     step = tracker.steps(np.array([[6.0, 6.0], [12.0, 12.0], [24.0, 48.0], [100.0, 100.0]]))
     np.testing.assert_allclose(step, [0.5, 1.0, 2.0 ** 1.5, 3.0])
+
+
+def test_anchor_moves_the_windows_down_by_whole_pixels():
+    cfg = TrackerConfig.model_validate({"appearance": {"anchor": 0.3},
+                                        "detector": {"enabled": False}})
+    seeds = Seeds(ids=np.arange(2), xy=np.array([[40.0, 40.0], [80.0, 40.0]]),
+                  wh=np.full((2, 2), SIZE))
+    tracker = Tracker(seeds, people_frame(seeds.xy, (100, 160), size=SIZE), cfg)
+    pos = np.array([[10.2, 20.7], [30.0, 40.0]])
+    np.testing.assert_array_equal(tracker.at(pos, np.array([[12.0, 12.0], [20.0, 30.0]])),
+                                  [[10.2, 24.7], [30.0, 48.0]])  # rint(0.3 x size)

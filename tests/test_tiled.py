@@ -118,9 +118,12 @@ def test_births_in_tiles_match_births_in_one_process():
         single.birth(np.array([134]), np.array([[50.0, 50.0]]), np.full((1, 2), SIZE))
 
 
-def test_tiles_and_merger_reproduce_the_single_process_tracker():
+@pytest.mark.parametrize("appearance", [{}, {"anchor": 0.3}])
+def test_tiles_and_merger_reproduce_the_single_process_tracker(appearance):
+    """Also with the windows moved down from the tracked point (the crops reach as far as
+    those windows do)."""
     truth = _crowd()
-    config = TrackerConfig()
+    config = TrackerConfig.model_validate({"appearance": appearance})
     seeds, merged, handed = _tiled_run(truth, Grid(W, H, 2, 2), config)
     single = Tracker(seeds, _frame(truth[0], 0), config)
     for f, m in enumerate(merged, start=1):

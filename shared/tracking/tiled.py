@@ -70,10 +70,14 @@ def halo_width(config: TrackerConfig, size: float) -> float:
 
 def crop_margin(config: TrackerConfig, size: float, halo: float) -> int:
     """Pixels a tile's crop extends beyond the tile: the halo, plus one target size of
-    motion, the search radius and half a filter window, plus 2 px so that the
+    motion, the search radius and half a filter window (windows cut at up to 3x with
+    ``appearance.scale``, and moved down by ``appearance.anchor``), plus 2 px so that the
     features' 3x3 gradient is the full frame's everywhere a window reaches."""
-    window = fft_size(size, config.appearance.padding)
-    return int(math.ceil(halo + (1.0 + config.candidates.radius) * size + window / 2 + 2))
+    a = config.appearance
+    window = fft_size(size, a.padding)
+    grow = 3.0 if a.scale else 1.0
+    return int(math.ceil(halo + (1.0 + config.candidates.radius) * size
+                         + grow * (window / 2 + abs(a.anchor) * size) + 2))
 
 
 def _in_region(grid: Grid, tile: int, halo: float, xy: np.ndarray) -> np.ndarray:

@@ -175,7 +175,8 @@ class Tracker:
         self.ever = set(int(i) for i in self.dyn.ids if not (resumed and i >= first))
         self.next_id = config.detector.first_id  # the next detected target's id
         if len(self.dyn):
-            self.model.init(Cut(feats, self.dyn.pos - np.asarray(origin, float), self.window,
+            self.model.init(Cut(feats, self.at(self.dyn.pos, self.dyn.wh)
+                                - np.asarray(origin, float), self.window,
                                 self.steps(self.dyn.wh)))
         if len(self.dyn) >= 2:
             self.dyn.rebuild_groups()
@@ -283,7 +284,8 @@ class Tracker:
             known = np.maximum(known, ok)
         origin_px = np.rint(predicted).astype(np.int64)
         step = self.steps(d.wh)
-        response = self.model.respond(Cut(feats, origin_px - off, self.window, step), keep=True)
+        response = self.model.respond(Cut(feats, self.at(origin_px, d.wh) - off, self.window,
+                                          step), keep=True)
         self._origin = origin_px
         size = d.wh.mean(axis=1)
         nb_pred = d.neighbour_prediction() if cfg.neighbourhood.enabled else None
@@ -324,6 +326,17 @@ class Tracker:
         self._ahead = None
         if self.flow is not None:
             self.flow.keep(grey(frame_bgr), origin)
+
+    def at(self, pos: np.ndarray, wh: np.ndarray) -> np.ndarray:
+        """``(N, 2)`` window centres of targets at ``pos`` ``(N, 2)`` px with boxes ``wh``:
+        ``appearance.anchor`` sizes below them, rounded to whole pixels (so a window's
+        pixels, and which targets learn from the searched window, are as at anchor 0)."""
+        a = self.config.appearance.anchor
+        pos = np.asarray(pos)
+        if a == 0.0 or not len(pos):
+            return pos
+        down = np.rint(a * np.asarray(wh, np.float64).reshape(-1, 2).mean(axis=1))
+        return pos + np.stack([np.zeros_like(down), down], axis=1)
 
     def steps(self, wh: np.ndarray) -> np.ndarray | None:
         """``(N,)`` image px per window px of the targets of box sizes ``wh`` ``(N, 2)``:
@@ -421,7 +434,7 @@ class Tracker:
             return
         feats, off = self._feats
         new = make_model(self.config, self.window, self.size)
-        new.init(Cut(feats, self.dyn.pos[which] - off, self.window,
+        new.init(Cut(feats, self.at(self.dyn.pos[which], self.dyn.wh[which]) - off, self.window,
                      self._steps_of(self.dyn.wh, which)))
         rows = np.flatnonzero(which)
         for name in self.model._ARRAYS:
@@ -438,7 +451,7 @@ class Tracker:
         targets of box sizes ``wh`` ``(K, 2)``."""
         feats, off = self._feats
         new = make_model(self.config, self.window, self.size)
-        new.init(Cut(feats, xy - off, self.window, self.steps(wh)))
+        new.init(Cut(feats, self.at(xy, wh) - off, self.window, self.steps(wh)))
         if len(self.model):
             self.model.extend(new)
         else:
@@ -473,7 +486,7 @@ class Tracker:
         feats, off = self._feats
         px = np.floor(pos + 0.5)
         fresh = ~np.all(px == self._origin, axis=1)
-        filters = self.model.prepare_update(Cut(feats, pos - off, self.window,
+        filters = self.model.prepare_update(Cut(feats, self.at(pos, self.dyn.wh) - off, self.window,
                                                 self.steps(self.dyn.wh)), fresh)
         self._ahead = (self.dyn.ids.copy(), px, filters)
 
@@ -503,5 +516,6 @@ class Tracker:
             self.model.update_from_last(ok & same, rate=a.learning_rate)
         fresh = ok & ~same
         if fresh.any():
-            self.model.update(Cut(feats, pos - off, self.window, self.steps(self.dyn.wh)),
+            self.model.update(Cut(feats, self.at(pos, self.dyn.wh) - off, self.window,
+                                  self.steps(self.dyn.wh)),
                               fresh, rate=a.learning_rate)
