@@ -41,16 +41,18 @@ def _crowd(frames=14, n=40, seed=0):
     return start[None] + np.arange(frames)[:, None, None] * vel[None]
 
 
-def _tiled_run(truth, grid, config, births=None, seeded=None, moves=None, ahead=True):
+def _tiled_run(truth, grid, config, births=None, seeded=None, moves=None, ahead=True,
+               wh=None):
     """``truth`` ``(F, N, 2)``; the first ``seeded`` targets are seeds, the others are born
     at the frames ``births`` gives (target index -> frame). ``moves`` (tile -> frame F):
     that tile is handed over before frame F — rebuilt with :meth:`TileTracker.resume`
     from the merged state of F - 1 and a checkpoint of its region after F - 1, as a
     worker taking it over does. ``ahead``: every tile learns ahead at its proposals
-    while the merger merges, as a worker does."""
+    while the merger merges, as a worker does. ``wh``: the seeds' boxes (default SIZE)."""
     n = truth.shape[1] if seeded is None else seeded
     births = births or {}
-    seeds = Seeds(ids=np.arange(n) + 100, xy=truth[0, :n].copy(), wh=np.full((n, 2), SIZE))
+    seeds = Seeds(ids=np.arange(n) + 100, xy=truth[0, :n].copy(),
+                  wh=np.full((n, 2), SIZE) if wh is None else wh)
     size = stream_size(seeds)
     halo = halo_width(config, size)
     margin = crop_margin(config, size, halo)
@@ -118,13 +120,17 @@ def test_births_in_tiles_match_births_in_one_process():
         single.birth(np.array([134]), np.array([[50.0, 50.0]]), np.full((1, 2), SIZE))
 
 
-@pytest.mark.parametrize("appearance", [{}, {"anchor": 0.3}])
+@pytest.mark.parametrize("appearance", [{}, {"anchor": 0.3}, {"scale": True}])
 def test_tiles_and_merger_reproduce_the_single_process_tracker(appearance):
-    """Also with the windows moved down from the tracked point (the crops reach as far as
-    those windows do)."""
+    """Also with the windows moved down from the tracked point, and with windows cut at
+    each target's size (boxes of 1x and 1.5x the size; the crops reach as far as those
+    windows do, border candidates are refined in image px)."""
     truth = _crowd()
     config = TrackerConfig.model_validate({"appearance": appearance})
-    seeds, merged, handed = _tiled_run(truth, Grid(W, H, 2, 2), config)
+    n = truth.shape[1]
+    wh = np.repeat(np.where(np.arange(n) % 2, 1.5 * SIZE, SIZE)[:, None], 2, axis=1)
+    seeds, merged, handed = _tiled_run(truth, Grid(W, H, 2, 2), config,
+                                       wh=wh if appearance.get("scale") else None)
     single = Tracker(seeds, _frame(truth[0], 0), config)
     for f, m in enumerate(merged, start=1):
         r = single.step(_frame(truth[f], f))

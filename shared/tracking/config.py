@@ -114,7 +114,8 @@ class MotionConfig(_Model):
                        "prediction instead: with no appearance evidence it coasts rather "
                        "than slide along an occluder's edge (helps behind pillars, but a "
                        "track that drifted off its person cannot find it again: off by "
-                       "default, docs/TRACKER.md)")
+                       "default, docs/TRACKER.md; in tiles, a held target in a border "
+                       "conflict the merger re-solves is not held)")
     hold_after: int = Field(0, ge=0, le=1000, description="hold only targets already "
                             "low-confident for this many frames before (a one-frame dip moves "
                             "as the joint solve says)")

@@ -282,8 +282,10 @@ class TileTracker:
                                    zip(cand.starts[b], sizes, strict=True)])
             refined = cand.pos[rows].astype(np.float64)
             if self.config.candidates.subpixel:
-                refined = refined + subpixel_shift(p.response[cand.block_of[rows]],
-                                              cand.offset[rows])
+                shift = subpixel_shift(p.response[cand.block_of[rows]], cand.offset[rows])
+                if p.step is not None:  # windows cut at their targets' own scale
+                    shift = shift * p.step[cand.block_of[rows], None]
+                refined = refined + shift
             extra = dict(border=d.ids[b], sizes=sizes, cand_pos=refined,
                          cand_cost=cand.cost[rows], cand_score=cand.score[rows])
         else:

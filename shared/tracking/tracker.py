@@ -85,6 +85,8 @@ class Proposal:
         iterations: Frank-Wolfe iterations of the solve.
         objective: the BQP objective at the chosen candidates.
         response: ``(N, W, W)`` appearance responses (for sub-pixel refinement).
+        step: ``(N,)`` image px per window px of each target's window
+            (:meth:`Tracker.steps`), or None: 1 px.
     """
 
     pos: np.ndarray
@@ -94,6 +96,7 @@ class Proposal:
     iterations: int
     objective: float
     response: np.ndarray
+    step: np.ndarray | None = None
 
 @functools.cache
 def detector_pool() -> ThreadPoolExecutor:
@@ -315,7 +318,7 @@ class Tracker:
             new[hold] = predicted[hold]
         return Proposal(pos=new, score=cand.score[pick], candidates=cand,
                         choice=result.choice, iterations=result.iterations,
-                        objective=result.objective, response=response)
+                        objective=result.objective, response=response, step=step)
 
     def keep_features(self, frame_bgr: np.ndarray, origin: tuple[int, int] = (0, 0), *,
                       feats: np.ndarray | None = None) -> None:
