@@ -109,6 +109,9 @@ class MotionConfig(_Model):
         "window and the motion term on it wherever the check passes, 'first' only while the "
         "velocity is unknown (a seed's or birth's first move), 'off' uses constant velocity "
         "alone (the paper's motion term)")
+    flow_check: float = Field(1.0, gt=0.0, le=20.0, description="forward-backward check, "
+                              "px: a flow move whose backward flow lands farther than this "
+                              "from its start is not used")
     hold: bool = Field(False, description="a target whose chosen location has a "
                        "low-confidence response (below lifecycle.min_score) moves to its "
                        "prediction instead: with no appearance evidence it coasts rather "
@@ -119,9 +122,6 @@ class MotionConfig(_Model):
     hold_after: int = Field(0, ge=0, le=1000, description="hold only targets already "
                             "low-confident for this many frames before (a one-frame dip moves "
                             "as the joint solve says)")
-    flow_check: float = Field(1.0, gt=0.0, le=20.0, description="forward-backward check, "
-                              "px: a flow move whose backward flow lands farther than this "
-                              "from its start is not used")
 
 
 class NeighbourhoodConfig(_Model):
