@@ -136,3 +136,22 @@ def test_anchor_moves_the_windows_down_by_whole_pixels():
     pos = np.array([[10.2, 20.7], [30.0, 40.0]])
     np.testing.assert_array_equal(tracker.at(pos, np.array([[12.0, 12.0], [20.0, 30.0]])),
                                   [[10.2, 24.7], [30.0, 48.0]])  # rint(0.3 x size)
+
+
+def test_auto_anchor_is_chosen_from_the_seeds_perspective():
+    from crowdtrack.tracking.camera import AUTO_ANCHOR, size_gradient, window_anchor
+
+    auto = TrackerConfig()
+    rng = np.random.default_rng(3)
+    xy = rng.uniform([0, 0], [1280, 720], (200, 2))
+    flat = np.full((200, 2), 14.0) + rng.normal(0, 0.5, (200, 1))  # seen from above
+    near = (10.0 + 16.0 * xy[:, 1] / 720)[:, None] * np.ones((1, 2))  # 10 -> 26 px down
+    assert abs(size_gradient(xy, flat, 720)) < 0.05
+    assert size_gradient(xy, near, 720) > 0.5  # 16 px over a median of ~18
+    assert window_anchor(auto, xy, flat, 720) == 0.0
+    assert window_anchor(auto, xy, near, 720) == AUTO_ANCHOR
+    bodies = near * np.array([1.0, 2.5])  # tall boxes: their centre is the body's middle
+    assert window_anchor(auto, xy, bodies, 720) == 0.0
+    assert window_anchor(auto, xy[:1], near[:1], 720) == 0.0  # one seed says nothing
+    fixed = TrackerConfig.model_validate({"appearance": {"anchor": 0.1}})
+    assert window_anchor(fixed, xy, flat, 720) == 0.1

@@ -120,7 +120,7 @@ def test_births_in_tiles_match_births_in_one_process():
         single.birth(np.array([134]), np.array([[50.0, 50.0]]), np.full((1, 2), SIZE))
 
 
-@pytest.mark.parametrize("appearance", [{}, {"anchor": 0.3}, {"scale": True}])
+@pytest.mark.parametrize("appearance", [{}, {"anchor": 0.3}, {"scale": True, "anchor": 0.0}])
 def test_tiles_and_merger_reproduce_the_single_process_tracker(appearance):
     """Also with the windows moved down from the tracked point, and with windows cut at
     each target's size (boxes of 1x and 1.5x the size; the crops reach as far as those

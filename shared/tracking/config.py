@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -64,13 +64,13 @@ class AppearanceConfig(_Model):
                                     "the response at the chosen location is below this")
     crowded_distance: float = Field(0.6, ge=0.0, le=3.0, description="no model update when "
                                     "another target is closer than this, in target sizes")
-    anchor: float = Field(0.0, ge=-2.0, le=2.0, description="the filter window's centre "
-                          "lies this many target sizes below the tracked point (image down): "
-                          "0 for a camera looking down on heads; about 0.3 for a camera at a "
-                          "slant whose tracked point is the head, so the window holds the "
-                          "person's own head and shoulders more than the people behind "
-                          "(docs/TRACKER.md; a camera setting, measured on slant-concourse and "
-                          "PETS 2009)")
+    anchor: Annotated[float, Field(ge=-2.0, le=2.0)] | Literal["auto"] = Field(
+        "auto", description="the filter window's centre lies this many target sizes below "
+        "the tracked point (image down): 0 for a camera looking down on heads; about 0.3 for "
+        "a camera at a slant whose tracked point is the head, so the window holds the "
+        "person's own head and shoulders more than the people behind; 'auto': 0.3 when the "
+        "seeds' sizes grow down the image (a slant) and their boxes are not tall (bodies), "
+        "else 0 (crowdtrack.tracking.camera; docs/TRACKER.md)")
     scale: bool = Field(False, description="cut each target's filter window at its own size "
                         "(its box over the stream's size, in quarter octaves, 1/3..3x), so "
                         "near and far people under perspective fill their windows alike; off: "

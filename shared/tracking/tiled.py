@@ -40,6 +40,7 @@ from crowdtrack.tiling import Grid
 from crowdtrack.tracking.appearance import KCF, NCC
 from crowdtrack.tracking.candidates import subpixel_shift
 from crowdtrack.tracking.config import TrackerConfig
+from crowdtrack.tracking.camera import AUTO_ANCHOR, window_anchor
 from crowdtrack.tracking.dynamics import PER_TARGET, Dynamics
 from crowdtrack.tracking.entries import MotionPeaks, Peaks, detect, user_id_problem
 from crowdtrack.tracking.pairwise import pair_matrix, proximity_pairs
@@ -76,8 +77,10 @@ def crop_margin(config: TrackerConfig, size: float, halo: float) -> int:
     a = config.appearance
     window = fft_size(size, a.padding)
     grow = 3.0 if a.scale else 1.0
+    # "auto" is decided from the seeds by each worker: count what it may choose
+    anchor = max(AUTO_ANCHOR, abs(a.anchor) if a.anchor != "auto" else 0.0)
     return int(math.ceil(halo + (1.0 + config.candidates.radius) * size
-                         + grow * (window / 2 + abs(a.anchor) * size) + 2))
+                         + grow * (window / 2 + anchor * size) + 2))
 
 
 def _in_region(grid: Grid, tile: int, halo: float, xy: np.ndarray) -> np.ndarray:
@@ -162,7 +165,8 @@ class TileTracker:
         keep = self.region(seeds.xy)
         local = Seeds(ids=seeds.ids[keep], xy=seeds.xy[keep], wh=seeds.wh[keep])
         self.tracker = Tracker(local, first_crop, config, origin=crop_origin,
-                               image_size=(grid.width, grid.height), size=size, detector=False)
+                               image_size=(grid.width, grid.height), size=size, detector=False,
+                               anchor=window_anchor(config, seeds.xy, seeds.wh, grid.height))
         self._owned = self.owns(self.tracker.dyn.pos)  # ownership in the frame proposed
         self._detector(size)
         if self.detector is not None:
@@ -200,9 +204,13 @@ class TileTracker:
             at = at[np.argsort(np.asarray(key), kind="stable")]
         sub = _subset(state, at)
         seeds = Seeds(ids=sub["ids"], xy=sub["pos"].reshape(-1, 2), wh=sub["wh"].reshape(-1, 2))
+        # "auto" anchor: decided from every target of the merged state (the stream's
+        # seeds decided it at the start; the two agree but for a handful of targets)
+        anchor = window_anchor(config, np.asarray(state["pos"]).reshape(-1, 2),
+                               np.asarray(state["wh"]).reshape(-1, 2), grid.height)
         obj.tracker = Tracker(seeds, crop, config, origin=crop_origin,
                               image_size=(grid.width, grid.height), size=size, detector=False,
-                              resumed=True)
+                              resumed=True, anchor=anchor)
         obj.tracker.dyn.load(sub)
         obj._detector(size)
         obj.restored = 0

@@ -37,6 +37,7 @@ import scipy.sparse as sp
 from crowdtrack.bqp import solve_bqp
 from crowdtrack.io.tables import Seeds
 from crowdtrack.tracking.appearance import KCF, NCC
+from crowdtrack.tracking.camera import window_anchor
 from crowdtrack.tracking.candidates import Candidates, candidates, subpixel_shift
 from crowdtrack.tracking.config import TrackerConfig
 from crowdtrack.tracking.dynamics import Dynamics
@@ -133,6 +134,9 @@ class Tracker:
             ``config.detector.enabled``; the tile workers find them in their own crops).
         resumed: the seeds are targets of a stream under way (a tile taken over from
             the merged state): ids the detector gave are theirs, not a user's mistake.
+        anchor: the window anchor, target sizes (default: ``appearance.anchor``, with
+            ``"auto"`` decided from these seeds, :func:`~crowdtrack.tracking.camera.window_anchor`;
+            the tiles pass the stream's, so every tile cuts alike).
 
     Ids: seeds and births carry their users' ids, below ``detector.first_id`` while the
     detector is on (ValueError otherwise); detected targets are numbered from
@@ -152,12 +156,15 @@ class Tracker:
         size: float | None = None,
         detector: bool | None = None,
         resumed: bool = False,
+        anchor: float | None = None,
     ) -> None:
         self.config = config
         self.on_problem = on_problem
         h, w = first_frame.shape[:2]
         self.width, self.height = image_size or (w + int(origin[0]), h + int(origin[1]))
         self.size = float(np.median(seeds.wh)) if size is None else float(size)
+        self.anchor = (window_anchor(config, seeds.xy, seeds.wh, self.height) if anchor is None
+                       else float(anchor))
         self.window = fft_size(self.size, config.appearance.padding)
         self.model = make_model(config, self.window, self.size)
         self.dyn = Dynamics(seeds.ids, seeds.xy, seeds.wh, config, self.size)
@@ -332,9 +339,9 @@ class Tracker:
 
     def at(self, pos: np.ndarray, wh: np.ndarray) -> np.ndarray:
         """``(N, 2)`` window centres of targets at ``pos`` ``(N, 2)`` px with boxes ``wh``:
-        ``appearance.anchor`` sizes below them, rounded to whole pixels (so a window's
-        pixels, and which targets learn from the searched window, are as at anchor 0)."""
-        a = self.config.appearance.anchor
+        :attr:`anchor` sizes below them, rounded to whole pixels (so a window's pixels,
+        and which targets learn from the searched window, are as at anchor 0)."""
+        a = self.anchor
         pos = np.asarray(pos)
         if a == 0.0 or not len(pos):
             return pos
