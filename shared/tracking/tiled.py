@@ -38,9 +38,9 @@ from crowdtrack.bqp import solve_bqp
 from crowdtrack.io.tables import Seeds
 from crowdtrack.tiling import Grid
 from crowdtrack.tracking.appearance import KCF, NCC
+from crowdtrack.tracking.camera import AUTO_ANCHOR, window_anchor
 from crowdtrack.tracking.candidates import subpixel_shift
 from crowdtrack.tracking.config import TrackerConfig
-from crowdtrack.tracking.camera import AUTO_ANCHOR, window_anchor
 from crowdtrack.tracking.dynamics import PER_TARGET, Dynamics
 from crowdtrack.tracking.entries import MotionPeaks, Peaks, detect, user_id_problem
 from crowdtrack.tracking.pairwise import pair_matrix, proximity_pairs
