@@ -19,15 +19,15 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from crowdtrack.tracking.patches import as_uint8
+
 __all__ = ["FlowMoves", "grey"]
 
 
 def grey(frame_bgr: np.ndarray) -> np.ndarray:
     """``(H, W)`` uint8 grey image of an ``(H, W, 3)`` BGR frame (uint8, or float in
     [0, 1])."""
-    if frame_bgr.dtype != np.uint8:
-        frame_bgr = np.clip(np.rint(frame_bgr * 255.0), 0, 255).astype(np.uint8)
-    return cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2GRAY)
+    return cv2.cvtColor(as_uint8(np.asarray(frame_bgr)), cv2.COLOR_BGR2GRAY)
 
 
 class FlowMoves:

@@ -21,6 +21,7 @@ from numpy.lib.stride_tricks import as_strided
 
 __all__ = [
     "CHROMA_GAIN",
+    "as_uint8",
     "Cut",
     "GRAD_GAIN",
     "extract_patches",
@@ -51,6 +52,13 @@ _LAB_LUT = np.stack([
 def feature_channels(gradient: bool = False) -> tuple[str, ...]:
     """Names of the channels :func:`features` returns, in order."""
     return ("L", "a", "b") + (("grad",) if gradient else ())
+
+
+def as_uint8(frame: np.ndarray) -> np.ndarray:
+    """``frame`` as uint8: itself if it is, else float in [0, 1] scaled, rounded, clipped."""
+    if frame.dtype == np.uint8:
+        return frame
+    return np.clip(np.rint(frame.astype(np.float32) * 255.0), 0, 255).astype(np.uint8)
 
 
 def features(frame_bgr: np.ndarray, *, gradient: bool = False) -> np.ndarray:
@@ -85,8 +93,7 @@ def features(frame_bgr: np.ndarray, *, gradient: bool = False) -> np.ndarray:
     frame = np.asarray(frame_bgr)
     if frame.ndim != 3 or frame.shape[2] != 3:
         raise ValueError(f"features: expected an (H, W, 3) BGR frame, got shape {frame.shape}")
-    if frame.dtype != np.uint8:
-        frame = np.clip(np.rint(frame.astype(np.float32) * 255.0), 0, 255).astype(np.uint8)
+    frame = as_uint8(frame)
     colour = cv2.LUT(cv2.cvtColor(frame, cv2.COLOR_BGR2LAB), _LAB_LUT)  # (H, W, 3) float32
     if not gradient:
         return colour

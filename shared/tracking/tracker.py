@@ -185,9 +185,7 @@ class Tracker:
         self.ever = set(int(i) for i in self.dyn.ids if not (resumed and i >= first))
         self.next_id = config.detector.first_id  # the next detected target's id
         if len(self.dyn):
-            self.model.init(Cut(feats, self.at(self.dyn.pos, self.dyn.wh)
-                                - np.asarray(origin, float), self.window,
-                                self.steps(self.dyn.wh)))
+            self.model.init(self._cut(feats, self.dyn.pos, self.dyn.wh, np.asarray(origin)))
         if len(self.dyn) >= 2:
             self.dyn.rebuild_groups()
         on = config.detector.enabled if detector is None else detector
@@ -293,9 +291,9 @@ class Tracker:
             predicted = np.where(ok[:, None], d.pos + move, predicted)
             known = np.maximum(known, ok)
         origin_px = np.rint(predicted).astype(np.int64)
-        step = self.steps(d.wh)
-        response = self.model.respond(Cut(feats, self.at(origin_px, d.wh) - off, self.window,
-                                          step), keep=True)
+        cut = self._cut(feats, origin_px, d.wh, off)
+        step = cut.step  # image px per window px (None: 1)
+        response = self.model.respond(cut, keep=True)
         self._origin = origin_px
         size = d.wh.mean(axis=1)
         nb_pred = d.neighbour_prediction() if cfg.neighbourhood.enabled else None
@@ -347,6 +345,13 @@ class Tracker:
             return pos
         down = np.rint(a * np.asarray(wh, np.float64).reshape(-1, 2).mean(axis=1))
         return pos + np.stack([np.zeros_like(down), down], axis=1)
+
+    def _cut(self, feats: np.ndarray, pos: np.ndarray, wh: np.ndarray,
+             off: np.ndarray) -> Cut:
+        """The windows of targets at ``pos`` ``(N, 2)`` px with boxes ``wh`` in features
+        ``feats`` whose top-left pixel is at ``off``: centred :attr:`anchor` sizes below
+        them (:meth:`at`), each at its own scale (:meth:`steps`)."""
+        return Cut(feats, self.at(pos, wh) - off, self.window, self.steps(wh))
 
     def steps(self, wh: np.ndarray) -> np.ndarray | None:
         """``(N,)`` image px per window px of the targets of box sizes ``wh`` ``(N, 2)``:
@@ -444,24 +449,18 @@ class Tracker:
             return
         feats, off = self._feats
         new = make_model(self.config, self.window, self.size)
-        new.init(Cut(feats, self.at(self.dyn.pos[which], self.dyn.wh[which]) - off, self.window,
-                     self._steps_of(self.dyn.wh, which)))
+        new.init(self._cut(feats, self.dyn.pos[which], self.dyn.wh[which], off))
         rows = np.flatnonzero(which)
         for name in self.model._ARRAYS:
             getattr(self.model, name)[rows] = getattr(new, name)
         self._origin[rows] = np.rint(self.dyn.pos[rows]).astype(np.int64)
-
-    def _steps_of(self, wh: np.ndarray, rows) -> np.ndarray | None:
-        """:meth:`steps` of the targets ``rows`` of ``wh`` (None: all at 1 px)."""
-        step = self.steps(wh)
-        return None if step is None else step[rows]
 
     def _learn_new(self, xy: np.ndarray, wh: np.ndarray) -> None:
         """Append models learnt from the last frame's pixels at ``xy`` ``(K, 2)`` px for
         targets of box sizes ``wh`` ``(K, 2)``."""
         feats, off = self._feats
         new = make_model(self.config, self.window, self.size)
-        new.init(Cut(feats, self.at(xy, wh) - off, self.window, self.steps(wh)))
+        new.init(self._cut(feats, xy, wh, off))
         if len(self.model):
             self.model.extend(new)
         else:
@@ -496,8 +495,7 @@ class Tracker:
         feats, off = self._feats
         px = np.floor(pos + 0.5)
         fresh = ~np.all(px == self._origin, axis=1)
-        filters = self.model.prepare_update(Cut(feats, self.at(pos, self.dyn.wh) - off, self.window,
-                                                self.steps(self.dyn.wh)), fresh)
+        filters = self.model.prepare_update(self._cut(feats, pos, self.dyn.wh, off), fresh)
         self._ahead = (self.dyn.ids.copy(), px, filters)
 
     def learn(self, ok: np.ndarray) -> None:
@@ -526,6 +524,5 @@ class Tracker:
             self.model.update_from_last(ok & same, rate=a.learning_rate)
         fresh = ok & ~same
         if fresh.any():
-            self.model.update(Cut(feats, self.at(pos, self.dyn.wh) - off, self.window,
-                                  self.steps(self.dyn.wh)),
-                              fresh, rate=a.learning_rate)
+            self.model.update(self._cut(feats, pos, self.dyn.wh, off), fresh,
+                              rate=a.learning_rate)
