@@ -281,12 +281,24 @@ def test_pets2009_scene(tmp_path):
     row = np.flatnonzero((gt.frame == 0) & (gt.ids == 9))[0]
     np.testing.assert_allclose(gt.xy[row], [514.711, 195.2731 - 0.4 * 75.17], atol=1e-3)
     np.testing.assert_allclose(gt.wh[row], [0.15 * 75.17] * 2, atol=1e-2)
-    # births.csv: every person not seeded, once, at the first frame annotated
+    # births.csv: every person not seeded, once, at the first frame whose body box is
+    # 8 px clear of the image border (a box cut by the border puts the head point
+    # beside the head), which is the first frame annotated for those who start inside
     births = np.genfromtxt(d / "births.csv", delimiter=",", names=True)
     later = set(gt.ids.tolist()) - set(seeds.ids.tolist())
     assert sorted(births["id"].astype(int)) == sorted(later)
-    for f, i in zip(births["frame"].astype(int), births["id"].astype(int), strict=True):
-        assert f == gt.frame[gt.ids == i].min() > 0
+    start = dict(zip(births["id"].astype(int), births["frame"].astype(int), strict=True))
+    for i, f in start.items():
+        assert f >= gt.frame[gt.ids == i].min() > 0
+        row = np.flatnonzero((gt.frame == f) & (gt.ids == i))[0]
+        np.testing.assert_allclose([births["x"][births["id"] == i][0],
+                                    births["y"][births["id"] == i][0]], gt.xy[row], atol=1e-3)
+    # id 13 walks in at the right border at frame 40, its box 27 px wide reaching
+    # x = 765.8; it is born at frame 43, the first frame its box ends 8 px inside
+    assert gt.frame[gt.ids == 13].min() == 40 and start[13] == 43
+    assert start[3] == gt.frame[gt.ids == 3].min() == 528  # first seen inside the image
+    moved = sum(f > gt.frame[gt.ids == i].min() for i, f in start.items())
+    assert moved == 7
 
 
 def test_pets2009_scene_by_body_boxes(tmp_path):

@@ -17,6 +17,14 @@ body; the tracker follows heads, so each box becomes a head point and a head box
 
 People are annotated even when occluded, so the ground truth has them behind
 the lamp post and the sign; only head points inside the image are kept.
+
+A person walking in is annotated from the first frame part of them shows, with a box
+cut by the image border: its centre lies beside the body, and its head point beside
+the head (by 8-12 px, most of a head, for ids 13, 16 and 17), so a tracker started
+there learns the background. ``births.csv`` therefore starts each person at the first
+frame whose box lies :data:`PETS2009_BIRTH_MARGIN` px clear of the border (1-5 frames
+after the first annotation for 7 of the 16 people born; ``gt.csv`` keeps the earlier
+frames, which count as misses).
 """
 
 from __future__ import annotations
@@ -34,6 +42,7 @@ from crowdtrack.errors import InputError
 from crowdtrack.io.tables import GroundTruth, Seeds, write_ground_truth, write_seeds
 
 __all__ = [
+    "PETS2009_BIRTH_MARGIN",
     "PETS2009_FPS",
     "PETS2009_HEAD_BOX",
     "PETS2009_HEAD_OFFSET",
@@ -50,6 +59,11 @@ PETS2009_HEAD_OFFSET = 0.4
 """Head point ``y = yc - PETS2009_HEAD_OFFSET * h`` of a whole-body box."""
 PETS2009_HEAD_BOX = 0.15
 """Head box side ``= PETS2009_HEAD_BOX * h`` of a whole-body box."""
+PETS2009_BIRTH_MARGIN = 8.0
+"""px: a person is born (or seeded) at the first frame whose body box keeps this far
+from every image border. The annotators' boxes of people still walking in stop about
+2 px short of the right border (id 13: 27 px wide at frame 40, 35 px four frames
+later), so a box within 8 px of a border is taken as cut by it."""
 
 _SOURCE = (
     "PETS 2009 S2.L1 View_001 (vtest.avi, University of Reading) with the CVML ground "
@@ -129,6 +143,12 @@ def pets2009_ground_truth(*, frames: int | None = None, target: str = "head") ->
         :class:`GroundTruth` sorted by frame then id, pixels; only points inside the
         768x576 image.
     """
+    return _ground_truth(frames, target)[0]
+
+
+def _ground_truth(frames: int | None, target: str) -> tuple[GroundTruth, np.ndarray]:
+    """:func:`pets2009_ground_truth` and ``(M,)`` bool per row: the body box keeps
+    :data:`PETS2009_BIRTH_MARGIN` px clear of every image border."""
     if target not in TARGETS:
         raise InputError(f"target {target!r}: choose one of {', '.join(TARGETS)}")
     path = data_path("pets2009", "PETS2009-S2L1.xml", what="the PETS 2009 S2.L1 ground truth")
@@ -143,6 +163,10 @@ def pets2009_ground_truth(*, frames: int | None = None, target: str = "head") ->
     keep = (x >= 0) & (x < width) & (y >= 0) & (y < height)
     if frames is not None:
         keep &= t[:, 0] < frames
+    m = PETS2009_BIRTH_MARGIN
+    half_w, half_h = t[:, 4] / 2, t[:, 5] / 2
+    clear = ((t[:, 2] - half_w >= m) & (t[:, 2] + half_w <= width - m)
+             & (t[:, 3] - half_h >= m) & (t[:, 3] + half_h <= height - m))
     frame = t[keep, 0].astype(np.int64)
     ids = t[keep, 1].astype(np.int64)
     order = np.lexsort((ids, frame))
@@ -152,7 +176,16 @@ def pets2009_ground_truth(*, frames: int | None = None, target: str = "head") ->
         raise InputError(f"{path}: frame {frame[i]}: object id {ids[i]} appears twice")
     xy = np.column_stack([x[keep], y[keep]])[order]
     wh = np.column_stack([bw[keep], bh[keep]])[order]
-    return GroundTruth(frame=frame[order], ids=ids[order], xy=xy, wh=wh)
+    gt = GroundTruth(frame=frame[order], ids=ids[order], xy=xy, wh=wh)
+    return gt, clear[keep][order]
+
+
+def _starts(gt: GroundTruth, clear: np.ndarray) -> np.ndarray:
+    """Row of each person's start in ``gt``: the first frame whose box is ``clear`` of the
+    border, else (never clear) the first frame annotated. Sorted by frame, then id."""
+    order = np.lexsort((gt.frame, ~clear, gt.ids))  # by id; clear rows first, by frame
+    start = order[np.r_[True, np.diff(gt.ids[order]) != 0]]
+    return start[np.lexsort((gt.ids[start], gt.frame[start]))]
 
 
 def pets2009_scene(out_dir: Path, target: str = "head") -> dict:
@@ -160,8 +193,9 @@ def pets2009_scene(out_dir: Path, target: str = "head") -> dict:
 
     Writes ``out_dir/video.avi`` (a copy of ``vtest.avi``), ``gt.csv``
     (:func:`pets2009_ground_truth` of ``target``), ``seeds.csv`` (the people of frame
-    0), ``births.csv`` (every later person at the first frame annotated: ``crowdtrack
-    track --births``) and ``scene.json``.
+    0 whose box is clear of the border), ``births.csv`` (everyone else, once, at the
+    first frame whose box is clear of the border, :data:`PETS2009_BIRTH_MARGIN`:
+    ``crowdtrack track --births``) and ``scene.json``.
 
     Returns:
         dict with keys ``scene`` ("pets2009"), ``source``, ``width``, ``height``,
@@ -180,10 +214,12 @@ def pets2009_scene(out_dir: Path, target: str = "head") -> dict:
             f"{video}: video is {width}x{height}, the ground truth is for "
             f"{PETS2009_SHAPE[1]}x{PETS2009_SHAPE[0]}"
         )
-    gt = pets2009_ground_truth(frames=frames, target=target)
-    first = gt.frame == 0
-    if not np.any(first):
-        raise InputError("PETS 2009 ground truth: no one annotated at frame 0, nothing to seed")
+    gt, clear = _ground_truth(frames, target)
+    start = _starts(gt, clear)
+    first = start[gt.frame[start] == 0]
+    if not first.size:
+        raise InputError("PETS 2009 ground truth: no one clear of the border at frame 0, "
+                         "nothing to seed")
     seeds = Seeds(ids=gt.ids[first], xy=gt.xy[first], wh=gt.wh[first])
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -192,10 +228,7 @@ def pets2009_scene(out_dir: Path, target: str = "head") -> dict:
     shutil.copyfile(video, out_dir / "video.avi")
     write_ground_truth(out_dir / "gt.csv", gt)
     write_seeds(out_dir / "seeds.csv", seeds)
-    order = np.lexsort((gt.frame, gt.ids))  # by id, then frame: each id's first row
-    first_row = order[np.r_[True, np.diff(gt.ids[order]) != 0]]
-    later = first_row[gt.frame[first_row] > 0]
-    later = later[np.lexsort((gt.ids[later], gt.frame[later]))]
+    later = start[gt.frame[start] > 0]
     (out_dir / "births.csv").write_text("frame,id,x,y,w,h\n" + "".join(
         f"{f},{i},{x:.3f},{y:.3f},{w:.3f},{h:.3f}\n" for f, i, (x, y), (w, h)
         in zip(gt.frame[later], gt.ids[later], gt.xy[later], gt.wh[later], strict=True)))
