@@ -54,7 +54,10 @@ def test_proximity_keeps_two_look_alikes_apart():
         return (0,) if 4 <= fr < 16 else ()
 
     apart = _run(truth, _terms("motion", "proximity"), hidden=hidden)
-    merged = _run(truth, _terms("motion"), hidden=hidden)
+    without = _terms("motion")
+    without = without.model_copy(update={"lifecycle": without.lifecycle.model_copy(
+        update={"merge_distance": 0.0})})  # let the collapsed pair live on, to measure it
+    merged = _run(truth, without, hidden=hidden)
     gap_with = np.linalg.norm(apart[:, 0] - apart[:, 1], axis=1)
     gap_without = np.linalg.norm(merged[:, 0] - merged[:, 1], axis=1)
     assert gap_with.min() > 0.5 * SIZE
@@ -140,6 +143,44 @@ def test_a_target_gone_for_good_is_lost_then_ends():
     assert "lost" in [s.get(0) for s in states[8:20]]
     assert ended_at is not None and 15 <= ended_at <= 25
     assert all(s[1] == "active" for s in states)
+
+
+def test_two_tracks_on_one_person_merge_into_one():
+    """A second seed 1 px beside a person (two births of one person, or a track that
+    found someone already tracked) follows the same person; after ``merge_after``
+    frames together the one that responds less ends and the person keeps one track.
+    Two people walking side by side, their discs overlapping, are not merged."""
+    f = 30
+    t = np.arange(f)[:, None]
+    a = np.concatenate([60 + 1.0 * t, np.full_like(t, 50.0)], axis=1)
+    b = np.concatenate([60 + 1.0 * t, np.full_like(t, 110.0)], axis=1)
+    c = b + [0.0, 0.6 * SIZE]
+    truth = np.stack([a, b, c], axis=1).astype(float)
+    xy = np.concatenate([truth[0], truth[0, :1] + [1.0, 0.0]])
+    seeds = Seeds(ids=np.array([0, 1, 2, 9]), xy=xy, wh=np.full((4, 2), SIZE))
+    cfg = TrackerConfig.model_validate({"detector": {"enabled": False}})
+    tracker = Tracker(seeds, _frame(truth[0]), cfg)
+    ended, gap = {}, []
+    for fr in range(1, f):
+        r = tracker.step(_frame(truth[fr], seed=fr))
+        ended.update({int(i): fr for i in r.ended})
+        if {0, 9} <= set(r.ids.tolist()):
+            gap.append(np.linalg.norm(r.xy[r.ids == 0][0] - r.xy[r.ids == 9][0]))
+    assert max(gap) < cfg.lifecycle.merge_distance * SIZE  # they did follow one person
+    assert len(ended) == 1 and set(ended) <= {0, 9}
+    assert ended.popitem()[1] == cfg.lifecycle.merge_after - 1  # 10 positions: frames 0-9
+    assert len(r.ids) == 3 and {1, 2} <= set(r.ids.tolist())
+    survivor = np.flatnonzero(~np.isin(r.ids, [1, 2]))[0]
+    assert np.abs(r.xy[survivor] - truth[-1, 0]).max() < 0.2 * SIZE
+    assert np.abs(r.xy[r.ids == 1][0] - truth[-1, 1]).max() < 0.2 * SIZE
+    assert np.abs(r.xy[r.ids == 2][0] - truth[-1, 2]).max() < 0.2 * SIZE
+
+
+def test_merge_after_must_fit_the_history():
+    with pytest.raises(ValueError, match="neighbourhood.history"):
+        TrackerConfig.model_validate({"lifecycle": {"merge_after": 20}})
+    TrackerConfig.model_validate({"lifecycle": {"merge_after": 20},
+                                  "neighbourhood": {"history": 20}})
 
 
 def test_hold_carries_two_people_behind_a_pillar():

@@ -12,7 +12,7 @@ import json
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from crowdtrack.errors import InputError
 from crowdtrack.io.configfile import load_model
@@ -194,6 +194,12 @@ class LifecycleConfig(_Model):
                             "it can be re-acquired")
     exit_margin: float = Field(0.0, ge=-100.0, le=100.0, description="a target whose centre "
                                "is this many px beyond the image border has left and ends")
+    merge_distance: float = Field(0.1, ge=0.0, le=2.0, description="two targets within this "
+                                  "many target sizes of each other for merge_after frames "
+                                  "follow one person: the one with the lower response ends "
+                                  "(0: never)")
+    merge_after: int = Field(10, ge=1, le=100, description="frames two targets must stay "
+                             "within merge_distance; at most neighbourhood.history")
 
 
 class DetectorConfig(_Model):
@@ -304,6 +310,15 @@ class TrackerConfig(_Model):
                                    description="threads (speed only, same tracks)")
     pipeline: PipelineConfig = Field(default_factory=PipelineConfig,
                                      description="the workers' and merger's waits and bounds")
+
+    @model_validator(mode="after")
+    def _merge_within_history(self) -> TrackerConfig:
+        if self.lifecycle.merge_after > self.neighbourhood.history:
+            raise ValueError(
+                f"lifecycle.merge_after ({self.lifecycle.merge_after}) is longer than the "
+                f"track history kept, neighbourhood.history ({self.neighbourhood.history}): "
+                "lower the first or raise the second")
+        return self
 
     def with_terms(self, terms: set[str]) -> TrackerConfig:
         """A copy with exactly ``terms`` (names of :data:`TERMS`) switched on; the

@@ -156,9 +156,39 @@ class Dynamics:
         return ok
 
     def ending(self, width: int, height: int) -> np.ndarray:
-        """``(N,)`` bool: targets that end now — they left the image, or have been low
-        confident for ``lifecycle.dead_after`` frames (lost, and not re-acquired)."""
-        return self.leaving(width, height) | (self.low >= self.config.lifecycle.dead_after)
+        """``(N,)`` bool: targets that end now — they left the image, have been low
+        confident for ``lifecycle.dead_after`` frames (lost, and not re-acquired), or
+        follow the same person as another target (:meth:`merged`)."""
+        return (self.leaving(width, height) | (self.low >= self.config.lifecycle.dead_after)
+                | self.merged())
+
+    def merged(self) -> np.ndarray:
+        """``(N,)`` bool: the second target of each pair that has stayed within
+        ``lifecycle.merge_distance`` sizes of another for the last ``merge_after``
+        positions of the history: two tracks on one person (a track that lost its own
+        and found someone already tracked, or two births of one person). Of the two,
+        the one with the lower response now ends; the younger on a tie, then the higher
+        id. Real people this close are one in front of the other, so one of the two
+        tracks follows the wrong person either way."""
+        c = self.config.lifecycle
+        n = len(self.ids)
+        out = np.zeros(n, bool)
+        if c.merge_distance <= 0 or n < 2:
+            return out
+        reach = c.merge_distance * self.size
+        pairs = cKDTree(self.pos).query_pairs(reach, output_type="ndarray")
+        if not len(pairs):
+            return out
+        i, j = pairs[:, 0], pairs[:, 1]
+        h = self.history[:, -c.merge_after:]
+        gap = np.linalg.norm(h[i] - h[j], axis=2)  # (P, k); NaN before a birth
+        together = np.all(gap <= reach, axis=1)  # NaN compares False: both old enough
+        i, j = i[together], j[together]
+        s, age, ids = self.score, self.age, self.ids
+        j_wins = ((s[j] > s[i]) | ((s[j] == s[i]) & (
+            (age[j] > age[i]) | ((age[j] == age[i]) & (ids[j] < ids[i])))))
+        out[np.where(j_wins, i, j)] = True
+        return out
 
     def leaving(self, width: int, height: int) -> np.ndarray:
         """``(N,)`` bool: centre beyond the image border by more than ``exit_margin``."""
