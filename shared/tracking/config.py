@@ -195,9 +195,9 @@ class LifecycleConfig(_Model):
     exit_margin: float = Field(0.0, ge=-100.0, le=100.0, description="a target whose centre "
                                "is this many px beyond the image border has left and ends")
     merge_distance: float = Field(0.1, ge=0.0, le=2.0, description="two targets within this "
-                                  "many target sizes of each other for merge_after frames "
-                                  "follow one person: the one with the lower response ends "
-                                  "(0: never)")
+                                  "many of their sizes (mean box side) of each other for "
+                                  "merge_after frames follow one person: the one with the "
+                                  "lower response ends (0: never)")
     merge_after: int = Field(10, ge=1, le=100, description="frames two targets must stay "
                              "within merge_distance; at most neighbourhood.history")
 

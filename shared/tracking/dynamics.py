@@ -164,9 +164,10 @@ class Dynamics:
 
     def merged(self) -> np.ndarray:
         """``(N,)`` bool: the second target of each pair that has stayed within
-        ``lifecycle.merge_distance`` sizes of another for the last ``merge_after``
-        positions of the history: two tracks on one person (a track that lost its own
-        and found someone already tracked, or two births of one person). Of the two,
+        ``lifecycle.merge_distance`` of their size (the mean box side of the two) of each
+        other for the last ``merge_after`` positions of the history: two tracks on one
+        person (a track that lost its own and found someone already tracked, or two
+        births of one person). Of the two,
         the one with the lower response now ends; the younger on a tie, then the higher
         id. Real people this close are one in front of the other, so one of the two
         tracks follows the wrong person either way."""
@@ -175,14 +176,16 @@ class Dynamics:
         out = np.zeros(n, bool)
         if c.merge_distance <= 0 or n < 2:
             return out
-        reach = c.merge_distance * self.size
-        pairs = cKDTree(self.pos).query_pairs(reach, output_type="ndarray")
+        size = self.wh.mean(axis=1)  # each pair at its own scale (perspective)
+        pairs = cKDTree(self.pos).query_pairs(c.merge_distance * size.max(),
+                                              output_type="ndarray")
         if not len(pairs):
             return out
         i, j = pairs[:, 0], pairs[:, 1]
+        reach = c.merge_distance * 0.5 * (size[i] + size[j])
         h = self.history[:, -c.merge_after:]
         gap = np.linalg.norm(h[i] - h[j], axis=2)  # (P, k); NaN before a birth
-        together = np.all(gap <= reach, axis=1)  # NaN compares False: both old enough
+        together = np.all(gap <= reach[:, None], axis=1)  # NaN is False: both old enough
         i, j = i[together], j[together]
         s, age, ids = self.score, self.age, self.ids
         j_wins = ((s[j] > s[i]) | ((s[j] == s[i]) & (
