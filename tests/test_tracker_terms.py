@@ -202,7 +202,10 @@ def test_hold_carries_two_people_behind_a_pillar():
                       np.concatenate([50 + 1.2 * t, np.full_like(t, 90.0)], axis=1)], axis=1)
     final = {}
     for hold in (False, True):
-        cfg = TrackerConfig.model_validate({"motion": {"hold": hold},
+        # the drawn pillar's edges give a hidden person's window a peak-to-sidelobe
+        # ratio of 3-5, above the default gate (4, from the generated pillars), so the
+        # gate is opened to 6 here
+        cfg = TrackerConfig.model_validate({"motion": {"hold": hold, "hold_psr": 6.0},
                                             "detector": {"enabled": False}})
         tracker = Tracker(Seeds(ids=np.arange(2), xy=truth[0], wh=np.full((2, 2), SIZE)),
                           frame(truth[0], 0), cfg)
@@ -211,3 +214,16 @@ def test_hold_carries_two_people_behind_a_pillar():
         final[hold] = np.abs(out.xy - truth[-1]).max()
     assert final[True] < 1.0
     assert final[False] > 2 * SIZE
+
+
+def test_peak_to_sidelobe_tells_a_peak_from_a_flat_window():
+    """A clear peak scores high; noise, or a window with nothing in it, scores low."""
+    from crowdtrack.tracking.candidates import peak_to_sidelobe
+
+    rng = np.random.default_rng(0)
+    y, x = np.mgrid[:32, :32]
+    peak = np.exp(-((x - 16) ** 2 + (y - 16) ** 2) / (2 * 1.5**2)) + rng.normal(0, 0.02,
+                                                                              (32, 32))
+    flat = rng.normal(0, 0.02, (32, 32))
+    psr = peak_to_sidelobe(np.stack([peak, flat, np.zeros((32, 32))]))
+    assert psr[0] > 10 and psr[1] < 5 and psr[2] == 0

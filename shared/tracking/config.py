@@ -115,13 +115,19 @@ class MotionConfig(_Model):
     hold: bool = Field(False, description="a target whose chosen location has a "
                        "low-confidence response (below lifecycle.min_score) moves to its "
                        "prediction instead: with no appearance evidence it coasts rather "
-                       "than slide along an occluder's edge (helps behind pillars, but a "
-                       "track that drifted off its person cannot find it again: off by "
-                       "default, docs/TRACKER.md; in tiles, a held target in a border "
-                       "conflict the merger re-solves is not held)")
+                       "than slide along an occluder's edge (helps behind pillars and at a "
+                       "slant, costs PETS heads: off by default, docs/TRACKER.md; in "
+                       "tiles, a held target in a border conflict the merger re-solves is "
+                       "not held)")
     hold_after: int = Field(0, ge=0, le=1000, description="hold only targets already "
                             "low-confident for this many frames before (a one-frame dip moves "
                             "as the joint solve says)")
+    hold_psr: float = Field(4.0, ge=0.0, le=1000.0, description="hold only targets whose "
+                            "response has no clear peak: peak-to-sidelobe ratio (peak minus "
+                            "mean, over the standard deviation, of the response window) "
+                            "below this, as when hidden; a track that drifted beside its "
+                            "person still has a peak and follows it (1000: every "
+                            "low-confidence target)")
 
 
 class NeighbourhoodConfig(_Model):

@@ -38,7 +38,12 @@ from crowdtrack.bqp import solve_bqp
 from crowdtrack.io.tables import Seeds
 from crowdtrack.tracking.appearance import KCF, NCC
 from crowdtrack.tracking.camera import window_anchor
-from crowdtrack.tracking.candidates import Candidates, candidates, subpixel_shift
+from crowdtrack.tracking.candidates import (
+    Candidates,
+    candidates,
+    peak_to_sidelobe,
+    subpixel_shift,
+)
 from crowdtrack.tracking.config import TrackerConfig
 from crowdtrack.tracking.dynamics import Dynamics
 from crowdtrack.tracking.entries import MotionPeaks, Peaks, detect, user_id_problem
@@ -319,7 +324,9 @@ class Tracker:
             shift = subpixel_shift(response, cand.offset[pick])
             new += shift if step is None else shift * step[:, None]
         if cfg.motion.enabled and cfg.motion.hold:  # no appearance evidence: coast
-            hold = (cand.score[pick] < cfg.lifecycle.min_score) & (d.low >= cfg.motion.hold_after)
+            hold = ((cand.score[pick] < cfg.lifecycle.min_score)
+                    & (d.low >= cfg.motion.hold_after)
+                    & (peak_to_sidelobe(response) < cfg.motion.hold_psr))
             new[hold] = predicted[hold]
         return Proposal(pos=new, score=cand.score[pick], candidates=cand,
                         choice=result.choice, iterations=result.iterations,
