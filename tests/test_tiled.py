@@ -120,17 +120,20 @@ def test_births_in_tiles_match_births_in_one_process():
         single.birth(np.array([134]), np.array([[50.0, 50.0]]), np.full((1, 2), SIZE))
 
 
-@pytest.mark.parametrize("appearance", [{}, {"anchor": 0.3}, {"scale": True, "anchor": 0.0}])
-def test_tiles_and_merger_reproduce_the_single_process_tracker(appearance):
-    """Also with the windows moved down from the tracked point, and with windows cut at
+@pytest.mark.parametrize("changes", [
+    {}, {"appearance": {"anchor": 0.3}}, {"appearance": {"scale": True, "anchor": 0.0}},
+    {"motion": {"hold": True, "hold_psr": 1000.0}}])
+def test_tiles_and_merger_reproduce_the_single_process_tracker(changes):
+    """Also with the windows moved down from the tracked point, with windows cut at
     each target's size (boxes of 1x and 1.5x the size; the crops reach as far as those
-    windows do, border candidates are refined in image px)."""
+    windows do, border candidates are refined in image px), and with low-confident
+    targets held at their predictions."""
     truth = _crowd()
-    config = TrackerConfig.model_validate({"appearance": appearance})
+    config = TrackerConfig.model_validate(changes)
     n = truth.shape[1]
     wh = np.repeat(np.where(np.arange(n) % 2, 1.5 * SIZE, SIZE)[:, None], 2, axis=1)
     seeds, merged, handed = _tiled_run(truth, Grid(W, H, 2, 2), config,
-                                       wh=wh if appearance.get("scale") else None)
+                                       wh=wh if config.appearance.scale else None)
     single = Tracker(seeds, _frame(truth[0], 0), config)
     for f, m in enumerate(merged, start=1):
         r = single.step(_frame(truth[f], f))
@@ -212,6 +215,58 @@ def test_merger_resolves_two_targets_of_two_tiles_driven_onto_one_spot():
     xy = dict(zip(m.tracks.ids.tolist(), m.tracks.xy, strict=True))
     assert np.linalg.norm(xy[1] - xy[2]) >= 8.0  # apart: one kept the spot or both moved
     assert m.tracks.ids.tolist() == [1, 2]
+
+
+def test_merger_holds_a_re_solved_target_where_its_tile_would():
+    """With ``motion.hold``, a tile sends where each border target goes if its chosen
+    candidate is low-confident (its prediction; NaN: not held). The merger's re-solve of
+    a border conflict applies it as the single process would: the target whose
+    candidates all respond weakly goes to its hold position, the other to a candidate."""
+    config = TrackerConfig()
+    grid = Grid(W, H, 1, 2)
+    seeds = Seeds(ids=np.array([1, 2]), xy=np.array([[176.0, 100.0], [184.0, 100.0]]),
+                  wh=np.full((2, 2), SIZE))
+    merger = TileMerger(seeds, config, grid, SIZE)
+    spot = np.array([[180.0, 100.0]])
+
+    def answer(tile, tid, own_side, score, hold):
+        cand = np.array([[180.0, 100.0], [own_side, 100.0]])
+        return TileAnswer(tile=tile, frame=1, ids=np.array([tid]), pos=spot,
+                          score=np.full(1, score), border=np.array([tid]), sizes=np.array([2]),
+                          cand_pos=cand, cand_cost=np.array([-1.0, -0.9]),
+                          cand_score=np.array([score, score]), cand_hold=np.array([hold]))
+
+    weak = 0.5 * config.lifecycle.min_score
+    m = merger.merge({0: answer(0, 1, 172.0, weak, [170.0, 101.0]),
+                      1: answer(1, 2, 188.0, 0.9, [np.nan, np.nan])})
+    assert m.conflicts == 2
+    xy = dict(zip(m.tracks.ids.tolist(), m.tracks.xy, strict=True))
+    np.testing.assert_array_equal(xy[1], [170.0, 101.0])
+    assert any(np.array_equal(xy[2], c) for c in ([180.0, 100.0], [188.0, 100.0]))
+
+
+def test_proposals_carry_hold_positions_with_nan_for_not_held():
+    base = dict(stream="s", frame=3, tile=1, ts=0.12, frame_published=1.0, width=W,
+                height=H, grid=(1, 2), worker="w", ids=np.array([5, 6]),
+                pos=np.array([[1.0, 2.0], [3.0, 4.0]]), score=np.array([0.5, 0.6]),
+                border=np.array([5, 6]), sizes=np.array([1, 1]), cand_pos=np.zeros((2, 2)),
+                cand_cost=np.zeros(2), cand_score=np.zeros(2))
+    hold = np.array([[7.0, 8.0], [np.nan, np.nan]])
+    q = parse(Proposals(**base, cand_hold=hold).encode())
+    np.testing.assert_array_equal(q.cand_hold, hold)
+    old = parse(Proposals(**base).encode())  # a sender that does not hold: all NaN
+    assert old.cand_hold.shape == (2, 2) and np.isnan(old.cand_hold).all()
+    from crowdtrack.wire.codec import encode
+
+    wire = Proposals(**base).to_wire()
+    del wire["cand_hold"]  # a build from before hold
+    assert np.isnan(parse(encode(wire)).cand_hold).all()
+    wire["cand_hold"] = np.array([[np.inf, 0.0], [0.0, 0.0]])
+    with pytest.raises(WireError, match="'cand_hold'.*infinite"):
+        parse(encode(wire))
+    wire["cand_hold"] = np.zeros((1, 2))
+    with pytest.raises(WireError, match="cand_hold"):
+        parse(encode(wire))
 
 
 def test_pipeline_messages_round_trip_and_reject_bad_ones():

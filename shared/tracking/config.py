@@ -116,9 +116,7 @@ class MotionConfig(_Model):
                        "low-confidence response (below lifecycle.min_score) moves to its "
                        "prediction instead: with no appearance evidence it coasts rather "
                        "than slide along an occluder's edge (helps behind pillars and at a "
-                       "slant, costs PETS heads: off by default, docs/TRACKER.md; in "
-                       "tiles, a held target in a border conflict the merger re-solves is "
-                       "not held)")
+                       "slant, costs PETS heads: off by default, docs/TRACKER.md)")
     hold_after: int = Field(0, ge=0, le=1000, description="hold only targets already "
                             "low-confident for this many frames before (a one-frame dip moves "
                             "as the joint solve says)")

@@ -120,7 +120,9 @@ class TileAnswer:
         iterations: Frank-Wolfe iterations of the tile's solve.
         border: ``(B,)`` ids of the owned targets inside another tile's region, whose
             candidates follow: ``sizes`` ``(B,)``, ``cand_pos`` ``(M, 2)`` px (sub-pixel
-            refined), ``cand_cost`` ``(M,)``, ``cand_score`` ``(M,)``.
+            refined), ``cand_cost`` ``(M,)``, ``cand_score`` ``(M,)``, and ``cand_hold``
+            ``(B, 2)`` px: where each goes if the merger's re-solve picks a
+            low-confident candidate (``motion.hold``), NaN: where it picks.
         seconds: the tile's time for the frame (propose), s.
         targets: targets in the tile's problem (owned and replicas).
         peaks: the detector's motion peaks in the tile's pixels of the frame.
@@ -137,6 +139,7 @@ class TileAnswer:
     cand_pos: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     cand_cost: np.ndarray = field(default_factory=lambda: np.zeros(0))
     cand_score: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    cand_hold: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     seconds: float = 0.0
     targets: int = 0
     peaks: Peaks = field(default_factory=Peaks.empty)
@@ -294,8 +297,11 @@ class TileTracker:
                 if p.step is not None:  # windows cut at their targets' own scale
                     shift = shift * p.step[cand.block_of[rows], None]
                 refined = refined + shift
+            hold = (np.full((len(b), 2), np.nan) if p.hold is None
+                    else np.asarray(p.hold[b], np.float64))
             extra = dict(border=d.ids[b], sizes=sizes, cand_pos=refined,
-                         cand_cost=cand.cost[rows], cand_score=cand.score[rows])
+                         cand_cost=cand.cost[rows], cand_score=cand.score[rows],
+                         cand_hold=hold)
         else:
             extra = {}
         return TileAnswer(tile=self.tile, frame=frame, ids=d.ids[own], pos=p.pos[own],
@@ -557,9 +563,11 @@ class TileMerger:
             pos[at[mine]], score[at[mine]] = a.pos[mine], a.score[mine]
             answered[at[mine]] = True
             starts = (np.cumsum(a.sizes) - a.sizes).astype(np.int64)
-            for tid, s, k in zip(a.border, starts, a.sizes, strict=True):
+            hold = (a.cand_hold if len(a.cand_hold) == len(a.border)
+                    else np.full((len(a.border), 2), np.nan))
+            for tid, s, k, h in zip(a.border, starts, a.sizes, hold, strict=True):
                 cands[int(tid)] = (a.cand_pos[s:s + k], a.cand_cost[s:s + k],
-                                   a.cand_score[s:s + k])
+                                   a.cand_score[s:s + k], h)
         conflicts = self._resolve(pos, score, owner, cands)
         d.advance(pos, score)
         if frame is not None:
@@ -648,4 +656,8 @@ class TileMerger:
         scores = np.concatenate([cands[int(ids[i])][2] for i in who])
         pos[who] = points[pick]
         score[who] = scores[pick]
+        # a low-confident choice of a target its tile would hold goes where it holds
+        hold = np.stack([cands[int(ids[i])][3] for i in who])
+        held = (score[who] < self.config.lifecycle.min_score) & np.isfinite(hold).all(axis=1)
+        pos[who[held]] = hold[held]
         return int(who.size)

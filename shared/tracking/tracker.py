@@ -93,6 +93,9 @@ class Proposal:
         response: ``(N, W, W)`` appearance responses (for sub-pixel refinement).
         step: ``(N,)`` image px per window px of each target's window
             (:meth:`Tracker.steps`), or None: 1 px.
+        hold: ``(N, 2)`` px where each target goes instead if its chosen candidate is
+            low-confident (``motion.hold``: its prediction), NaN where it is not held;
+            None when hold is off. The merger applies it after re-solving a border.
     """
 
     pos: np.ndarray
@@ -103,6 +106,7 @@ class Proposal:
     objective: float
     response: np.ndarray
     step: np.ndarray | None = None
+    hold: np.ndarray | None = None
 
 @functools.cache
 def detector_pool() -> ThreadPoolExecutor:
@@ -323,14 +327,16 @@ class Tracker:
         if c.subpixel:
             shift = subpixel_shift(response, cand.offset[pick])
             new += shift if step is None else shift * step[:, None]
+        hold = None
         if cfg.motion.enabled and cfg.motion.hold:  # no appearance evidence: coast
-            hold = ((cand.score[pick] < cfg.lifecycle.min_score)
-                    & (d.low >= cfg.motion.hold_after)
-                    & (peak_to_sidelobe(response) < cfg.motion.hold_psr))
-            new[hold] = predicted[hold]
+            may = ((d.low >= cfg.motion.hold_after)
+                   & (peak_to_sidelobe(response) < cfg.motion.hold_psr))
+            hold = np.where(may[:, None], predicted, np.nan)
+            held = may & (cand.score[pick] < cfg.lifecycle.min_score)
+            new[held] = predicted[held]
         return Proposal(pos=new, score=cand.score[pick], candidates=cand,
                         choice=result.choice, iterations=result.iterations,
-                        objective=result.objective, response=response, step=step)
+                        objective=result.objective, response=response, step=step, hold=hold)
 
     def keep_features(self, frame_bgr: np.ndarray, origin: tuple[int, int] = (0, 0), *,
                       feats: np.ndarray | None = None) -> None:

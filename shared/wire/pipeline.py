@@ -53,7 +53,9 @@ class Proposals(Message):
             frame (s) and the targets in its problem.
         border ``(B,)``, sizes ``(B,)``, cand_pos ``(M, 2)``, cand_cost ``(M,)``,
             cand_score ``(M,)``: candidates of owned targets inside another tile's
-            region (for the merger's border resolution).
+            region (for the merger's border resolution); ``cand_hold`` ``(B, 2)`` px
+            where each goes if the merger picks a low-confident candidate, NaN where it
+            picks (``motion.hold``; optional: absent means NaN).
         peak_xy ``(P, 2)`` px, peak_strength ``(P,)`` grey levels: the detector's motion
             peaks in the tile's pixels (optional: absent means none).
     """
@@ -79,6 +81,7 @@ class Proposals(Message):
     cand_pos: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     cand_cost: np.ndarray = field(default_factory=lambda: np.zeros(0))
     cand_score: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    cand_hold: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     peak_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     peak_strength: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
@@ -86,8 +89,11 @@ class Proposals(Message):
         ("ids", "<i8", (None,)), ("pos", "<f8", (None, 2)), ("score", "<f8", (None,)),
         ("border", "<i8", (None,)), ("sizes", "<i8", (None,)), ("cand_pos", "<f8", (None, 2)),
         ("cand_cost", "<f8", (None,)), ("cand_score", "<f8", (None,)),
+        ("cand_hold", "<f8", (None, 2)),
         ("peak_xy", "<f8", (None, 2)), ("peak_strength", "<f8", (None,)))
-    _OPTIONAL: ClassVar[dict[str, tuple[int, ...]]] = {"peak_xy": (0, 2), "peak_strength": (0,)}
+    _OPTIONAL: ClassVar[dict[str, tuple[int, ...]]] = {"peak_xy": (0, 2), "peak_strength": (0,),
+                                                       "cand_hold": (0, 2)}
+    _NAN_OK: ClassVar[frozenset[str]] = frozenset({"cand_hold"})  # NaN: not held
 
     def to_wire(self) -> dict[str, Any]:
         out = {**self._head(), "stream": self.stream, "frame": self.frame, "tile": self.tile,
@@ -97,14 +103,22 @@ class Proposals(Message):
                "targets": self.targets}
         for name, dtype, _ in self._ARRAYS:
             out[name] = _arr(np.asarray(getattr(self, name), dtype))
+        if len(self.cand_hold) != len(self.border):  # not given: nothing is held
+            out["cand_hold"] = _arr(np.full((len(self.border), 2), np.nan))
         return out
 
     @classmethod
     def from_wire(cls, wire: dict[str, Any]) -> Proposals:
         f = Fields(cls.kind, wire)
-        arrays = {name: (f.array(name, dtype, shape=shape) if name in wire
-                         or name not in cls._OPTIONAL else np.zeros(cls._OPTIONAL[name], dtype))
+        arrays = {name: (f.array(name, dtype, shape=shape, finite=name not in cls._NAN_OK)
+                         if name in wire or name not in cls._OPTIONAL
+                         else np.zeros(cls._OPTIONAL[name], dtype))
                   for name, dtype, shape in cls._ARRAYS}
+        if "cand_hold" not in wire:  # from a build before hold: nothing is held
+            arrays["cand_hold"] = np.full((len(arrays["border"]), 2), np.nan)
+        f.same_length({k: arrays[k] for k in ("border", "cand_hold")})
+        if np.isinf(arrays["cand_hold"]).any():
+            raise f.error("cand_hold", "an infinite value (NaN marks a target not held)")
         f.same_length({k: arrays[k] for k in ("ids", "pos", "score")})
         f.same_length({k: arrays[k] for k in ("peak_xy", "peak_strength")})
         f.same_length({k: arrays[k] for k in ("border", "sizes")})
