@@ -194,22 +194,30 @@ def test_a_tile_handed_over_from_state_and_a_fresh_checkpoint_changes_nothing():
         np.testing.assert_array_equal(a.state["vel"], b.state["vel"])
 
 
+def _two_tiles_one_spot():
+    """A merger of 1x2 tiles whose targets 1 and 2, one each side of the border, are
+    both proposed at (180, 100); ``answer(tile, id, own_side, score, hold)`` gives a
+    tile's answer with the candidates (180, 100) and (own_side, 100)."""
+    config = TrackerConfig()
+    seeds = Seeds(ids=np.array([1, 2]), xy=np.array([[176.0, 100.0], [184.0, 100.0]]),
+                  wh=np.full((2, 2), SIZE))
+    merger = TileMerger(seeds, config, Grid(W, H, 1, 2), SIZE)
+
+    def answer(tile, tid, own_side, score=1.0, hold=(np.nan, np.nan)):
+        cand = np.array([[180.0, 100.0], [own_side, 100.0]])
+        return TileAnswer(tile=tile, frame=1, ids=np.array([tid]), pos=cand[:1],
+                          score=np.full(1, score), border=np.array([tid]), sizes=np.array([2]),
+                          cand_pos=cand, cand_cost=np.array([-1.0, -0.9]),
+                          cand_score=np.array([score, 0.9 * score]),
+                          cand_hold=np.array([hold], np.float64))
+
+    return config, merger, answer
+
+
 def test_merger_resolves_two_targets_of_two_tiles_driven_onto_one_spot():
     """Tiles 0 and 1 each propose their own target at the same point; the candidates
     they sent let the merger put the two apart."""
-    config = TrackerConfig()
-    grid = Grid(W, H, 1, 2)
-    seeds = Seeds(ids=np.array([1, 2]), xy=np.array([[176.0, 100.0], [184.0, 100.0]]),
-                  wh=np.full((2, 2), SIZE))
-    merger = TileMerger(seeds, config, grid, SIZE)
-    spot = np.array([[180.0, 100.0]])
-
-    def answer(tile, tid, own_side):
-        cand = np.array([[180.0, 100.0], [own_side, 100.0]])
-        return TileAnswer(tile=tile, frame=1, ids=np.array([tid]), pos=spot, score=np.ones(1),
-                          border=np.array([tid]), sizes=np.array([2]), cand_pos=cand,
-                          cand_cost=np.array([-1.0, -0.9]), cand_score=np.array([1.0, 0.9]))
-
+    _, merger, answer = _two_tiles_one_spot()
     m = merger.merge({0: answer(0, 1, 172.0), 1: answer(1, 2, 188.0)})
     assert m.conflicts == 2
     xy = dict(zip(m.tracks.ids.tolist(), m.tracks.xy, strict=True))
@@ -222,23 +230,9 @@ def test_merger_holds_a_re_solved_target_where_its_tile_would():
     candidate is low-confident (its prediction; NaN: not held). The merger's re-solve of
     a border conflict applies it as the single process would: the target whose
     candidates all respond weakly goes to its hold position, the other to a candidate."""
-    config = TrackerConfig()
-    grid = Grid(W, H, 1, 2)
-    seeds = Seeds(ids=np.array([1, 2]), xy=np.array([[176.0, 100.0], [184.0, 100.0]]),
-                  wh=np.full((2, 2), SIZE))
-    merger = TileMerger(seeds, config, grid, SIZE)
-    spot = np.array([[180.0, 100.0]])
-
-    def answer(tile, tid, own_side, score, hold):
-        cand = np.array([[180.0, 100.0], [own_side, 100.0]])
-        return TileAnswer(tile=tile, frame=1, ids=np.array([tid]), pos=spot,
-                          score=np.full(1, score), border=np.array([tid]), sizes=np.array([2]),
-                          cand_pos=cand, cand_cost=np.array([-1.0, -0.9]),
-                          cand_score=np.array([score, score]), cand_hold=np.array([hold]))
-
+    config, merger, answer = _two_tiles_one_spot()
     weak = 0.5 * config.lifecycle.min_score
-    m = merger.merge({0: answer(0, 1, 172.0, weak, [170.0, 101.0]),
-                      1: answer(1, 2, 188.0, 0.9, [np.nan, np.nan])})
+    m = merger.merge({0: answer(0, 1, 172.0, weak, (170.0, 101.0)), 1: answer(1, 2, 188.0)})
     assert m.conflicts == 2
     xy = dict(zip(m.tracks.ids.tolist(), m.tracks.xy, strict=True))
     np.testing.assert_array_equal(xy[1], [170.0, 101.0])
