@@ -167,10 +167,9 @@ class Dynamics:
         ``lifecycle.merge_distance`` of their size (the mean box side of the two) of each
         other for the last ``merge_after`` positions of the history: two tracks on one
         person (a track that lost its own and found someone already tracked, or two
-        births of one person). Of the two,
-        the one with the lower response now ends; the younger on a tie, then the higher
-        id. Real people this close are one in front of the other, so one of the two
-        tracks follows the wrong person either way."""
+        births of one person). Of the two, the one with the lower response now ends; the
+        younger on a tie, then the higher id. Real people this close are one in front of
+        the other, so one of the two tracks follows the wrong person either way."""
         c = self.config.lifecycle
         n = len(self.ids)
         out = np.zeros(n, bool)
