@@ -115,8 +115,8 @@ class MotionConfig(_Model):
     hold: bool = Field(False, description="a target whose chosen location has a "
                        "low-confidence response (below lifecycle.min_score) moves to its "
                        "prediction instead: with no appearance evidence it coasts rather "
-                       "than slide along an occluder's edge (helps behind pillars and at a "
-                       "slant, costs PETS heads: off by default, docs/TRACKER.md)")
+                       "than slide along an occluder's edge (helps behind pillars, costs PETS "
+                       "heads and a slant scene: off by default, docs/TRACKER.md)")
     hold_after: int = Field(0, ge=0, le=1000, description="hold only targets already "
                             "low-confident for this many frames before (a one-frame dip moves "
                             "as the joint solve says)")
