@@ -563,7 +563,7 @@ class TileMerger:
             pos[at[mine]], score[at[mine]] = a.pos[mine], a.score[mine]
             answered[at[mine]] = True
             starts = (np.cumsum(a.sizes) - a.sizes).astype(np.int64)
-            hold = (a.cand_hold if len(a.cand_hold) == len(a.border)
+            hold = (a.cand_hold if len(a.cand_hold)  # not given: nothing is held
                     else np.full((len(a.border), 2), np.nan))
             for tid, s, k, h in zip(a.border, starts, a.sizes, hold, strict=True):
                 cands[int(tid)] = (a.cand_pos[s:s + k], a.cand_cost[s:s + k],

@@ -103,7 +103,7 @@ class Proposals(Message):
                "targets": self.targets}
         for name, dtype, _ in self._ARRAYS:
             out[name] = _arr(np.asarray(getattr(self, name), dtype))
-        if len(self.cand_hold) != len(self.border):  # not given: nothing is held
+        if not len(self.cand_hold) and len(self.border):  # not given: nothing is held
             out["cand_hold"] = _arr(np.full((len(self.border), 2), np.nan))
         return out
 
