@@ -4,12 +4,13 @@ confirmed, who is never created; tiles + merger find the same people as one proc
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from drawn import people_frame
 
 from crowdtrack.io.tables import Seeds
 from crowdtrack.tiling import Grid
 from crowdtrack.tracking.config import DetectorConfig, TrackerConfig
-from crowdtrack.tracking.entries import MotionPeaks, entry_rects
+from crowdtrack.tracking.entries import MotionPeaks, entry_rects, head_climb
 from crowdtrack.tracking.tiled import TileMerger, TileTracker, crop_margin, halo_width
 from crowdtrack.tracking.tracker import Tracker
 from crowdtrack.wire.pipeline import pack_model, unpack_model
@@ -122,10 +123,12 @@ def test_entry_zones_cover_the_band_and_configured_rectangles():
     assert len(peaks(np.zeros((100, 200, 3), np.uint8))) == 0  # no past frame: none
 
 
-def test_tiles_find_the_same_people_as_one_process():
+@pytest.mark.parametrize("heads", [False, True])
+def test_tiles_find_the_same_people_as_one_process(heads):
     """People walk in from the left and the bottom of a 2x2 grid (some across tile
     borders): the tiles' motion peaks and the merger's decisions give the same births,
-    ids and positions as the single-process tracker."""
+    ids and positions as the single-process tracker (also with the climb to the head,
+    whose columns cross tile borders)."""
     frames = 30
     rng = np.random.default_rng(4)
     inside = [_walk((x, y), rng.uniform(-0.5, 0.5, 2), frames)
@@ -134,7 +137,7 @@ def test_tiles_find_the_same_people_as_one_process():
     coming += [_walk((x, H + 9), (0.1, -1.3), frames) for x in (100, W // 2 + 1)]
     truth = np.stack(inside + coming, axis=1)
     n = len(inside)
-    config = TrackerConfig()
+    config = TrackerConfig(detector={"heads": heads})
     grid = Grid(W, H, 2, 2)
     seeds = Seeds(ids=np.arange(n), xy=truth[0, :n].copy(), wh=np.full((n, 2), SIZE))
     halo = halo_width(config, SIZE)
@@ -224,3 +227,49 @@ def test_detector_ids_come_from_a_counter_and_users_ids_stay_below_it(tmp_path, 
     assert "in the detector's range" in capsys.readouterr().err
     assert main(["track", str(folder), "--seeds", str(seeds), "--out", str(out), "--quiet",
                  "--no-detect"]) == 0
+
+
+def _body_frames(x0: float, x1: float, head_y: int, height: int) -> tuple[np.ndarray, ...]:
+    """Two frames of an upright person seen at a slant walking in at the left border: a
+    textured SIZE-wide body ``height`` px tall (its contrast growing down to the legs)
+    hanging below a dark head centred at ``head_y``."""
+    rng = np.random.default_rng(3)
+    w = int(SIZE)
+    body = rng.uniform(-1, 1, (height, w, 1)) * np.linspace(20, 90, height)[:, None, None]
+    body = np.clip(body + (60, 80, 170), 0, 255)
+    body[:w] = 30  # the head
+    out = []
+    for x in (x0, x1):
+        img = np.full((H, W, 3), 120, np.uint8)
+        top = head_y - w // 2
+        img[top:top + height, int(x):int(x) + w] = body
+        out.append(img)
+    return tuple(out)
+
+
+def test_at_a_slant_a_birth_sits_on_the_head_above_its_moving_body():
+    """Seen at a slant, the motion of someone walking in is their body, 3 sizes below
+    the head that is tracked: the climb puts the peak on the head (within a quarter
+    size), where without it the peak lies on the body; the moving body of someone
+    already tracked (by the head) climbs to them and makes no peak."""
+    cfg = DetectorConfig(gap=1)
+    head = (14.0, 80)
+    frames = _body_frames(4, 8, head[1], int(4 * SIZE))
+    flat = MotionPeaks(cfg, SIZE, (W, H))
+    climb = MotionPeaks(cfg, SIZE, (W, H), climb=head_climb(cfg, anchor=0.3))
+    assert head_climb(cfg, anchor=0.0) == 0.0 and head_climb(cfg, 0.3) == cfg.body
+    found = {}
+    for name, det in (("flat", flat), ("climb", climb)):
+        det(frames[0])
+        peaks = det(frames[1])
+        found[name] = peaks.xy[np.argmax(peaks.strength)]  # births take the strongest
+    assert abs(found["climb"][1] - head[1]) <= 0.25 * SIZE
+    assert found["flat"][1] - head[1] > 1.0 * SIZE  # the body's middle
+    # the same person already tracked by their head (now and before): their body makes
+    # a peak without the climb, none with it
+    tracked = np.array([[head[0] + 4, head[1]], [head[0], head[1]]])
+    for det, n in ((MotionPeaks(cfg, SIZE, (W, H)), 1),
+                   (MotionPeaks(cfg, SIZE, (W, H), climb=cfg.body), 0)):
+        det(frames[0])
+        peaks = det(frames[1], targets=tracked)
+        assert (len(peaks) >= 1) if n else (len(peaks) == 0)

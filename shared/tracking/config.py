@@ -238,6 +238,14 @@ class DetectorConfig(_Model):
                           "from where it was born, in target sizes (clutter does not move)")
     window: int = Field(10, ge=1, le=1000, description="a target still tentative this many "
                         "frames after its birth is dropped (it ends)")
+    heads: bool | Literal["auto"] = Field(
+        "auto", description="place a birth at the head of its motion blob (the top of an "
+        "upright person seen at a slant, whose moving body hangs below the tracked head) "
+        "instead of at the blob's strongest point; 'auto': where the window anchor is above "
+        "0 (appearance.anchor, a camera at a slant tracking heads)")
+    body: float = Field(4.0, ge=0.5, le=20.0, description="heads: how far above the "
+                        "strongest point of its motion a person's head may be, in target "
+                        "sizes (the climb stops where the motion falls to half)")
     first_id: int = Field(1_000_000, ge=0, le=2**62, description="detected targets take ids "
                           "from here up (after the largest id used, if higher); give seeds "
                           "ids below it")

@@ -47,8 +47,8 @@ from scipy.spatial import cKDTree
 from crowdtrack.tracking.config import DetectorConfig
 from crowdtrack.tracking.dynamics import Dynamics
 
-__all__ = ["MotionPeaks", "Peaks", "births", "confirm", "detect", "entry_rects", "recentre",
-           "user_id_problem"]
+__all__ = ["MotionPeaks", "Peaks", "births", "confirm", "detect", "entry_rects", "head_climb",
+           "recentre", "user_id_problem"]
 
 Rect = tuple[int, int, int, int]  # x0, y0, x1, y1 px, half-open
 
@@ -135,6 +135,14 @@ def _relative_change(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return total
 
 
+def head_climb(config: DetectorConfig, anchor: float) -> float:
+    """How far, in target sizes, :class:`MotionPeaks` climbs from a motion peak to the
+    head above it: ``config.body`` where ``config.heads`` is on (``"auto"``: the window
+    ``anchor`` is above 0, a camera at a slant tracking heads), else 0."""
+    on = anchor > 0 if config.heads == "auto" else bool(config.heads)
+    return float(config.body) if on else 0.0
+
+
 class MotionPeaks:
     """Stage 1: motion peaks in the entry zones, from consecutive frames or crops.
 
@@ -145,12 +153,18 @@ class MotionPeaks:
         area: the rectangle ``(x0, y0, x1, y1)`` px whose peaks are wanted (a tile; the
             default is the whole image). Frames given to :meth:`__call__` must cover it
             grown by :attr:`reach` (clipped to the image).
+        climb: target sizes (0: none). Seen at a slant, a walking person's motion is
+            their body, which hangs below the tracked head: each peak then moves up its
+            column to the head, half a size below where the motion (unmasked: a tracked
+            person's body climbs to its own, tracked head) falls under half the peak's,
+            at most ``climb`` sizes up (:func:`head_climb`).
     """
 
     def __init__(self, config: DetectorConfig, size: float, image_size: tuple[int, int],
-                 area: Rect | None = None) -> None:
+                 area: Rect | None = None, climb: float = 0.0) -> None:
         self.config = config
         self.size = float(size)
+        self.climb = int(np.ceil(max(float(climb), 0.0) * self.size))  # px
         self.width, self.height = (int(v) for v in image_size)
         self.area = area or (0, 0, self.width, self.height)
         self.box = max(int(round(size)) | 1, 3)  # odd box, about a target
@@ -169,7 +183,7 @@ class MotionPeaks:
         """Pixels around a zone whose values a peak depends on (the neighbourhood of the
         peak, the eight boxes around it and their half width): computing on a zone grown
         by this is exact inside the zone."""
-        return self.radius + self.shift + self.box // 2 + 1
+        return self.radius + self.shift + self.box // 2 + 1 + self.climb
 
     def _around(self, energy: np.ndarray) -> np.ndarray:
         """Per pixel the largest of ``energy`` at the eight points ``shift`` px away
@@ -228,7 +242,12 @@ class MotionPeaks:
         a = before[y0 - oy:y1 - oy, x0 - ox:x1 - ox]
         b = now[y0 - oy:y1 - oy, x0 - ox:x1 - ox]
         diff = _relative_change(a, b)
+        channels = a.shape[2] if a.ndim == 3 else 1
+        # the climb to the head reads all motion, a tracked person's too
+        raw = (cv2.boxFilter(diff, cv2.CV_32F, (self.box, self.box),
+                             borderType=cv2.BORDER_REPLICATE) / channels if self.climb else None)
         r = self.config.explained * self.size
+        keep = None  # 0 where the motion is a tracked target's
         if r > 0 and len(targets):
             near = ((targets[:, 0] > x0 - 2 * r) & (targets[:, 0] < x1 + 2 * r)
                     & (targets[:, 1] > y0 - 2 * r) & (targets[:, 1] < y1 + 2 * r))
@@ -241,7 +260,6 @@ class MotionPeaks:
                     cv2.circle(keep, (int(cx), int(cy)), int(round(rr * (1 << shift))), 0, -1,
                                cv2.LINE_8, shift)
                 diff = cv2.bitwise_and(diff, diff, mask=keep)
-        channels = a.shape[2] if a.ndim == 3 else 1
         energy = cv2.boxFilter(diff, cv2.CV_32F, (self.box, self.box),
                                borderType=cv2.BORDER_REPLICATE) / channels
         # a person is a blob of motion; a shadow moves broad areas and the jitter of the
@@ -254,8 +272,30 @@ class MotionPeaks:
         inside[rect[1] - y0:rect[3] - y0, rect[0] - x0:rect[2] - x0] = True
         m = self.config.min_motion
         rows, cols = np.nonzero(inside & (blob >= top) & (energy >= m) & (blob >= 0.5 * m))
+        strength = blob[rows, cols].astype(np.float64)
+        if raw is not None and rows.size:
+            rows, theirs = self._to_head(raw, rows, cols, keep)
+            rows, cols, strength = rows[~theirs], cols[~theirs], strength[~theirs]
         xy = np.stack([cols + x0, rows + y0], axis=1).astype(np.float64)
-        return Peaks(xy, blob[rows, cols].astype(np.float64))
+        return Peaks(xy, strength)
+
+    def _to_head(self, energy: np.ndarray, rows: np.ndarray, cols: np.ndarray,
+                 keep: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """The rows of the heads above peaks at ``(rows, cols)`` of the box-filtered
+        ``energy``, and whether each is a tracked person's (the climb passes through
+        their own motion, 0 in ``keep``): the first row up the column whose energy is
+        under half the peak's is the blob's top edge; the head is half a box below it
+        (never below the peak)."""
+        steps = np.arange(1, self.climb + 1)
+        ys = np.maximum(rows[:, None] - steps[None, :], 0)
+        vals = energy[ys, cols[:, None]]
+        below = (vals < 0.5 * energy[rows, cols][:, None]) | (rows[:, None] < steps[None, :])
+        edge = np.where(below.any(axis=1), np.argmax(below, axis=1) + 1, self.climb)
+        theirs = np.zeros(len(rows), bool)
+        if keep is not None:
+            on = steps[None, :] <= edge[:, None]  # the column up to the edge
+            theirs = ((keep[ys, cols[:, None]] == 0) & on).any(axis=1)
+        return rows - np.maximum(edge - self.box // 2, 0), theirs
 
 
 def user_id_problem(config: DetectorConfig, ids: np.ndarray) -> str | None:

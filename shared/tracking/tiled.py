@@ -42,7 +42,7 @@ from crowdtrack.tracking.camera import AUTO_ANCHOR, window_anchor
 from crowdtrack.tracking.candidates import subpixel_shift
 from crowdtrack.tracking.config import TrackerConfig
 from crowdtrack.tracking.dynamics import PER_TARGET, Dynamics
-from crowdtrack.tracking.entries import MotionPeaks, Peaks, detect, user_id_problem
+from crowdtrack.tracking.entries import MotionPeaks, Peaks, detect, head_climb, user_id_problem
 from crowdtrack.tracking.pairwise import pair_matrix, proximity_pairs
 from crowdtrack.tracking.patches import feature_channels, fft_size
 from crowdtrack.tracking.tracker import FrameTracks, Tracker, detector_pool, make_model
@@ -179,7 +179,8 @@ class TileTracker:
         """The detector's first stage for this tile's pixels (None when switched off)."""
         self.detector = (MotionPeaks(self.config.detector, size,
                                      (self.grid.width, self.grid.height),
-                                     area=self.grid.rect(self.tile))
+                                     area=self.grid.rect(self.tile),
+                                     climb=head_climb(self.config.detector, self.tracker.anchor))
                          if self.config.detector.enabled else None)
 
     @classmethod

@@ -46,7 +46,7 @@ from crowdtrack.tracking.candidates import (
 )
 from crowdtrack.tracking.config import TrackerConfig
 from crowdtrack.tracking.dynamics import Dynamics
-from crowdtrack.tracking.entries import MotionPeaks, Peaks, detect, user_id_problem
+from crowdtrack.tracking.entries import MotionPeaks, Peaks, detect, head_climb, user_id_problem
 from crowdtrack.tracking.flow import FlowMoves, grey
 from crowdtrack.tracking.pairwise import candidate_pairs
 from crowdtrack.tracking.patches import Cut, features, fft_size
@@ -198,7 +198,8 @@ class Tracker:
         if len(self.dyn) >= 2:
             self.dyn.rebuild_groups()
         on = config.detector.enabled if detector is None else detector
-        self.detector = (MotionPeaks(config.detector, self.size, (self.width, self.height))
+        self.detector = (MotionPeaks(config.detector, self.size, (self.width, self.height),
+                                     climb=head_climb(config.detector, self.anchor))
                          if on else None)
         if self.detector is not None:
             self.detector(first_frame, origin)
