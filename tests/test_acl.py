@@ -141,7 +141,11 @@ def test_only_each_service_may_publish_its_keys_through_the_tls_router(tmp_path)
             if p.poll() is None:
                 p.terminate()
         for p in [*procs.values(), router]:
-            p.wait(30)
+            try:
+                p.wait(30)
+            except subprocess.TimeoutExpired:  # a loaded machine: do not leave it running
+                p.kill()
+                p.wait(30)
     assert sorted(seen) == list(range(20)), sorted(seen)  # the reader got every frame
     assert all(999_999 not in m.ids.tolist() for m in seen.values())  # no forged tracks
     out = read_tracks(tmp_path / "out.csv")

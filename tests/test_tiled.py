@@ -42,13 +42,15 @@ def _crowd(frames=14, n=40, seed=0):
 
 
 def _tiled_run(truth, grid, config, births=None, seeded=None, moves=None, ahead=True,
-               wh=None):
+               wh=None, draw=None):
     """``truth`` ``(F, N, 2)``; the first ``seeded`` targets are seeds, the others are born
     at the frames ``births`` gives (target index -> frame). ``moves`` (tile -> frame F):
     that tile is handed over before frame F — rebuilt with :meth:`TileTracker.resume`
     from the merged state of F - 1 and a checkpoint of its region after F - 1, as a
     worker taking it over does. ``ahead``: every tile learns ahead at its proposals
-    while the merger merges, as a worker does. ``wh``: the seeds' boxes (default SIZE)."""
+    while the merger merges, as a worker does. ``wh``: the seeds' boxes (default SIZE).
+    ``draw(points, frame)``: the frames (default :func:`_frame`)."""
+    draw = draw or _frame
     n = truth.shape[1] if seeded is None else seeded
     births = births or {}
     seeds = Seeds(ids=np.arange(n) + 100, xy=truth[0, :n].copy(),
@@ -61,13 +63,13 @@ def _tiled_run(truth, grid, config, births=None, seeded=None, moves=None, ahead=
         x0, y0, x1, y1 = grid.crop(t, margin)
         return img[y0:y1, x0:x1], (x0, y0)
 
-    first = _frame(truth[0], 0)
+    first = draw(truth[0], 0)
     tiles = [TileTracker(t, grid, config, seeds, *crop(first, t), size, halo)
              for t in range(grid.tiles)]
     merger = TileMerger(seeds, config, grid, size)
     out, handed = [], 0
     for f in range(1, truth.shape[0]):
-        img = _frame(_visible(truth, f, n, births), f)
+        img = draw(_visible(truth, f, n, births), f)
         for t in [t for t, g in (moves or {}).items() if g == f]:
             ids, model = tiles[t].handoff(tiles[t].ids)  # the hand-over checkpoint
             ck = (ids, unpack_model(pack_model(model)))
@@ -122,12 +124,13 @@ def test_births_in_tiles_match_births_in_one_process():
 
 @pytest.mark.parametrize("changes", [
     {}, {"appearance": {"anchor": 0.3}}, {"appearance": {"scale": True, "anchor": 0.0}},
-    {"motion": {"hold": True, "hold_psr": 1000.0}}])
+    {"motion": {"hold": True, "hold_psr": 1000.0}}, {"appearance": {"static_after": 2}}])
 def test_tiles_and_merger_reproduce_the_single_process_tracker(changes):
     """Also with the windows moved down from the tracked point, with windows cut at
     each target's size (boxes of 1x and 1.5x the size; the crops reach as far as those
-    windows do, border candidates are refined in image px), and with low-confident
-    targets held at their predictions."""
+    windows do, border candidates are refined in image px), with low-confident
+    targets held at their predictions, and with candidates on static background (the
+    floor between people, static after 2 frames) scored 0 and held at."""
     truth = _crowd()
     config = TrackerConfig.model_validate(changes)
     n = truth.shape[1]
@@ -141,6 +144,38 @@ def test_tiles_and_merger_reproduce_the_single_process_tracker(changes):
         np.testing.assert_allclose(m.tracks.xy, r.xy, atol=1e-6)
         assert m.missing == 0 and m.foreign == 0
     assert handed > 0  # targets did move between regions, with their models
+
+
+def test_tiles_coast_behind_a_pillar_on_their_border_as_one_process():
+    """A pillar stands on the border of 1x2 tiles and people walk behind it, across the
+    border: the spots on it are static background, and the targets that pick them coast
+    (the merger re-solving border conflicts holds them as their tiles would). Tiles and
+    merger give the single process's tracks, and targets were held."""
+    import cv2
+
+    def draw(points, f):
+        img = _frame(points, f)
+        cv2.rectangle(img, (170, 0), (192, H - 1), (90, 110, 100), -1)
+        return img
+
+    rng = np.random.default_rng(5)
+    f, n = 40, 16
+    t = np.arange(f)[:, None, None]
+    start = np.stack([rng.uniform(120, 150, n), np.linspace(30, H - 30, n)], axis=1)
+    truth = start[None] + t * np.stack([rng.uniform(1.0, 1.6, n), rng.uniform(-0.2, 0.2, n)],
+                                       axis=1)[None]
+    config = TrackerConfig.model_validate({"appearance": {"static_after": 10},
+                                           "detector": {"enabled": False}})
+    seeds, merged, _ = _tiled_run(truth, Grid(W, H, 1, 2), config, draw=draw)
+    single = Tracker(seeds, draw(truth[0], 0), config)
+    held = 0
+    for k, m in enumerate(merged, start=1):
+        p = single.propose(draw(truth[k], k))
+        held += int(p.held[p.candidates.starts + p.choice].sum())
+        r = single.commit(p.pos, p.score)
+        np.testing.assert_array_equal(m.tracks.ids, r.ids)
+        np.testing.assert_allclose(m.tracks.xy, r.xy, atol=1e-6)
+    assert held >= n  # each of them coasted behind the pillar for a while
 
 
 def test_learning_ahead_of_the_merged_state_changes_no_bit():
@@ -203,13 +238,14 @@ def _two_tiles_one_spot():
                   wh=np.full((2, 2), SIZE))
     merger = TileMerger(seeds, config, Grid(W, H, 1, 2), SIZE)
 
-    def answer(tile, tid, own_side, score=1.0, hold=(np.nan, np.nan)):
+    def answer(tile, tid, own_side, score=1.0, hold=(np.nan, np.nan), held=()):
         cand = np.array([[180.0, 100.0], [own_side, 100.0]])
         return TileAnswer(tile=tile, frame=1, ids=np.array([tid]), pos=cand[:1],
                           score=np.full(1, score), border=np.array([tid]), sizes=np.array([2]),
                           cand_pos=cand, cand_cost=np.array([-1.0, -0.9]),
                           cand_score=np.array([score, 0.9 * score]),
-                          cand_hold=np.array([hold], np.float64))
+                          cand_hold=np.array([hold], np.float64),
+                          cand_held=np.asarray(held, bool))
 
     return config, merger, answer
 
@@ -239,6 +275,19 @@ def test_merger_holds_a_re_solved_target_where_its_tile_would():
     assert any(np.array_equal(xy[2], c) for c in ([180.0, 100.0], [188.0, 100.0]))
 
 
+def test_merger_holds_where_its_tile_flags_the_candidates_held():
+    """A tile that flags candidates as held (static background for a moving target)
+    decides for the merger: the re-solved target goes to its hold position whatever the
+    score of the candidate picked; without flags the low-confident ones are held."""
+    config, merger, answer = _two_tiles_one_spot()
+    m = merger.merge({0: answer(0, 1, 172.0, 1.0, (170.0, 101.0), held=(True, True)),
+                      1: answer(1, 2, 188.0, 1.0, (190.0, 99.0), held=(False, False))})
+    assert m.conflicts == 2
+    xy = dict(zip(m.tracks.ids.tolist(), m.tracks.xy, strict=True))
+    np.testing.assert_array_equal(xy[1], [170.0, 101.0])
+    assert any(np.array_equal(xy[2], c) for c in ([180.0, 100.0], [188.0, 100.0]))
+
+
 def test_proposals_carry_hold_positions_with_nan_for_not_held():
     base = dict(stream="s", frame=3, tile=1, ts=0.12, frame_published=1.0, width=W,
                 height=H, grid=(1, 2), worker="w", ids=np.array([5, 6]),
@@ -257,6 +306,15 @@ def test_proposals_carry_hold_positions_with_nan_for_not_held():
     assert np.isnan(parse(encode(wire)).cand_hold).all()
     wire["cand_hold"] = np.array([[np.inf, 0.0], [0.0, 0.0]])
     with pytest.raises(WireError, match="'cand_hold'.*infinite"):
+        parse(encode(wire))
+    # the candidates held at: optional (absent: empty, the merger decides by the score)
+    flags = np.array([True, False])
+    np.testing.assert_array_equal(parse(Proposals(**base, cand_held=flags).encode()).cand_held,
+                                  flags)
+    assert parse(Proposals(**base).encode()).cand_held.shape == (0,)
+    wire = Proposals(**base, cand_held=flags).to_wire()
+    wire["cand_held"] = np.array([True])  # one flag for two candidates
+    with pytest.raises(WireError, match="cand_held"):
         parse(encode(wire))
     wire["cand_hold"] = np.zeros((1, 2))
     with pytest.raises(WireError, match="cand_hold"):

@@ -183,11 +183,9 @@ def test_merge_after_must_fit_the_history():
                                   "neighbourhood": {"history": 20}})
 
 
-def test_hold_carries_two_people_behind_a_pillar():
-    """Two people walk behind a pillar drawn in front of them (hidden for ~28 frames).
-    Their models find nothing there: without ``motion.hold`` the tracks stay at the
-    pillar's edge and the people walk out of them; with it they coast on their velocity
-    and are found again when the people come out."""
+def _behind_a_pillar(config: dict) -> float:
+    """Two people walk behind a pillar drawn in front of them (hidden for ~28 frames from
+    frame ~28): the largest distance, px, of their tracks from them at frame 69."""
     import cv2
 
     def frame(points, seed):
@@ -200,20 +198,37 @@ def test_hold_carries_two_people_behind_a_pillar():
     t = np.arange(f)[:, None]
     truth = np.stack([np.concatenate([50 + 1.2 * t, 60 + 0.3 * t], axis=1),
                       np.concatenate([50 + 1.2 * t, np.full_like(t, 90.0)], axis=1)], axis=1)
-    final = {}
-    for hold in (False, True):
-        # the drawn pillar's edges give a hidden person's window a peak-to-sidelobe
-        # ratio of 3-5, above the default gate (4, from the generated pillars), so the
-        # gate is opened to 6 here
-        cfg = TrackerConfig.model_validate({"motion": {"hold": hold, "hold_psr": 6.0},
-                                            "detector": {"enabled": False}})
-        tracker = Tracker(Seeds(ids=np.arange(2), xy=truth[0], wh=np.full((2, 2), SIZE)),
-                          frame(truth[0], 0), cfg)
-        for k in range(1, f):
-            out = tracker.step(frame(truth[k], k))
-        final[hold] = np.abs(out.xy - truth[-1]).max()
+    cfg = TrackerConfig.model_validate({**config, "detector": {"enabled": False}})
+    tracker = Tracker(Seeds(ids=np.arange(2), xy=truth[0], wh=np.full((2, 2), SIZE)),
+                      frame(truth[0], 0), cfg)
+    for k in range(1, f):
+        out = tracker.step(frame(truth[k], k))
+    return float(np.abs(out.xy - truth[-1]).max())
+
+
+def test_hold_carries_two_people_behind_a_pillar():
+    """Behind the pillar their models find nothing: without ``motion.hold`` (and without
+    the static-background test) the tracks stay at the pillar's edge and the people walk
+    out of them; with it they coast on their velocity and are found again when the
+    people come out. The drawn pillar's edges give a hidden person's window a
+    peak-to-sidelobe ratio of 3-5, above the default gate (4, from the generated
+    pillars), so the gate is opened to 6 here."""
+    final = {hold: _behind_a_pillar({"motion": {"hold": hold, "hold_psr": 6.0},
+                                     "appearance": {"static_after": 0}})
+             for hold in (False, True)}
     assert final[True] < 1.0
     assert final[False] > 2 * SIZE
+
+
+def test_static_background_carries_two_people_behind_a_pillar():
+    """With the defaults (``motion.hold`` off), the pillar has not changed for longer
+    than ``appearance.static_after`` frames when they reach it: the spots on it are no
+    evidence of people who walk, so the tracks coast through and find them on the other
+    side. With the test off they stay at the pillar's edge."""
+    assert _behind_a_pillar({}) < 1.0
+    assert _behind_a_pillar({"appearance": {"static_after": 0}}) > 2 * SIZE
+    # a pillar not yet static while they pass it (it has stood 28-56 frames by then)
+    assert _behind_a_pillar({"appearance": {"static_after": 60}}) > 2 * SIZE
 
 
 def test_peak_to_sidelobe_tells_a_peak_from_a_flat_window():

@@ -272,7 +272,8 @@ def _answer(p: Proposals) -> TileAnswer:
     return TileAnswer(tile=p.tile, frame=p.frame, ids=p.ids, pos=p.pos, score=p.score,
                       iterations=p.iterations, border=p.border, sizes=p.sizes,
                       cand_pos=p.cand_pos, cand_cost=p.cand_cost, cand_score=p.cand_score,
-                      cand_hold=p.cand_hold, seconds=p.seconds, targets=p.targets,
+                      cand_hold=p.cand_hold, cand_held=p.cand_held, seconds=p.seconds,
+                      targets=p.targets,
                       peaks=Peaks(p.peak_xy, p.peak_strength))
 
 

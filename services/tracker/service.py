@@ -919,7 +919,8 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
             ids=ans.ids, pos=ans.pos, score=ans.score, iterations=ans.iterations,
             seconds=dt, targets=ans.targets, border=ans.border, sizes=ans.sizes,
             cand_pos=ans.cand_pos, cand_cost=ans.cand_cost, cand_score=ans.cand_score,
-            cand_hold=ans.cand_hold, peak_xy=ans.peaks.xy, peak_strength=ans.peaks.strength,
+            cand_hold=ans.cand_hold, cand_held=ans.cand_held, peak_xy=ans.peaks.xy,
+            peak_strength=ans.peaks.strength,
         ).encode()
         ctx.links.props[t].put(payload)
         ctx.resend.sent(t, payload)

@@ -75,6 +75,22 @@ class AppearanceConfig(_Model):
                         "(its box over the stream's size, in quarter octaves, 1/3..3x), so "
                         "near and far people under perspective fill their windows alike; off: "
                         "every window at the stream's size in image pixels")
+    static_after: int = Field(25, ge=0, le=100_000, description="frames: a candidate spot "
+                              "whose box (the target's size) is mostly (over half its pixels) "
+                              "unchanged for longer than this is background that does not move "
+                              "(an occluder in front of the person, a pillar's edge, a street "
+                              "sign, a figure in a still photograph); for a target that moved "
+                              "over its recent history it is no evidence: it scores 0, and a "
+                              "target that picks it goes to its prediction (coasts) and learns "
+                              "nothing there (crowdtrack.tracking.occlusion; 0: off)")
+    static_speed: float = Field(0.3, gt=0.0, le=10.0, description="target sizes per frame: "
+                                "only targets slower than this coast on static background; a "
+                                "faster one's prediction runs away from it (people walking at "
+                                "7 frames/s move half their head's size a frame)")
+    static_change: float = Field(12.0, gt=0.0, le=255.0, description="grey levels: a pixel "
+                                 "that stays within this of the value it had when it last "
+                                 "changed is unchanged (codec noise is less, a person passing "
+                                 "more)")
 
 
 class CandidateConfig(_Model):

@@ -120,9 +120,12 @@ class TileAnswer:
         iterations: Frank-Wolfe iterations of the tile's solve.
         border: ``(B,)`` ids of the owned targets inside another tile's region, whose
             candidates follow: ``sizes`` ``(B,)``, ``cand_pos`` ``(M, 2)`` px (sub-pixel
-            refined), ``cand_cost`` ``(M,)``, ``cand_score`` ``(M,)``, and ``cand_hold``
-            ``(B, 2)`` px: where each goes if the merger's re-solve picks a
-            low-confident candidate (``motion.hold``), NaN: where it picks.
+            refined), ``cand_cost`` ``(M,)``, ``cand_score`` ``(M,)``, ``cand_hold``
+            ``(B, 2)`` px: where each goes if the merger's re-solve picks a candidate it
+            is held at (its prediction; NaN: never held), and ``cand_held`` ``(M,)``
+            bool: the candidates it is held at (low-confident with ``motion.hold``,
+            static background with ``appearance.static_after``; empty: the low-confident
+            ones, as answers from before static background).
         seconds: the tile's time for the frame (propose), s.
         targets: targets in the tile's problem (owned and replicas).
         peaks: the detector's motion peaks in the tile's pixels of the frame.
@@ -140,6 +143,7 @@ class TileAnswer:
     cand_cost: np.ndarray = field(default_factory=lambda: np.zeros(0))
     cand_score: np.ndarray = field(default_factory=lambda: np.zeros(0))
     cand_hold: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    cand_held: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     seconds: float = 0.0
     targets: int = 0
     peaks: Peaks = field(default_factory=Peaks.empty)
@@ -300,9 +304,11 @@ class TileTracker:
                 refined = refined + shift
             hold = (np.full((len(b), 2), np.nan) if p.hold is None
                     else np.asarray(p.hold[b], np.float64))
+            held = (np.zeros(len(rows), bool) if p.held is None
+                    else np.asarray(p.held[rows], bool))
             extra = dict(border=d.ids[b], sizes=sizes, cand_pos=refined,
                          cand_cost=cand.cost[rows], cand_score=cand.score[rows],
-                         cand_hold=hold)
+                         cand_hold=hold, cand_held=held)
         else:
             extra = {}
         return TileAnswer(tile=self.tile, frame=frame, ids=d.ids[own], pos=p.pos[own],
@@ -566,9 +572,12 @@ class TileMerger:
             starts = (np.cumsum(a.sizes) - a.sizes).astype(np.int64)
             hold = (a.cand_hold if len(a.cand_hold)  # not given: nothing is held
                     else np.full((len(a.border), 2), np.nan))
+            # not given (an answer from before static background): the low-confident
+            low = self.config.lifecycle.min_score
+            held = a.cand_held if len(a.cand_held) else a.cand_score < low
             for tid, s, k, h in zip(a.border, starts, a.sizes, hold, strict=True):
                 cands[int(tid)] = (a.cand_pos[s:s + k], a.cand_cost[s:s + k],
-                                   a.cand_score[s:s + k], h)
+                                   a.cand_score[s:s + k], h, held[s:s + k])
         conflicts = self._resolve(pos, score, owner, cands)
         d.advance(pos, score)
         if frame is not None:
@@ -657,8 +666,9 @@ class TileMerger:
         scores = np.concatenate([cands[int(ids[i])][2] for i in who])
         pos[who] = points[pick]
         score[who] = scores[pick]
-        # a low-confident choice of a target its tile would hold goes where it holds
+        # a choice its tile would hold the target at goes where it holds
         hold = np.stack([cands[int(ids[i])][3] for i in who])
-        held = (score[who] < self.config.lifecycle.min_score) & np.isfinite(hold).all(axis=1)
+        flags = np.concatenate([cands[int(ids[i])][4] for i in who])
+        held = flags[pick] & np.isfinite(hold).all(axis=1)
         pos[who[held]] = hold[held]
         return int(who.size)

@@ -29,7 +29,7 @@ from __future__ import annotations
 import functools
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -48,10 +48,16 @@ from crowdtrack.tracking.config import TrackerConfig
 from crowdtrack.tracking.dynamics import Dynamics
 from crowdtrack.tracking.entries import MotionPeaks, Peaks, detect, head_climb, user_id_problem
 from crowdtrack.tracking.flow import FlowMoves, grey
+from crowdtrack.tracking.occlusion import StaticAge
 from crowdtrack.tracking.pairwise import candidate_pairs
 from crowdtrack.tracking.patches import Cut, features, fft_size
 
-__all__ = ["FrameTracks", "Proposal", "Tracker", "make_model"]
+__all__ = ["MOVING", "FrameTracks", "Proposal", "Tracker", "make_model"]
+
+MOVING = 0.25
+"""Target sizes a target must have moved over its history (``neighbourhood.history``
+frames) for static background to be no evidence of it: someone standing still makes
+their own pixels static."""
 
 @dataclass(frozen=True)
 class FrameTracks:
@@ -94,8 +100,12 @@ class Proposal:
         step: ``(N,)`` image px per window px of each target's window
             (:meth:`Tracker.steps`), or None: 1 px.
         hold: ``(N, 2)`` px where each target goes instead if its chosen candidate is
-            low-confident (``motion.hold``: its prediction), NaN where it is not held;
-            None when hold is off. The merger applies it after re-solving a border.
+            one it is held at (``held``): its prediction, NaN where it is never held;
+            None when neither ``motion.hold`` nor ``appearance.static_after`` is on.
+        held: ``(M,)`` bool per candidate: a target that picks it goes to ``hold`` — a
+            low-confident candidate (``motion.hold``) or static background for a moving
+            target (scored 0, ``appearance.static_after``). The merger applies both after
+            re-solving a border.
     """
 
     pos: np.ndarray
@@ -107,6 +117,7 @@ class Proposal:
     response: np.ndarray
     step: np.ndarray | None = None
     hold: np.ndarray | None = None
+    held: np.ndarray | None = None
 
 @functools.cache
 def detector_pool() -> ThreadPoolExecutor:
@@ -184,8 +195,14 @@ class Tracker:
         m = config.motion
         self.flow = (FlowMoves(self.size, m.flow_check)
                      if m.enabled and m.flow != "off" else None)
-        if self.flow is not None:
-            self.flow.keep(grey(first_frame), origin)
+        a = config.appearance
+        self.static = StaticAge(a.static_change) if a.static_after > 0 else None
+        if self.flow is not None or self.static is not None:
+            g = grey(first_frame)
+            if self.flow is not None:
+                self.flow.keep(g, origin)
+            if self.static is not None:
+                self.static.update(g, origin)
         problem = None if resumed else user_id_problem(config.detector, seeds.ids)
         if problem:
             raise ValueError(f"seeds: {problem}")
@@ -295,8 +312,11 @@ class Tracker:
         self._ahead = None
         known = d.motion_known()
         predicted = d.predicted()
+        g = grey(frame_bgr) if self.flow is not None or self.static is not None else None
+        if self.static is not None:
+            self.static.update(g, origin)
         if self.flow is not None:  # the measured move, where it passes the check
-            move, ok = self.flow.moves(grey(frame_bgr), d.pos, origin,
+            move, ok = self.flow.moves(g, d.pos, origin,
                                        known == 0 if cfg.motion.flow == "first" else None)
             predicted = np.where(ok[:, None], d.pos + move, predicted)
             known = np.maximum(known, ok)
@@ -316,6 +336,9 @@ class Tracker:
                            if cfg.neighbourhood.enabled else None),
             stride=c.stride, speedup=c.speedup, extrema=c.extrema, samples_step=c.samples_step,
             step=step)
+        static, moving = self._static(cand, off)
+        if static is not None:  # no evidence of a walking person: it scores 0
+            cand = replace(cand, score=np.where(static, 0.0, cand.score))
         Q = self.pair_matrix(cand, step)
         s = cfg.solver
         result = solve_bqp(Q, cand.cost, cand.sizes, method=s.method, eps=s.eps,
@@ -328,16 +351,52 @@ class Tracker:
         if c.subpixel:
             shift = subpixel_shift(response, cand.offset[pick])
             new += shift if step is None else shift * step[:, None]
-        hold = None
+        hold = held = None
+        may = np.zeros(len(d), bool)
+        block = np.repeat(np.arange(len(d)), cand.sizes)
         if cfg.motion.enabled and cfg.motion.hold:  # no appearance evidence: coast
             may = ((d.low >= cfg.motion.hold_after)
                    & (peak_to_sidelobe(response) < cfg.motion.hold_psr))
+            held = may[block] & (cand.score < cfg.lifecycle.min_score)
+        if static is not None:  # a moving target on static background coasts
+            held = static if held is None else held | static
+            may = may | moving
+        if held is not None:
             hold = np.where(may[:, None], predicted, np.nan)
-            held = may & (cand.score[pick] < cfg.lifecycle.min_score)
-            new[held] = predicted[held]
+            here = held[pick]
+            new[here] = predicted[here]
         return Proposal(pos=new, score=cand.score[pick], candidates=cand,
                         choice=result.choice, iterations=result.iterations,
-                        objective=result.objective, response=response, step=step, hold=hold)
+                        objective=result.objective, response=response, step=step, hold=hold,
+                        held=held)
+
+    def _static(self, cand: Candidates, off: np.ndarray
+                ) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """Which candidates ``(M,)`` are static background for their target (``appearance.
+        static_after``): the box of the target's size there (around its window's centre)
+        is mostly unchanged for longer than that, and the target moved at least
+        :data:`MOVING` sizes over its recent history (``history``) at less than
+        ``appearance.static_speed`` sizes a frame. Also ``(N,)`` which targets are such
+        (they coast there). (None, None) when the test is off."""
+        after = self.config.appearance.static_after
+        if self.static is None or not len(cand.sizes):
+            return None, None
+        d = self.dyn
+        size = d.wh.mean(axis=1)
+        first = d.history[:, 0]
+        known = np.isfinite(first).all(axis=1)
+        moving = known & (np.linalg.norm(d.pos - np.where(known[:, None], first, 0.0), axis=1)
+                          >= MOVING * size)
+        # a fast target's prediction runs away from it: it is not coasted on
+        moving &= np.linalg.norm(d.vel, axis=1) < self.config.appearance.static_speed * size
+        block = np.repeat(np.arange(len(d)), cand.sizes)
+        static = np.zeros(len(block), bool)
+        rows = np.flatnonzero(moving[block])
+        if rows.size:
+            t = block[rows]
+            centres = self.at(cand.pos[rows], d.wh[t]) - off
+            static[rows] = self.static.share(centres, 0.5 * size[t], after) > 0.5
+        return static, moving
 
     def keep_features(self, frame_bgr: np.ndarray, origin: tuple[int, int] = (0, 0), *,
                       feats: np.ndarray | None = None) -> None:
@@ -346,8 +405,12 @@ class Tracker:
         self._feats = (features(frame_bgr) if feats is None else feats,
                        np.asarray(origin, np.int64))
         self._ahead = None
-        if self.flow is not None:
-            self.flow.keep(grey(frame_bgr), origin)
+        if self.flow is not None or self.static is not None:
+            g = grey(frame_bgr)
+            if self.flow is not None:
+                self.flow.keep(g, origin)
+            if self.static is not None:
+                self.static.update(g, origin)
 
     def at(self, pos: np.ndarray, wh: np.ndarray) -> np.ndarray:
         """``(N, 2)`` window centres of targets at ``pos`` ``(N, 2)`` px with boxes ``wh``:

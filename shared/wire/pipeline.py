@@ -54,8 +54,10 @@ class Proposals(Message):
         border ``(B,)``, sizes ``(B,)``, cand_pos ``(M, 2)``, cand_cost ``(M,)``,
             cand_score ``(M,)``: candidates of owned targets inside another tile's
             region (for the merger's border resolution); ``cand_hold`` ``(B, 2)`` px
-            where each goes if the merger picks a low-confident candidate, NaN where it
-            picks (``motion.hold``; optional: absent means NaN).
+            where each goes if the merger picks a candidate it is held at, NaN where it
+            is never held (``motion.hold``, ``appearance.static_after``; optional:
+            absent means NaN); ``cand_held`` ``(M,)`` bool, the candidates it is held at
+            (optional: absent means the low-confident ones, as before static background).
         peak_xy ``(P, 2)`` px, peak_strength ``(P,)`` grey levels: the detector's motion
             peaks in the tile's pixels (optional: absent means none).
     """
@@ -82,6 +84,7 @@ class Proposals(Message):
     cand_cost: np.ndarray = field(default_factory=lambda: np.zeros(0))
     cand_score: np.ndarray = field(default_factory=lambda: np.zeros(0))
     cand_hold: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    cand_held: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     peak_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     peak_strength: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
@@ -89,10 +92,10 @@ class Proposals(Message):
         ("ids", "<i8", (None,)), ("pos", "<f8", (None, 2)), ("score", "<f8", (None,)),
         ("border", "<i8", (None,)), ("sizes", "<i8", (None,)), ("cand_pos", "<f8", (None, 2)),
         ("cand_cost", "<f8", (None,)), ("cand_score", "<f8", (None,)),
-        ("cand_hold", "<f8", (None, 2)),
+        ("cand_hold", "<f8", (None, 2)), ("cand_held", "|b1", (None,)),
         ("peak_xy", "<f8", (None, 2)), ("peak_strength", "<f8", (None,)))
     _OPTIONAL: ClassVar[dict[str, tuple[int, ...]]] = {"peak_xy": (0, 2), "peak_strength": (0,),
-                                                       "cand_hold": (0, 2)}
+                                                       "cand_hold": (0, 2), "cand_held": (0,)}
     _NAN_OK: ClassVar[frozenset[str]] = frozenset({"cand_hold"})  # NaN: not held
 
     def to_wire(self) -> dict[str, Any]:
@@ -123,6 +126,8 @@ class Proposals(Message):
         f.same_length({k: arrays[k] for k in ("peak_xy", "peak_strength")})
         f.same_length({k: arrays[k] for k in ("border", "sizes")})
         f.same_length({k: arrays[k] for k in ("cand_pos", "cand_cost", "cand_score")})
+        if len(arrays["cand_held"]):  # absent (empty): the merger decides by the score
+            f.same_length({k: arrays[k] for k in ("cand_pos", "cand_held")})
         if int(arrays["sizes"].sum()) != len(arrays["cand_cost"]):
             raise WireError(f"{cls.kind}: candidate sizes sum to {int(arrays['sizes'].sum())}, "
                             f"{len(arrays['cand_cost'])} candidates sent")

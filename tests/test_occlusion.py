@@ -1,0 +1,47 @@
+"""Static pixels (crowdtrack.tracking.occlusion): how long each pixel has stayed
+unchanged, and the share of a box that has."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from crowdtrack.tracking.occlusion import StaticAge
+
+
+def test_a_pixel_counts_the_frames_it_stays_within_the_change_of_its_value():
+    age = StaticAge(change=12)
+    img = np.full((4, 6), 100, np.uint8)
+    assert age.update(img).max() == 0  # the first frame: nothing is known yet
+    for k in range(1, 4):
+        img[0, 0] = 100 + 4 * k  # drifts 4 levels a frame: 12 from its value at frame 3
+        a = age.update(img)
+        assert a[1, 1] == k
+    assert a[0, 0] == 0  # changed by 12 at frame 3: counted again from there
+    img[0, 0] = 120  # 8 from the value it changed to
+    assert age.update(img)[0, 0] == 1
+    # a crop that moved (another origin or shape) starts again
+    assert age.update(img, origin=(5, 0)).max() == 0
+    assert age.update(img[:, :4], origin=(5, 0)).max() == 0
+
+
+def test_the_share_of_a_box_unchanged_for_longer_than_asked():
+    age = StaticAge(change=10)
+    rng = np.random.default_rng(0)
+    static = np.full((40, 60), 90, np.uint8)
+    for _ in range(6):
+        img = static.copy()
+        img[:, 30:] = rng.integers(0, 255, (40, 30))  # the right half keeps changing
+        age.update(img)
+    share = age.share(np.array([[10.0, 20.0], [45.0, 20.0], [30.0, 20.0], [0.0, 0.0]]),
+                      np.full(4, 3.0), after=3)
+    assert share[0] == 1.0 and share[1] == 0.0
+    assert share[2] == pytest.approx(3 / 7)  # columns 27-29 of 27-33
+    assert share[3] == pytest.approx(16 / 49)  # a corner: outside counts as changing
+    assert age.share(np.zeros((2, 2)), np.ones(2), after=10).max() == 0.0  # not yet
+    assert StaticAge(5).share(np.zeros((1, 2)), np.ones(1), after=0).tolist() == [0.0]
+
+
+def test_a_change_must_be_positive():
+    with pytest.raises(ValueError, match="change"):
+        StaticAge(0)
