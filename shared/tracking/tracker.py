@@ -197,12 +197,7 @@ class Tracker:
                      if m.enabled and m.flow != "off" else None)
         a = config.appearance
         self.static = StaticAge(a.static_change) if a.static_after > 0 else None
-        if self.flow is not None or self.static is not None:
-            g = grey(first_frame)
-            if self.flow is not None:
-                self.flow.keep(g, origin)
-            if self.static is not None:
-                self.static.update(g, origin)
+        self._keep_pixels(first_frame, origin)
         problem = None if resumed else user_id_problem(config.detector, seeds.ids)
         if problem:
             raise ValueError(f"seeds: {problem}")
@@ -405,6 +400,11 @@ class Tracker:
         self._feats = (features(frame_bgr) if feats is None else feats,
                        np.asarray(origin, np.int64))
         self._ahead = None
+        self._keep_pixels(frame_bgr, origin)
+
+    def _keep_pixels(self, frame_bgr: np.ndarray, origin: tuple[int, int]) -> None:
+        """Give a frame without targets to track to what counts frame after frame (the
+        flow's last frame, the static pixels' ages)."""
         if self.flow is not None or self.static is not None:
             g = grey(frame_bgr)
             if self.flow is not None:
