@@ -105,6 +105,9 @@ FAMILIES: dict[str, Family] = {f.name: f for f in (
     Family("small-marathon", "tune", "marathon from above with people 9 px small, H.264 at "
            "2 Mbit/s", "marathon", view="top", ground=(1280, 720), ground_target=9.0,
            bitrate=2_000_000),
+    Family("slant-marathon", "tune", "marathon crowd seen at a slant with a deep "
+           "perspective, 8 to 28 px, H.264 at 2.5 Mbit/s", "marathon", ground=(1280, 720),
+           ground_target=11.0, people=700, depth=3.5, bitrate=2_500_000),
     # ---------------------------------------------------------------- report half
     Family("slant-stadium", "report", "stadium crowd seen at a slant, perspective 8 to 30 px, "
            "H.264 at 2 Mbit/s", "stadium", ground=(1920, 1080), ground_target=12.0,

@@ -27,6 +27,7 @@ FAMILY_NAMES = {
     "pillars-concourse": "tune",
     "stopgo-crossing": "tune",
     "small-marathon": "tune",
+    "slant-marathon": "tune",
     "slant-stadium": "report",
     "counterflow-pillars": "report",
     "stopgo-marathon": "report",
