@@ -273,3 +273,24 @@ def test_at_a_slant_a_birth_sits_on_the_head_above_its_moving_body():
         det(frames[0])
         peaks = det(frames[1], targets=tracked)
         assert (len(peaks) >= 1) if n else (len(peaks) == 0)
+
+
+def test_a_tentative_target_still_on_someone_s_motion_waits_for_them():
+    """A birth placed ahead of someone walking in slowly sits still on their motion: it
+    is not making its way in, but while it is re-centred on a motion peak it is kept
+    past ``window`` frames (before, it was dropped and born again, and nobody was
+    tracked within 10 frames); without motion it is dropped, and at 3x window anyway."""
+    from crowdtrack.tracking.dynamics import Dynamics
+    from crowdtrack.tracking.entries import confirm
+
+    config = TrackerConfig()
+    w = config.detector.window
+    dyn = Dynamics(np.array([FIRST]), np.array([[15.0, 100.0]]), np.full((1, 2), SIZE),
+                   config, SIZE)
+    dyn.hits[:] = 0  # tentative, born where it is now (its history: that point only)
+    dyn.history[:] = np.nan
+    dyn.history[0, -1] = dyn.pos[0]
+    for age, moving, dropped in ((w, True, False), (w, False, True), (3 * w, True, True)):
+        dyn.age[:] = age
+        got = confirm(dyn, config.detector, W, H, moving=np.array([moving]))
+        assert got.tolist() == [dropped], (age, moving)

@@ -335,7 +335,8 @@ def recentre(dyn: Dynamics, peaks: Peaks, config: DetectorConfig, width: int,
     return moved
 
 
-def confirm(dyn: Dynamics, config: DetectorConfig, width: int, height: int) -> np.ndarray:
+def confirm(dyn: Dynamics, config: DetectorConfig, width: int, height: int,
+            moving: np.ndarray | None = None) -> np.ndarray:
     """Count this frame's hits of the tentative targets of ``dyn`` (in place: ``hits``)
     and return ``(N,)`` bool: the tentative targets to drop.
 
@@ -346,8 +347,11 @@ def confirm(dyn: Dynamics, config: DetectorConfig, width: int, height: int) -> n
     ``travel`` sizes further in from the border than where it was born in the band (or
     ``travel`` sizes from where it was born in an inner zone). It is dropped ``window``
     frames after its birth unless it is making its way (slow walkers take a while to
-    come in whole), and at ``3 x window`` anyway;
-    what is left inside of someone walking out, and clutter, never qualify."""
+    come in whole) or still on the motion of someone (``moving`` ``(N,)``: re-centred
+    on a motion peak this frame, :func:`recentre`; a birth placed ahead of a person
+    walking in waits for them instead of being dropped and born again), and at
+    ``3 x window`` anyway; what is left inside of someone walking out, and clutter,
+    never qualify."""
     tentative = dyn.tentative()
     if not tentative.any():
         return tentative
@@ -372,7 +376,8 @@ def confirm(dyn: Dynamics, config: DetectorConfig, width: int, height: int) -> n
     hits = dyn.hits[t] + ok
     dyn.hits[t] = np.where(making & whole, hits, np.minimum(hits, config.confirm - 1))
     age = dyn.age[t]
-    drop = dyn.tentative()[t] & (((age >= config.window) & ~making) | (age >= 3 * config.window))
+    still = ~making if moving is None else ~making & ~moving[t]
+    drop = dyn.tentative()[t] & (((age >= config.window) & still) | (age >= 3 * config.window))
     out = np.zeros(len(dyn), bool)
     out[t] = drop
     return out
@@ -424,6 +429,6 @@ def detect(dyn: Dynamics, peaks: Peaks, config: DetectorConfig, width: int, heig
     back), ``xy`` ``(K, 2)`` and ``wh`` ``(K, 2)`` px. ``dyn`` is changed in its
     tentative targets' ``hits`` and positions."""
     fresh = recentre(dyn, peaks, config, width, height)
-    drop = confirm(dyn, config, width, height)
+    drop = confirm(dyn, config, width, height, moving=fresh)
     xy, wh = births(dyn.pos[~drop], dyn.wh[~drop], dyn.size, peaks, config)
     return drop, fresh, np.arange(next_id, next_id + len(xy), dtype=np.int64), xy, wh
