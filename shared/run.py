@@ -106,7 +106,7 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
         log = functools.partial(print, flush=True)
     from crowdtrack.io.tables import read_seeds
     from crowdtrack.io.video import open_video
-    from crowdtrack.net.session import free_port
+    from crowdtrack.net.session import free_ports
     from crowdtrack.tiling import Grid, parse_tiles
     from crowdtrack.tracking.command import check_seeds
     from crowdtrack.tracking.config import load_config
@@ -144,7 +144,7 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
         workers = n_tiles
     stream = f"run{os.getpid()}"
     names = ["merger", *[f"tracker{w}" for w in range(workers)], "ingest"]
-    ports = {n: free_port() for n in names}
+    ports = dict(zip(names, free_ports(len(names)), strict=True))
 
     def zenoh_args(name: str) -> list[str]:
         args = ["--mode", "peer", "--listen", f"tcp/127.0.0.1:{ports[name]}"]

@@ -33,6 +33,7 @@ from crowdtrack.net import (
     declare_subscriber,
     declare_token,
     free_port,
+    free_ports,
     open_session,
     poll_until,
     zenoh_config,
@@ -495,3 +496,10 @@ def test_credit_ignores_tracks_of_frames_not_published_yet():
         credit.publishing(f)
     credit.saw(1)
     assert credit.seen == 1 and credit.allows(5) and not credit.allows(6)
+
+
+def test_ports_asked_for_together_are_distinct():
+    """``crowdtrack run`` gave two workers one port (55415 twice: the first probe socket
+    was closed before the second was asked for) and one worker could never listen."""
+    ports = free_ports(64)
+    assert len(set(ports)) == 64 and all(p > 0 for p in ports)

@@ -103,9 +103,9 @@ class Mesh:
     all the others (explicit endpoints, multicast scouting off)."""
 
     def __init__(self, *names: str) -> None:
-        from crowdtrack.net.session import free_port
+        from crowdtrack.net.session import free_ports
 
-        self.ports = {n: free_port() for n in names}
+        self.ports = dict(zip(names, free_ports(len(names)), strict=True))
 
     def args(self, name: str) -> list[str]:
         """The zenoh flags of peer ``name`` for a ``crowdtrack`` service."""

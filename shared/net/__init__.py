@@ -31,6 +31,7 @@ if TYPE_CHECKING:
     )
     from crowdtrack.net.session import (
         free_port,
+        free_ports,
         open_session,
         poll_until,
         zenoh_config,
@@ -47,7 +48,8 @@ _EXPORTS = {
         "declare_publisher", "declare_subscriber",
     ),
     "crowdtrack.net.session": (
-        "free_port", "open_session", "poll_until", "zenoh_config", "zenoh_error",
+        "free_port", "free_ports", "open_session", "poll_until", "zenoh_config",
+        "zenoh_error",
     ),
 }
 _WHERE = {name: module for module, names in _EXPORTS.items() for name in names}
@@ -68,6 +70,7 @@ __all__ = [
     "declare_subscriber",
     "declare_token",
     "free_port",
+    "free_ports",
     "open_session",
     "options_from_args",
     "poll_until",

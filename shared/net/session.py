@@ -14,7 +14,8 @@ import zenoh
 from crowdtrack.errors import InputError
 from crowdtrack.net.options import DEFAULT_ROUTER, ZenohOptions, options_from_args
 
-__all__ = ["free_port", "open_session", "poll_until", "zenoh_config", "zenoh_error"]
+__all__ = ["free_port", "free_ports", "open_session", "poll_until", "zenoh_config",
+           "zenoh_error"]
 
 
 def zenoh_error(exc: BaseException) -> str:
@@ -90,10 +91,23 @@ def open_session(source: ZenohOptions | argparse.Namespace | zenoh.Config) -> It
 
 
 def free_port(host: str = "127.0.0.1") -> int:
-    """A TCP port on ``host`` that was free a moment ago (for tests and local runs)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((host, 0))
-        return int(s.getsockname()[1])
+    """A TCP port on ``host`` that was free a moment ago (for tests and local runs). For
+    several at once use :func:`free_ports`: ports asked for one after the other may be
+    the same one (the first is closed before the second is asked)."""
+    return free_ports(1, host)[0]
+
+
+def free_ports(n: int, host: str = "127.0.0.1") -> list[int]:
+    """``n`` distinct TCP ports on ``host`` that were free a moment ago: all are held open
+    together while the system picks them, so no two are the same."""
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_STREAM) for _ in range(n)]
+    try:
+        for s in socks:
+            s.bind((host, 0))
+        return [int(s.getsockname()[1]) for s in socks]
+    finally:
+        for s in socks:
+            s.close()
 
 
 def poll_until(condition: Callable[[], bool], timeout: float, interval: float = 0.002) -> bool:
