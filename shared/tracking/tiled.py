@@ -562,7 +562,8 @@ class TileMerger:
         score = np.zeros(len(d))
         answered = np.zeros(len(d), bool)
         foreign = 0
-        cands: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        cands: dict[int, tuple[np.ndarray, ...]] = {}
+        low = self.config.lifecycle.min_score
         for tile, a in answers.items():
             at, found = _lookup(d.ids, a.ids)
             mine = found & (owner[at] == tile)
@@ -573,7 +574,6 @@ class TileMerger:
             hold = (a.cand_hold if len(a.cand_hold)  # not given: nothing is held
                     else np.full((len(a.border), 2), np.nan))
             # not given (an answer from before static background): the low-confident
-            low = self.config.lifecycle.min_score
             held = a.cand_held if len(a.cand_held) else a.cand_score < low
             for tid, s, k, h in zip(a.border, starts, a.sizes, hold, strict=True):
                 cands[int(tid)] = (a.cand_pos[s:s + k], a.cand_cost[s:s + k],

@@ -348,11 +348,10 @@ class Tracker:
             new += shift if step is None else shift * step[:, None]
         hold = held = None
         may = np.zeros(len(d), bool)
-        block = np.repeat(np.arange(len(d)), cand.sizes)
         if cfg.motion.enabled and cfg.motion.hold:  # no appearance evidence: coast
             may = ((d.low >= cfg.motion.hold_after)
                    & (peak_to_sidelobe(response) < cfg.motion.hold_psr))
-            held = may[block] & (cand.score < cfg.lifecycle.min_score)
+            held = may[cand.block_of] & (cand.score < cfg.lifecycle.min_score)
         if static is not None:  # a moving target on static background coasts
             held = static if held is None else held | static
             may = may | moving
@@ -384,7 +383,7 @@ class Tracker:
                           >= MOVING * size)
         # a fast target's prediction runs away from it: it is not coasted on
         moving &= np.linalg.norm(d.vel, axis=1) < self.config.appearance.static_speed * size
-        block = np.repeat(np.arange(len(d)), cand.sizes)
+        block = cand.block_of
         static = np.zeros(len(block), bool)
         rows = np.flatnonzero(moving[block])
         if rows.size:
