@@ -26,7 +26,7 @@ from pathlib import Path
 from crowdtrack.errors import CrowdtrackError, InputError
 from crowdtrack.tracking.names import NO_DETECT_HELP
 
-__all__ = ["add_parser", "default_tiles", "run_pipeline"]
+__all__ = ["add_parser", "default_tiles", "run_pipeline", "service_argv"]
 
 
 def default_tiles(workers: int) -> str:
@@ -93,6 +93,30 @@ class _Child:
         self._log.close()
 
 
+def service_argv(video: str, seeds: str, out: str, *, stream: str, tiles: str, workers: int,
+                 margin: int, stats: Path, config: str | None = None, no_detect: bool = False,
+                 frames: int | None = None, rate: float | None = None,
+                 births: str | None = None) -> dict[str, list[str]]:
+    """The ``crowdtrack`` arguments of each service of one pipeline, zenoh flags left out:
+    ``merger``, ``tracker0``..``tracker{workers-1}`` (tiles shared round robin) and
+    ``ingest``. Also what ``crowdtrack bench scale`` starts on its emulated hosts."""
+    from crowdtrack.tiling import parse_tiles
+
+    rows, cols = parse_tiles(tiles)
+    conf = (["--config", config] if config else []) + (["--no-detect"] if no_detect else [])
+    argv = {"merger": ["merger", "--stream", stream, "--tiles", tiles, "--out", str(out),
+                       "--stats", str(stats), *conf]}
+    for w, ts in enumerate(_tiles_for(workers, rows * cols)):
+        argv[f"tracker{w}"] = ["tracker", "--stream", stream, "--tiles", tiles, *conf,
+                               *[a for t in ts for a in ("--tile", str(t))]]
+    argv["ingest"] = ["ingest", video, "--stream", stream, "--seeds", str(seeds),
+                      "--tiles", tiles, "--margin", str(margin),
+                      *(["--frames", str(frames)] if frames else []),
+                      *(["--rate", f"{rate:g}"] if rate else []),
+                      *(["--births", str(births)] if births else [])]
+    return argv
+
+
 def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
                  tiles: str | None = None,
                  config: str | None = None, frames: int | None = None,
@@ -153,19 +177,11 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
                 args += ["--connect", f"tcp/127.0.0.1:{ports[other]}"]
         return args
 
-    conf = (["--config", config] if config else []) + (["--no-detect"] if no_detect else [])
     with tempfile.TemporaryDirectory(prefix="crowdtrack-run-") as tmp:
         stats_path = Path(stats) if stats else Path(tmp) / "merger.json"
-        argv = {"merger": ["merger", "--stream", stream, "--tiles", tiles, "--out", str(out),
-                           "--stats", str(stats_path), *conf]}
-        for w, ts in enumerate(_tiles_for(workers, n_tiles)):
-            argv[f"tracker{w}"] = ["tracker", "--stream", stream, "--tiles", tiles, *conf,
-                                   *[a for t in ts for a in ("--tile", str(t))]]
-        argv["ingest"] = ["ingest", video, "--stream", stream, "--seeds", str(seeds),
-                          "--tiles", tiles, "--margin", str(margin),
-                          *(["--frames", str(frames)] if frames else []),
-                          *(["--rate", f"{rate:g}"] if rate else []),
-                          *(["--births", str(births)] if births else [])]
+        argv = service_argv(video, seeds, out, stream=stream, tiles=tiles, workers=workers,
+                            margin=margin, stats=stats_path, config=config,
+                            no_detect=no_detect, frames=frames, rate=rate, births=births)
         children: list[_Child] = []
         t0 = time.monotonic()
         interrupted = False

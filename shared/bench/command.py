@@ -61,6 +61,12 @@ def _capture(args: argparse.Namespace) -> int:
     return run_capture(args)
 
 
+def _scale(args: argparse.Namespace) -> int:
+    from crowdtrack.bench.scale import run_scale
+
+    return run_scale(args)
+
+
 def _wire(args: argparse.Namespace) -> int:
     from crowdtrack.bench.wire import run_wire
 
@@ -242,6 +248,40 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     pl.add_argument("--seed", type=int, default=0, help="scene seed (default 0)")
     pl.add_argument("--json", help="also write the results as JSON to this path")
     pl.set_defaults(run=_pipeline)
+    sc = targets.add_parser(
+        "scale",
+        help="the pipeline on emulated hosts (network namespaces, shaped links, CPU quotas): "
+        "throughput, efficiency, CPU and bytes per host (root)",
+        description="Generate stadium scenes, track each with crowdtrack track (the reference) "
+        "and with the pipeline on emulated hosts: a zenoh router, ingest, the merger and K "
+        "tracker workers each in its own network namespace on one bridge, links shaped with "
+        "tc (netem where the kernel has it, else tbf: rate only), each worker host capped "
+        "by a cgroup CPU quota. Tabulates frames/s, efficiency fps(K)/(K fps(1)), latency "
+        "p50 in frame intervals, each host's CPU use, bytes per frame per link and the "
+        "share of points within 0.5 px of the reference (docs/PIPELINE.md). Needs root; "
+        "removes what it made, also on Ctrl-C.",
+    )
+    sc.add_argument("--people", default="2500,5000", help="seeded people per scene "
+                    "(default 2500,5000)")
+    sc.add_argument("--hosts", default="1,2,4,8", help="worker host counts (default 1,2,4,8)")
+    sc.add_argument("--frames", type=int, default=20, help="frames per scene (default 20)")
+    sc.add_argument("--size", metavar="WxH", help="frame size (default: the stadium "
+                    "scene's, 1920x1080)")
+    sc.add_argument("--cpu", default="0.2", help="CPU quota of each worker host, cores "
+                    "(default 0.2; none: no cap)")
+    sc.add_argument("--service-cpu", default="none", help="CPU quota of the router, ingest "
+                    "and merger hosts, cores (default none: no cap, their use is reported)")
+    sc.add_argument("--delay-ms", type=float, default=0.5, help="one-way delay of each link "
+                    "end, ms (default 0.5; needs netem in the kernel)")
+    sc.add_argument("--rate-mbit", type=float, default=1000.0, help="rate of each link, "
+                    "Mbit/s (default 1000)")
+    sc.add_argument("--timeout", type=float, default=3600.0, help="give up on a run after "
+                    "this many s (default 3600)")
+    sc.add_argument("--seed", type=int, default=0, help="scene seed (default 0)")
+    sc.add_argument("--json", help="also write the results as JSON to this path")
+    sc.add_argument("--plot", help="also draw throughput and efficiency against hosts "
+                    "into this PNG")
+    sc.set_defaults(run=_scale)
     fo = targets.add_parser(
         "failover",
         help="kill -9 or pause a worker, kill -9 and restart the merger, forge messages: "

@@ -1,0 +1,356 @@
+"""Hosts emulated on this machine: network namespaces on one bridge, shaped links, CPU quotas.
+
+Each host is its own network namespace with one interface, ``eth0``, joined by a veth
+pair to a bridge that lives in a namespace of its own (the "switch"), so nothing is
+added to the machine's own namespace. Each host's address is ``10.<net>.0.<k>`` (its own
+address only: no route leaves the bridge). Every link is shaped on both ends with ``tc
+netem`` (``delay`` each way and ``rate``) where the kernel has it; a kernel without
+``sch_netem`` (this project's CI machines: no modules, not built in) gets the rate alone,
+from ``tbf``, and :attr:`EmulatedHosts.shaping` says so. :meth:`EmulatedHosts.cut` takes
+a host off the bridge (its port disabled: every packet dropped, the link still up, as a
+cut cable behind a switch) and :meth:`EmulatedHosts.heal` puts it back. Each host's
+processes run in a CPU cgroup capped at its quota (cgroup v2 ``cpu.max``, or v1
+``cpu.cfs_quota_us`` with ``cpuacct`` beside it), so N slow hosts fit in the machine's
+real cores, and each host's CPU time is read back from the same cgroup.
+
+Root is needed (``ip netns``, ``tc``, cgroups). Everything is named after the pid of the
+process that made it, ``ctb<pid>-...``: on exit, and on SIGTERM or SIGINT (turned into
+:class:`KeyboardInterrupt` while the hosts exist), the processes are killed and the
+namespaces and cgroups removed; a run killed with SIGKILL leaves them behind, and the
+next :class:`EmulatedHosts` removes every set whose maker is gone
+(:func:`remove_stale`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import re
+import shutil
+import signal
+import subprocess
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from crowdtrack.errors import CrowdtrackError
+
+__all__ = ["EmulatedHosts", "Link", "remove_stale", "unavailable"]
+
+_PREFIX = "ctb"
+_CGROUP = Path("/sys/fs/cgroup")
+_PERIOD_US = 100_000
+
+
+@dataclass(frozen=True)
+class Link:
+    """One host's link to the bridge.
+
+    Attributes:
+        delay_ms: one-way delay added on each end, ms (the round trip between two hosts
+            is 4x this: out of one host, into the bridge, out of it, into the other).
+        rate_mbit: bandwidth of each end, Mbit/s.
+    """
+
+    delay_ms: float = 0.5
+    rate_mbit: float = 1000.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.delay_ms <= 10_000.0:
+            raise CrowdtrackError(f"link delay {self.delay_ms} ms: give 0-10000")
+        if not 0.1 <= self.rate_mbit <= 100_000.0:
+            raise CrowdtrackError(f"link rate {self.rate_mbit} Mbit/s: give 0.1-100000")
+
+    def netem(self) -> list[str]:
+        """The ``tc qdisc ... netem`` arguments of this link."""
+        return ["netem", "delay", f"{self.delay_ms:g}ms", "rate", f"{self.rate_mbit:g}mbit"]
+
+    def tbf(self) -> list[str]:
+        """The ``tc qdisc ... tbf`` arguments of this link's rate (no delay): a bucket of
+        4 ms at the rate (at least 64 KiB), packets queued up to 50 ms."""
+        burst = max(65_536, int(self.rate_mbit * 1e6 / 8 * 0.004))
+        return ["tbf", "rate", f"{self.rate_mbit:g}mbit", "burst", str(burst),
+                "latency", "50ms"]
+
+
+def unavailable() -> str | None:
+    """Why hosts cannot be emulated here (not root, no ``ip``/``tc``, no CPU cgroup), or
+    None when they can."""
+    if os.geteuid() != 0:
+        return "emulated hosts need root (ip netns, tc, cgroups): run as root"
+    for tool in ("ip", "tc", "bridge"):
+        if shutil.which(tool) is None:
+            return f"emulated hosts need {tool} (Debian: apt-get install iproute2)"
+    if _cgroup_kind() is None:
+        return f"emulated hosts need a CPU cgroup under {_CGROUP} (v2 with cpu, or v1 cpu)"
+    return None
+
+
+def _cgroup_kind() -> str | None:
+    if (_CGROUP / "cgroup.controllers").is_file():
+        return "v2" if "cpu" in (_CGROUP / "cgroup.controllers").read_text().split() else None
+    if (_CGROUP / "cpu" / "cpu.cfs_quota_us").is_file():
+        return "v1"
+    return None
+
+
+def _run(*argv: str, check: bool = True) -> subprocess.CompletedProcess:
+    p = subprocess.run(argv, capture_output=True, text=True)
+    if check and p.returncode != 0:
+        raise CrowdtrackError(f"{' '.join(argv)}: {p.stderr.strip() or p.stdout.strip()}")
+    return p
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _cgroup_dirs(kind: str, name: str) -> list[Path]:
+    if kind == "v2":
+        return [_CGROUP / name]
+    return [_CGROUP / ctl / name for ctl in ("cpu", "cpuacct") if (_CGROUP / ctl).is_dir()]
+
+
+def _kill_and_remove(dirs: Sequence[Path]) -> None:
+    """SIGKILL every process of the cgroups ``dirs`` and remove them (waits up to 5 s)."""
+    for d in dirs:
+        if not d.is_dir():
+            continue
+        deadline = time.monotonic() + 5.0
+        while True:
+            pids = [int(p) for p in (d / "cgroup.procs").read_text().split()]
+            for pid in pids:
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(pid, signal.SIGKILL)
+            try:
+                d.rmdir()
+                break
+            except OSError:
+                if time.monotonic() >= deadline:
+                    raise CrowdtrackError(
+                        f"{d}: cannot remove (processes {pids} remain)") from None
+                time.sleep(0.02)
+
+
+def remove_stale() -> list[str]:
+    """Remove the namespaces and cgroups of emulated hosts whose maker has exited (a run
+    killed with SIGKILL); returns the namespaces removed."""
+    kind = _cgroup_kind()
+    gone = []
+    listed = _run("ip", "netns", "list", check=False).stdout
+    for line in listed.splitlines():
+        ns = line.split()[0] if line.split() else ""
+        m = re.fullmatch(rf"{_PREFIX}(\d+)-.+", ns)
+        if m and not _alive(int(m.group(1))):
+            for pid in _run("ip", "netns", "pids", ns, check=False).stdout.split():
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(int(pid), signal.SIGKILL)
+            _run("ip", "netns", "del", ns, check=False)
+            gone.append(ns)
+    if kind is not None:
+        roots = [_CGROUP] if kind == "v2" else [_CGROUP / "cpu", _CGROUP / "cpuacct"]
+        for root in roots:
+            for d in root.glob(f"{_PREFIX}*-*") if root.is_dir() else []:
+                m = re.fullmatch(rf"{_PREFIX}(\d+)-.+", d.name)
+                if m and not _alive(int(m.group(1))):
+                    _kill_and_remove([d])
+    return gone
+
+
+class EmulatedHosts:
+    """Named hosts on one emulated network (module docstring).
+
+    Args:
+        names: the hosts, e.g. ``["router", "merger", "ingest", "worker0", ...]`` (at
+            most 200; letters, digits, ``_`` and ``-``).
+        cpu: each host's CPU quota in cores (a number for all, or a mapping by name;
+            None or a missing name: no cap).
+        link: every host's link (:class:`Link`).
+        net: the second byte of the addresses, ``10.<net>.0.<k>``.
+
+    Use as a context manager; :meth:`popen` starts a process on a host.
+    """
+
+    def __init__(self, names: Sequence[str], *, cpu: float | Mapping[str, float | None] | None
+                 = None, link: Link | None = None, net: int = 213) -> None:
+        if not names or len(names) > 200 or len(set(names)) != len(names):
+            raise CrowdtrackError("EmulatedHosts: names must be 1-200 distinct host names")
+        for n in names:
+            if not re.fullmatch(r"[A-Za-z0-9_-]{1,32}", n):
+                raise CrowdtrackError(f"EmulatedHosts: host name {n!r}: use letters, digits, "
+                                      "_ and -, at most 32")
+        self.names = list(names)
+        quota = cpu if isinstance(cpu, Mapping) else {n: cpu for n in names}
+        self.cpu = {n: quota.get(n) for n in names}
+        for n, q in self.cpu.items():
+            if q is not None and not 0.01 <= q <= 1024:
+                raise CrowdtrackError(f"EmulatedHosts: cpu of {n} is {q}: give 0.01-1024 cores")
+        self.link = link or Link()
+        self.net = int(net)
+        self.tag = f"{_PREFIX}{os.getpid()}"
+        self._kind: str | None = None
+        #: how the links are shaped: "netem" (delay and rate) or "tbf" (rate only)
+        self.shaping = "netem"
+        self._procs: list[subprocess.Popen] = []
+        self._old_handlers: dict[int, object] = {}
+
+    # ------------------------------------------------------------------ names
+
+    def netns(self, name: str) -> str:
+        """The network namespace of host ``name``."""
+        return f"{self.tag}-{name}"
+
+    def address(self, name: str) -> str:
+        """Host ``name``'s IPv4 address."""
+        return f"10.{self.net}.0.{self.names.index(name) + 1}"
+
+    @property
+    def _switch(self) -> str:
+        return f"{self.tag}-switch"
+
+    # ------------------------------------------------------------------ set up
+
+    def __enter__(self) -> EmulatedHosts:
+        why = unavailable()
+        if why:
+            raise CrowdtrackError(why)
+        remove_stale()
+        self._kind = _cgroup_kind()
+        for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+            self._old_handlers[sig] = signal.signal(sig, _interrupt)
+        try:
+            self._build()
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def _build(self) -> None:
+        sw = self._switch
+        _run("ip", "netns", "add", sw)
+        _run("ip", "-n", sw, "link", "add", "br0", "type", "bridge")
+        _run("ip", "-n", sw, "link", "set", "br0", "up")
+        _run("ip", "-n", sw, "link", "set", "lo", "up")
+        for k, name in enumerate(self.names):
+            ns = self.netns(name)
+            _run("ip", "netns", "add", ns)
+            # both ends are made in the switch namespace, then one is moved to the host
+            host_end, sw_end = f"h{k}", f"s{k}"
+            _run("ip", "-n", sw, "link", "add", host_end, "type", "veth", "peer", "name", sw_end)
+            _run("ip", "-n", sw, "link", "set", host_end, "netns", ns)
+            _run("ip", "-n", sw, "link", "set", sw_end, "master", "br0")
+            _run("ip", "-n", sw, "link", "set", sw_end, "up")
+            _run("ip", "-n", ns, "link", "set", host_end, "name", "eth0")
+            _run("ip", "-n", ns, "addr", "add", f"{self.address(name)}/24", "dev", "eth0")
+            _run("ip", "-n", ns, "link", "set", "eth0", "up")
+            _run("ip", "-n", ns, "link", "set", "lo", "up")
+            self._shape(ns, "eth0")
+            self._shape(sw, sw_end)
+            for d in _cgroup_dirs(self._kind, self.netns(name)):
+                d.mkdir()
+            self._set_quota(name)
+
+    def _shape(self, ns: str, dev: str) -> None:
+        """Shape ``dev`` of namespace ``ns``: netem, else (no netem here) tbf."""
+        if self.shaping == "netem":
+            p = _run("ip", "netns", "exec", ns, "tc", "qdisc", "add", "dev", dev, "root",
+                     *self.link.netem(), check=False)
+            if p.returncode == 0:
+                return
+            if "unknown" not in p.stderr.lower():
+                raise CrowdtrackError(f"tc netem on {dev}: {p.stderr.strip()}")
+            self.shaping = "tbf"  # this kernel has no sch_netem: the rate alone
+        _run("ip", "netns", "exec", ns, "tc", "qdisc", "add", "dev", dev, "root",
+             *self.link.tbf())
+
+    def _set_quota(self, name: str) -> None:
+        q = self.cpu[name]
+        dirs = _cgroup_dirs(self._kind, self.netns(name))
+        if self._kind == "v2":
+            (dirs[0] / "cpu.max").write_text(
+                "max" if q is None else f"{round(q * _PERIOD_US)} {_PERIOD_US}")
+        else:
+            cpu = dirs[0]
+            (cpu / "cpu.cfs_period_us").write_text(str(_PERIOD_US))
+            (cpu / "cpu.cfs_quota_us").write_text("-1" if q is None else
+                                                  str(round(q * _PERIOD_US)))
+
+    # ------------------------------------------------------------------ use
+
+    def popen(self, name: str, argv: Sequence[str], **kwargs) -> subprocess.Popen:
+        """Start ``argv`` on host ``name``: in its network namespace and CPU cgroup (the
+        process and its children); ``kwargs`` go to :class:`subprocess.Popen`."""
+        procs = [d / "cgroup.procs" for d in _cgroup_dirs(self._kind, self.netns(name))]
+
+        def join() -> None:  # in the child, before exec: its cgroup is inherited from here
+            for f in procs:
+                f.write_text(str(os.getpid()))
+
+        p = subprocess.Popen(["ip", "netns", "exec", self.netns(name), *argv],
+                             preexec_fn=join, **kwargs)
+        self._procs.append(p)
+        return p
+
+    def cut(self, name: str) -> None:
+        """Cut host ``name`` off: its bridge port disabled, every packet to and from it
+        dropped (its own link stays up, so its sockets see silence, not errors)."""
+        self._port(name, 0)
+
+    def heal(self, name: str) -> None:
+        """Undo :meth:`cut`: the port forwards again."""
+        self._port(name, 3)
+
+    def _port(self, name: str, state: int) -> None:
+        k = self.names.index(name)
+        _run("bridge", "-n", self._switch, "link", "set", "dev", f"s{k}", "state", str(state))
+
+    def traffic(self, name: str) -> tuple[int, int]:
+        """Bytes host ``name`` has received and sent on its link so far."""
+        out = _run("ip", "-n", self.netns(name), "-s", "-j", "link", "show", "eth0").stdout
+        stats = json.loads(out)[0]["stats64"]
+        return int(stats["rx"]["bytes"]), int(stats["tx"]["bytes"])
+
+    def cpu_seconds(self, name: str) -> float:
+        """CPU time used by host ``name``'s processes so far, s."""
+        dirs = _cgroup_dirs(self._kind, self.netns(name))
+        if self._kind == "v2":
+            for line in (dirs[0] / "cpu.stat").read_text().splitlines():
+                if line.startswith("usage_usec"):
+                    return int(line.split()[1]) / 1e6
+            return 0.0
+        acct = next((d for d in dirs if d.parent.name == "cpuacct"), None)
+        return int((acct / "cpuacct.usage").read_text()) / 1e9 if acct else 0.0
+
+    # ------------------------------------------------------------------ tear down
+
+    def close(self) -> None:
+        """Kill every process on the hosts, remove the namespaces and cgroups."""
+        for p in self._procs:
+            if p.poll() is None:
+                p.kill()
+        for p in self._procs:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                p.wait(10.0)  # killed above; a process in D state is left to the cgroup
+        if self._kind is not None:
+            for name in self.names:
+                _kill_and_remove(_cgroup_dirs(self._kind, self.netns(name)))
+        for ns in [self.netns(n) for n in self.names] + [self._switch]:
+            _run("ip", "netns", "del", ns, check=False)
+        for sig, old in self._old_handlers.items():
+            signal.signal(sig, old)
+        self._old_handlers.clear()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")

@@ -1,0 +1,282 @@
+"""``crowdtrack bench scale``: the pipeline on emulated hosts, 1 to N tracker workers.
+
+For each people count a stadium scene is generated and tracked once by ``crowdtrack
+track`` in this process (the reference), then by the pipeline on emulated hosts
+(:mod:`crowdtrack.bench.hosts`): a zenoh router, ingest, the merger and K tracker
+workers, each on a host of its own, the workers capped at ``--cpu`` cores each and the
+others at ``--service-cpu`` (default: no cap), every link shaped (``--delay-ms``,
+``--rate-mbit``). The services join the router in client mode (explicit endpoint,
+no scouting). Reported per run:
+
+- frames/s (the merger's, from its first to its last frame) and the efficiency
+  ``fps(K) / (K * fps(1))``;
+- latency from ingest publishing a frame to the merger publishing its tracks, p50
+  and p99, also in frame intervals at the rate reached;
+- each host's CPU use over the run, in cores and as a share of its quota (the merger
+  and ingest must not be the bottleneck);
+- bytes per frame through each link (received + sent), workers' mean and the
+  merger's, ingest's and the router's;
+- equivalence with the reference: share of points within 0.5 px (same id, same
+  frame), ids only one side has, acc@15 of both.
+
+Root is needed; everything made is removed at the end, also on Ctrl-C or SIGTERM.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from crowdtrack.bench.table import format_table, write_json
+from crowdtrack.errors import CrowdtrackError, InputError
+
+__all__ = ["balanced_tiles", "run_scale"]
+
+_PEOPLE_PER_TARGET = 1.09  # stadium people per seeded target, as bench pipeline
+_PORT = 7447
+
+
+def balanced_tiles(workers: int) -> str:
+    """A tiling that gives every worker the same number of tiles: one tile for one
+    worker, else the squarest grid of exactly two tiles a worker (``2x2`` for 2, ``2x4``
+    for 4, ``4x4`` for 8)."""
+    if workers <= 1:
+        return "1x1"
+    n = 2 * workers
+    rows = max(r for r in range(1, int(n ** 0.5) + 1) if n % r == 0)
+    return f"{rows}x{n // rows}"
+
+
+def _counts(text: str, what: str) -> list[int]:
+    try:
+        out = [int(v) for v in text.split(",")]
+    except ValueError:
+        raise InputError(f"--{what} {text}: give whole numbers separated by commas") from None
+    if not out or min(out) < 1:
+        raise InputError(f"--{what} {text}: every count must be at least 1")
+    return out
+
+
+def _quota(text: str | None, what: str) -> float | None:
+    if text is None or text == "none":
+        return None
+    try:
+        q = float(text)
+    except ValueError:
+        raise InputError(f"--{what} {text}: give cores (e.g. 0.2) or none") from None
+    if not 0.01 <= q <= 64:
+        raise InputError(f"--{what} {text}: give 0.01-64 cores, or none")
+    return q
+
+
+def _one_run(hosts_cls, link, scene, ref, gt, workers: int, args, tmp: Path) -> dict:
+    """The pipeline on ``workers`` worker hosts; the row of numbers for it."""
+    from crowdtrack.bench.pipeline import compare_tracks
+    from crowdtrack.eval import evaluate
+    from crowdtrack.io.tables import read_tracks
+    from crowdtrack.run import service_argv
+    from crowdtrack.tracking.config import TrackerConfig
+    from crowdtrack.tracking.tiled import crop_margin, halo_width, stream_size
+
+    tiles = balanced_tiles(workers)
+    cfg = TrackerConfig()
+    size = stream_size(scene["seeds"])
+    margin = crop_margin(cfg, size, halo_width(cfg, size))
+    out, stats = tmp / f"tracks-{workers}.csv", tmp / f"merger-{workers}.json"
+    stream = f"scale{os.getpid()}w{workers}"
+    argv = service_argv(str(scene["video"]), str(scene["seeds_path"]), str(out), stream=stream,
+                        tiles=tiles, workers=workers, margin=margin, stats=stats,
+                        frames=args.frames)
+    argv["ingest"] += ["--wait-timeout", "600", "--stall-timeout", "600"]
+    names = ["router", "ingest", "merger", *[f"worker{w}" for w in range(workers)]]
+    cpu = {n: (args.cpu if n.startswith("worker") else args.service_cpu) for n in names}
+    # zenoh moves large payloads between processes of one machine through shared memory
+    # (transport/shared_memory, on by default): emulated hosts must not share it
+    zconf = tmp / "zenoh-host.json5"
+    zconf.write_text('{ transport: { shared_memory: { enabled: false } }, '
+                     'scouting: { multicast: { enabled: false } } }\n')
+    with hosts_cls(names, cpu=cpu, link=link) as hosts:
+        router = f"tcp/{hosts.address('router')}:{_PORT}"
+        py = [sys.executable, "-P", "-m", "crowdtrack"]
+        logs = {n: (tmp / f"{n}-{workers}.log").open("w") for n in names}
+        procs = {}
+        try:
+            procs["router"] = hosts.popen("router", [*py, "router", "--listen", router,
+                                                    "--zenoh-config", str(zconf)],
+                                          stdout=logs["router"], stderr=subprocess.STDOUT)
+            _wait_log(tmp / f"router-{workers}.log", "listening on", procs["router"], 120.0)
+            client = ["--mode", "client", "--connect", router, "--zenoh-config", str(zconf)]
+            for name in names[1:]:
+                service = f"tracker{name[6:]}" if name.startswith("worker") else name
+                procs[name] = hosts.popen(name, [*py, *argv[service], *client],
+                                          stdout=logs[name], stderr=subprocess.STDOUT)
+            cpu0 = {n: hosts.cpu_seconds(n) for n in names}
+            net0 = {n: hosts.traffic(n) for n in names}
+            t0 = time.monotonic()
+            deadline = t0 + args.timeout
+            while procs["ingest"].poll() is None:
+                for n, p in procs.items():
+                    if p.poll() is not None and n != "ingest":
+                        raise CrowdtrackError(f"{n} exited with {p.returncode}: "
+                                              f"{_tail(tmp / f'{n}-{workers}.log')}")
+                if time.monotonic() > deadline:
+                    raise CrowdtrackError(f"{workers} worker hosts: not done after "
+                                          f"{args.timeout:g} s (--timeout)")
+                time.sleep(0.1)
+            wall = time.monotonic() - t0
+            if procs["ingest"].returncode != 0:
+                raise CrowdtrackError(f"ingest exited with {procs['ingest'].returncode}: "
+                                      f"{_tail(tmp / f'ingest-{workers}.log')}")
+            used = {n: hosts.cpu_seconds(n) - cpu0[n] for n in names}
+            moved = {n: sum(hosts.traffic(n)) - sum(net0[n]) for n in names}
+            for n in ["merger", *[x for x in names if x.startswith("worker")], "router"]:
+                procs[n].terminate()
+            for n in names:
+                try:
+                    procs[n].wait(300.0 if n == "merger" else 60.0)
+                except subprocess.TimeoutExpired:  # killed with the hosts on the way out
+                    print(f"scale: {n} did not stop in time; killed", file=sys.stderr)
+        finally:
+            for f in logs.values():
+                f.close()
+        shaping = hosts.shaping
+
+    s = json.loads(stats.read_text()) if stats.is_file() else {}
+    tracks = read_tracks(out)
+    eq = compare_tracks(ref, tracks)
+    frames = int(s.get("frames", 0)) + 1
+    fps = float(s.get("fps", 0.0))
+    p50 = s.get("latency_p50_ms")
+    worker_names = [n for n in names if n.startswith("worker")]
+    return {
+        "workers": workers, "tiles": tiles, "frames": frames, "fps": fps,
+        "latency_p50_ms": p50, "latency_p99_ms": s.get("latency_p99_ms"),
+        "latency_p50_frames": (p50 * fps / 1e3) if p50 is not None else None,
+        "cpu_cores": {n: used[n] / wall for n in names},
+        "cpu_share_of_quota": {n: (used[n] / wall / cpu[n]) if cpu[n] else None
+                               for n in names},
+        "bytes_per_frame": {n: moved[n] / max(frames, 1) for n in names},
+        "worker_bytes_per_frame": float(np.mean([moved[n] for n in worker_names]))
+        / max(frames, 1),
+        "equivalence": eq, "acc15": evaluate(gt, tracks).accuracy[15],
+        "wall_seconds": wall, "shaping": shaping,
+    }
+
+
+def _tail(path: Path, lines: int = 3) -> str:
+    text = path.read_text(errors="replace").strip().splitlines() if path.is_file() else []
+    return " | ".join(text[-lines:]) if text else "(no output)"
+
+
+def _wait_log(path: Path, needle: str, proc, timeout: float) -> None:
+    """Return once ``needle`` is in the log at ``path``; error if ``proc`` exits first or
+    ``timeout`` s pass."""
+    deadline = time.monotonic() + timeout
+    while needle not in (path.read_text(errors="replace") if path.is_file() else ""):
+        if proc.poll() is not None:
+            raise CrowdtrackError(f"{path.stem} exited with {proc.returncode}: {_tail(path)}")
+        if time.monotonic() > deadline:
+            raise CrowdtrackError(f"{path.stem}: no {needle!r} after {timeout:g} s")
+        time.sleep(0.05)
+
+
+def run_scale(args: argparse.Namespace) -> int:
+    from crowdtrack.bench.hosts import EmulatedHosts, Link, unavailable
+    from crowdtrack.eval import evaluate
+    from crowdtrack.io.tables import GroundTruth, read_ground_truth, read_seeds
+    from crowdtrack.scenes.command import synthesize
+    from crowdtrack.scenes.scene import find_scene
+    from crowdtrack.tracking.command import run_tracker
+    from crowdtrack.tracking.config import TrackerConfig
+
+    why = unavailable()
+    if why:
+        raise CrowdtrackError(f"bench scale: {why}")
+    people = _counts(args.people, "people")
+    hosts = _counts(args.hosts, "hosts")
+    args.cpu = _quota(args.cpu, "cpu")
+    args.service_cpu = _quota(args.service_cpu, "service-cpu")
+    link = Link(delay_ms=args.delay_ms, rate_mbit=args.rate_mbit)
+    size = None if args.size is None else tuple(int(v) for v in args.size.lower().split("x"))
+    runs, rows = [], []
+    with tempfile.TemporaryDirectory(prefix="crowdtrack-bench-scale-") as tmp_name:
+        tmp = Path(tmp_name)
+        for n in people:
+            d = tmp / f"stadium-{n}"
+            synthesize(argparse.Namespace(
+                scene="stadium", out=d, people=int(round(n * _PEOPLE_PER_TARGET)),
+                frames=args.frames, size=size, target_size=None, fps=None, seed=args.seed))
+            files = find_scene(d)
+            seeds, gt = read_seeds(files.seeds), read_ground_truth(files.gt)
+            ref, summary = run_tracker(str(files.video), seeds, TrackerConfig(),
+                                       frames=args.frames)
+            upto = gt.frame < summary["frames"]
+            gt_cut = GroundTruth(frame=gt.frame[upto], ids=gt.ids[upto], xy=gt.xy[upto],
+                                 wh=gt.wh[upto])
+            acc_ref = evaluate(gt_cut, ref).accuracy[15]
+            scene = {"video": files.video, "seeds_path": files.seeds, "seeds": seeds}
+            base = None
+            for k in hosts:
+                r = _one_run(EmulatedHosts, link, scene, ref, gt_cut, k, args, tmp)
+                base = base if base is not None else (r["fps"] if k == 1 else None)
+                r["efficiency"] = (r["fps"] / (k * base)) if base else None
+                r.update(people=len(seeds.ids), acc15_track=acc_ref)
+                runs.append(r)
+                eq = r["equivalence"]
+                rows.append([
+                    len(seeds.ids), k, r["tiles"], r["frames"], r["fps"],
+                    "-" if r["efficiency"] is None else r["efficiency"],
+                    "-" if r["latency_p50_frames"] is None else r["latency_p50_frames"],
+                    r["cpu_cores"]["merger"], r["cpu_cores"]["ingest"],
+                    float(np.mean([v for h, v in r["cpu_cores"].items()
+                                   if h.startswith("worker")])),
+                    r["worker_bytes_per_frame"] / 1e6, r["bytes_per_frame"]["merger"] / 1e6,
+                    "-" if eq["within_half_px"] is None else 100 * eq["within_half_px"],
+                    r["acc15"] - acc_ref])
+                print(f"scale: {len(seeds.ids)} people, {k} worker hosts: {r['fps']:.2f} "
+                      f"frames/s", file=sys.stderr, flush=True)
+    headers = ["people", "worker hosts", "tiles", "frames", "frames/s", "efficiency",
+               "p50 (frames)", "merger cores", "ingest cores", "worker cores",
+               "MB/frame/worker link", "MB/frame merger link", "% within 0.5 px",
+               "acc@15 - track"]
+    print(format_table(headers, rows))
+    shaping = runs[0]["shaping"] if runs else "-"
+    print(f"hosts: workers capped at {args.cpu or 'no cap'} cores each, merger/ingest/router "
+          f"at {args.service_cpu or 'no cap'}; links {link.rate_mbit:g} Mbit/s"
+          + (f", {link.delay_ms:g} ms each way (netem)" if shaping == "netem"
+             else " (tbf; this kernel has no netem, so no delay)")
+          + f"; {os.cpu_count()} real cores")
+    if args.json:
+        write_json(Path(args.json), {
+            "benchmark": "scale", "frames": args.frames, "cpu": args.cpu,
+            "service_cpu": args.service_cpu, "delay_ms": link.delay_ms,
+            "rate_mbit": link.rate_mbit, "shaping": shaping, "runs": runs})
+    if args.plot and runs:
+        _plot(runs, Path(args.plot))
+    return 0
+
+
+def _plot(runs: list[dict], path: Path) -> None:
+    from crowdtrack.bench.plot import Series, draw_line_plot, save_png, side_by_side
+
+    by = {}
+    for r in runs:
+        by.setdefault(r["people"], []).append(r)
+    fps = [Series(f"{p} people", np.array([r["workers"] for r in rs], float),
+                  np.array([r["fps"] for r in rs], float)) for p, rs in by.items()]
+    eff = [Series(f"{p} people", np.array([r["workers"] for r in rs], float),
+                  np.array([r["efficiency"] or 0.0 for r in rs], float)) for p, rs in by.items()]
+    save_png(path, side_by_side([
+        draw_line_plot(fps, title="throughput on emulated hosts", xlabel="worker hosts",
+                       ylabel="frames/s"),
+        draw_line_plot(eff, title="efficiency fps(K) / (K fps(1))", xlabel="worker hosts",
+                       ylabel="efficiency", ylim=(0.0, 1.1)),
+    ]))
