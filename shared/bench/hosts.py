@@ -24,6 +24,7 @@ next :class:`EmulatedHosts` removes every set whose maker is gone
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import os
 import re
@@ -85,6 +86,17 @@ def unavailable() -> str | None:
             return f"emulated hosts need {tool} (Debian: apt-get install iproute2)"
     if _cgroup_kind() is None:
         return f"emulated hosts need a CPU cgroup under {_CGROUP} (v2 with cpu, or v1 cpu)"
+    return _probe()
+
+
+@functools.cache
+def _probe() -> str | None:
+    """Whether a network namespace can be made here (a container may forbid it)."""
+    ns = f"{_PREFIX}{os.getpid()}-probe"
+    p = _run("ip", "netns", "add", ns, check=False)
+    if p.returncode != 0:
+        return f"cannot make a network namespace here ({p.stderr.strip()})"
+    _run("ip", "netns", "del", ns, check=False)
     return None
 
 
@@ -234,6 +246,10 @@ class EmulatedHosts:
         return self
 
     def _build(self) -> None:
+        if self._kind == "v2":  # children of the root get cpu.max only once it is delegated
+            control = _CGROUP / "cgroup.subtree_control"
+            if "cpu" not in control.read_text().split():
+                control.write_text("+cpu")
         sw = self._switch
         _run("ip", "netns", "add", sw)
         _run("ip", "-n", sw, "link", "add", "br0", "type", "bridge")
