@@ -6,7 +6,6 @@ credentials, with a wrong password or without TLS cannot connect."""
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 import sys
 import time
@@ -14,63 +13,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from acl import USERS, client_config, make_certs, router_config
 
 from crowdtrack.net.session import free_port
 from crowdtrack.wire.messages import Frame, Seeds, Tracks
-
-DEPLOY = Path(__file__).resolve().parent.parent / "deploy"
-USERS = {"ingest": "i-secret", "tracker": "t-secret", "merger": "m-secret",
-         "viewer": "v-secret"}
-
-
-def _certs(d: Path) -> None:
-    """A CA and a router certificate for localhost / 127.0.0.1 (openssl)."""
-    assert shutil.which("openssl"), "openssl is needed to make the test's certificates"
-
-    def run(*args: str) -> None:
-        subprocess.run(["openssl", *args], check=True, capture_output=True, cwd=d)
-
-    run("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca-key.pem", "-out",
-        "ca.pem", "-days", "2", "-subj", "/CN=crowdtrack-test-ca")
-    run("req", "-newkey", "rsa:2048", "-nodes", "-keyout", "router-key.pem", "-out",
-        "router.csr", "-subj", "/CN=localhost")
-    (d / "ext.cnf").write_text("subjectAltName=DNS:localhost,IP:127.0.0.1\n")
-    run("x509", "-req", "-in", "router.csr", "-CA", "ca.pem", "-CAkey", "ca-key.pem",
-        "-CAcreateserial", "-out", "router-cert.pem", "-days", "2", "-extfile", "ext.cnf")
-
-
-def _router_config(d: Path, port: int) -> Path:
-    """deploy/zenoh-router.json5 with this test's certificates, users and port."""
-    text = (DEPLOY / "zenoh-router.json5").read_text()
-    for old, new in (("/etc/crowdtrack/tls/router-key.pem", d / "router-key.pem"),
-                     ("/etc/crowdtrack/tls/router-cert.pem", d / "router-cert.pem"),
-                     ("/etc/crowdtrack/tls/ca.pem", d / "ca.pem"),
-                     ("/etc/crowdtrack/users.txt", d / "users.txt"),
-                     ("tls/0.0.0.0:7447", f"tls/127.0.0.1:{port}")):
-        assert old in text, f"deploy/zenoh-router.json5 no longer has {old}"
-        text = text.replace(old, str(new))
-    (d / "users.txt").write_text("".join(f"{u}:{p}\n" for u, p in USERS.items()))
-    out = d / "router.json5"
-    out.write_text(text)
-    return out
-
-
-def _client_config(d: Path, port: int, user: str | None, password: str | None = None,
-                   tls: bool = True) -> Path:
-    """deploy/zenoh-client.json5 for ``user`` (None: no credentials; ``tls`` False: a
-    plain TCP endpoint)."""
-    text = (DEPLOY / "zenoh-client.json5").read_text()
-    endpoint = f"tls/localhost:{port}" if tls else f"tcp/127.0.0.1:{port}"
-    text = text.replace("tls/router.example:7447", endpoint)
-    text = text.replace("/etc/crowdtrack/tls/ca.pem", str(d / "ca.pem"))
-    auth = '    auth: { usrpwd: { user: "tracker", password: "change-me" } },\n'
-    assert auth in text, "deploy/zenoh-client.json5 changed its auth line"
-    text = text.replace(auth, "" if user is None else
-                        f'    auth: {{ usrpwd: {{ user: "{user}", password: '
-                        f'"{password or USERS[user]}" }} }},\n')
-    out = d / f"client-{user}-{password or 'ok'}-{'tls' if tls else 'tcp'}.json5"
-    out.write_text(text)
-    return out
 
 
 def _spawn(args: list[str], log: Path) -> subprocess.Popen:
@@ -86,9 +32,10 @@ def test_only_each_service_may_publish_its_keys_through_the_tls_router(tmp_path)
     from crowdtrack.net.session import poll_until
     from crowdtrack.wire.messages import parse
 
-    _certs(tmp_path)
+    make_certs(tmp_path)
     port = free_port()
-    router = _spawn(["router", "--zenoh-config", str(_router_config(tmp_path, port))],
+    router = _spawn(["router", "--zenoh-config",
+                     str(router_config(tmp_path, f"tls/127.0.0.1:{port}"))],
                     tmp_path / "router.log")
     scene = tmp_path / "scene"
     r = subprocess.run([sys.executable, "-m", "crowdtrack", "synth", "concourse", "--out",
@@ -98,11 +45,13 @@ def test_only_each_service_may_publish_its_keys_through_the_tls_router(tmp_path)
     procs: dict[str, subprocess.Popen] = {}
     tiles = ["--stream", "acl", "--tiles", "1x1"]
     try:
-        conf = {u: _client_config(tmp_path, port, u) for u in USERS}
+        conf = {u: client_config(tmp_path, "localhost", port, u) for u in USERS}
         # clients that must not get in (the router is up: the services below do)
-        for who, path in (("no credentials", _client_config(tmp_path, port, None)),
-                          ("a wrong password", _client_config(tmp_path, port, "viewer", "nope")),
-                          ("no TLS", _client_config(tmp_path, port, "viewer", tls=False))):
+        for who, path in (
+                ("no credentials", client_config(tmp_path, "localhost", port, None)),
+                ("a wrong password", client_config(tmp_path, "localhost", port, "viewer",
+                                                   "nope")),
+                ("no TLS", client_config(tmp_path, "127.0.0.1", port, "viewer", tls=False))):
             with pytest.raises(zenoh.ZError):
                 zenoh.open(zenoh.Config.from_file(str(path))).close()
                 pytest.fail(f"a client with {who} opened a session")

@@ -9,6 +9,7 @@ import json
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -153,3 +154,127 @@ def test_bench_scale_on_two_worker_hosts_equals_one_process(tmp_path):
     assert (tmp_path / "scale.png").stat().st_size > 0
     # bench scale removed its hosts before exiting
     assert not [n for n in _namespaces("ctb") if n.split("-")[0] == f"ctb{p.pid}"]
+
+
+READER = """
+import sys, zenoh
+from crowdtrack.wire.messages import parse
+def on(sample):
+    m = parse(bytes(sample.payload))
+    print(m.frame, int(999_999 in m.ids.tolist()), flush=True)
+with zenoh.open(zenoh.Config.from_file(sys.argv[1])) as s:
+    sub = s.declare_subscriber(sys.argv[2], on)
+    print("ready", flush=True)
+    sys.stdin.read()  # until the test closes our stdin
+"""
+INTRUDER = """
+import sys, zenoh
+for path in sys.argv[1:]:
+    try:
+        zenoh.open(zenoh.Config.from_file(path)).close()
+        print("opened", flush=True)
+    except zenoh.ZError:
+        print("refused", flush=True)
+"""
+FORGER = """
+import sys, time, numpy as np, zenoh
+from crowdtrack.wire.messages import Frame, Seeds, Tracks
+frame = int(sys.argv[2])
+with zenoh.open(zenoh.Config.from_file(sys.argv[1])) as s:
+    tracks = Tracks(stream="acl", frame=frame, ts=0.0, ids=[999_999], x=[5.0], y=[5.0],
+                    w=[12.0], h=[12.0], score=[1.0], state=[1]).encode()
+    for _ in range(5):
+        s.put("crowdtrack/acl/tracks", tracks)
+        s.put("crowdtrack/acl/seeds", Seeds("acl", frame + 1, [999_998], [50.0], [50.0],
+                                            [12.0], [12.0]).encode())
+        s.put("crowdtrack/acl/frames/0", Frame.from_image(
+            "acl", frame, 0.0, np.zeros((400, 640, 3), np.uint8), width=640, height=400,
+            tile=0, grid=(1, 1), margin=200).encode())
+        time.sleep(0.05)
+print("forged", flush=True)
+"""
+
+
+@pytest.mark.slow
+def test_tls_and_access_control_hold_across_hosts(tmp_path):
+    """deploy/'s router configuration on its own host; each service on its own with its
+    credentials (issue 14 item 6). From a further host, clients without credentials,
+    with a wrong password or without TLS cannot open a session, so they can neither read
+    tracks nor publish frames or seeds; an authenticated reader gets every frame, and
+    what it forges reaches nobody."""
+    import threading
+
+    from acl import USERS, client_config, make_certs, router_config
+
+    from crowdtrack.io.tables import read_tracks
+
+    names = ["router", "ingest", "merger", "worker", "viewer", "intruder"]
+    with EmulatedHosts(names) as h:
+        ip, port = h.address("router"), 7447
+        make_certs(tmp_path, (ip,))
+        conf = {u: client_config(tmp_path, ip, port, u, shared_memory=False) for u in USERS}
+        bad = [client_config(tmp_path, ip, port, None), client_config(tmp_path, ip, port,
+               "viewer", "nope"), client_config(tmp_path, ip, port, "viewer", tls=False)]
+        scene = tmp_path / "scene"
+        r = subprocess.run([sys.executable, "-m", "crowdtrack", "synth", "concourse", "--out",
+                            str(scene), "--frames", "20", "--size", "640x400", "--target-size",
+                            "12", "--people", "40"], capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr
+        py = [sys.executable, "-P", "-m", "crowdtrack"]
+        logs = {n: (tmp_path / f"{n}.log").open("w") for n in ("router", "ingest", "merger",
+                                                                "tracker")}
+        router = h.popen("router", [*py, "router", "--zenoh-config", str(router_config(
+            tmp_path, f"tls/{ip}:{port}"))], stdout=logs["router"], stderr=subprocess.STDOUT)
+        deadline = time.monotonic() + 120
+        while "listening on" not in (tmp_path / "router.log").read_text():
+            assert router.poll() is None and time.monotonic() < deadline, \
+                (tmp_path / "router.log").read_text()
+            time.sleep(0.05)
+        tried = h.popen("intruder", [sys.executable, "-c", INTRUDER, *map(str, bad)],
+                        stdout=subprocess.PIPE, text=True).communicate(timeout=120)[0]
+        assert tried.split() == ["refused"] * 3, tried
+        reader = h.popen("viewer", [sys.executable, "-u", "-c", READER, str(conf["viewer"]),
+                                    "crowdtrack/acl/tracks"], stdin=subprocess.PIPE,
+                         stdout=subprocess.PIPE, text=True)
+        assert reader.stdout.readline().strip() == "ready"
+        seen: dict[int, int] = {}
+
+        def read() -> None:
+            for line in reader.stdout:
+                frame, forged = line.split()
+                seen[int(frame)] = int(forged)
+
+        threading.Thread(target=read, daemon=True).start()
+        tiles = ["--stream", "acl", "--tiles", "1x1"]
+        h.popen("merger", [*py, "merger", *tiles, "--out", str(tmp_path / "out.csv"),
+                           "--zenoh-config", str(conf["merger"])], stdout=logs["merger"],
+                stderr=subprocess.STDOUT)
+        tracker = h.popen("worker", [*py, "tracker", *tiles, "--tile", "0", "--zenoh-config",
+                                     str(conf["tracker"])], stdout=logs["tracker"],
+                          stderr=subprocess.STDOUT)
+        ingest = h.popen("ingest", [*py, "ingest", str(scene / "video.mp4"), *tiles,
+                                    "--seeds", str(scene / "seeds.csv"), "--margin", "200",
+                                    "--rate", "10", "--zenoh-config", str(conf["ingest"])],
+                         stdout=logs["ingest"], stderr=subprocess.STDOUT)
+        deadline = time.monotonic() + 180
+        while len(seen) < 3:
+            assert ingest.poll() is None and time.monotonic() < deadline, \
+                (tmp_path / "ingest.log").read_text()
+            time.sleep(0.05)
+        forged = h.popen("viewer", [sys.executable, "-c", FORGER, str(conf["viewer"]),
+                                    str(max(seen) + 1)], stdout=subprocess.PIPE, text=True)
+        assert forged.communicate(timeout=120)[0].strip() == "forged"
+        assert ingest.wait(180) == 0, (tmp_path / "ingest.log").read_text()
+        deadline = time.monotonic() + 60
+        while 19 not in seen and time.monotonic() < deadline:
+            time.sleep(0.05)
+        reader.stdin.close()
+        h.terminate()  # the merger writes out.csv on its way out
+        assert tracker.returncode == 0 and router.returncode == 0
+        for f in logs.values():
+            f.close()
+    assert sorted(seen) == list(range(20)), sorted(seen)  # the reader got every frame
+    assert not any(seen.values())  # no forged tracks reached it
+    out = read_tracks(tmp_path / "out.csv")
+    assert 999_998 not in out.ids.tolist() and 999_999 not in out.ids.tolist()
+    assert "dropped: none" in (tmp_path / "tracker.log").read_text()

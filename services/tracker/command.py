@@ -10,15 +10,42 @@ from crowdtrack.tracking.names import NO_DETECT_HELP
 __all__ = ["add_parser"]
 
 
+def share_tiles(share: str, tiles: str) -> list[int]:
+    """The tiles of ``--share K/N`` on the tiling ``tiles`` (``RxC``): those ``t`` with
+    ``t % N == K``, round robin as ``crowdtrack run`` shares them. ``K`` may be the name of
+    a Kubernetes StatefulSet pod, which ends in ``-K`` (``crowdtrack-tracker-3``)."""
+    from crowdtrack.errors import InputError
+    from crowdtrack.tiling import parse_tiles
+
+    who, _, of = share.rpartition("/")
+    ordinal = who.rpartition("-")[2]
+    if not (ordinal.isdigit() and of.isdigit()) or int(of) < 1 or int(ordinal) >= int(of):
+        raise InputError(f"--share {share}: give K/N with 0 <= K < N (K may be a pod name "
+                         "ending in -K, e.g. crowdtrack-tracker-3/8)")
+    rows, cols = parse_tiles(tiles)
+    k, n = int(ordinal), int(of)
+    if n > rows * cols:
+        raise InputError(f"--share {share}: {n} workers for {rows * cols} tiles ({tiles}) "
+                         f"leaves some without a tile; use at most {rows * cols}, or spares "
+                         "(no --tile, no --share)")
+    return [t for t in range(rows * cols) if t % n == k]
+
+
 def _run(args: argparse.Namespace) -> int:
+    from crowdtrack.errors import InputError
     from crowdtrack.net.options import options_from_args
     from crowdtrack.shutdown import Shutdown
     from crowdtrack.tracker.service import run_worker
     from crowdtrack.tracking.config import load_config
 
+    tiles = list(args.tile)
+    if args.share is not None:
+        if tiles:
+            raise InputError("--share and --tile: give one or the other")
+        tiles = share_tiles(args.share, args.tiles)
     config = load_config(args.config, no_detect=args.no_detect)
     with Shutdown() as sd:
-        run_worker(args.stream, list(args.tile), args.tiles, config, options_from_args(args),
+        run_worker(args.stream, tiles, args.tiles, config, options_from_args(args),
                    wait_timeout=args.wait_timeout, stop=lambda: sd.requested)
     return 0
 
@@ -42,6 +69,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="a tile this worker serves (repeatable), 0..R*C-1, row-major; none: a "
                    "spare, given tiles by the merger (a dead worker's, or one of the busiest "
                    "worker's when it joins a running stream)")
+    p.add_argument("--share", metavar="K/N", help="serve the tiles t with t mod N = K, "
+                   "round robin as crowdtrack run shares them; K may be a pod name ending in "
+                   "-K (a StatefulSet's ordinal: --share $(POD_NAME)/8)")
     p.add_argument("--config", help="tracker configuration (TOML, as for crowdtrack track; "
                    "the same file for every worker and the merger)")
     p.add_argument("--no-detect", action="store_true", help=NO_DETECT_HELP)

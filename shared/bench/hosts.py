@@ -347,6 +347,19 @@ class EmulatedHosts:
 
     # ------------------------------------------------------------------ tear down
 
+    def terminate(self, timeout: float = 60.0) -> None:
+        """SIGTERM every process started on the hosts that still runs and wait for each
+        (SIGKILL after ``timeout`` s): a clean stop, before :meth:`close` removes all."""
+        for p in self._procs:
+            if p.poll() is None:
+                p.terminate()
+        for p in self._procs:
+            try:
+                p.wait(timeout)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(10.0)
+
     def close(self) -> None:
         """Kill every process on the hosts, remove the namespaces and cgroups."""
         for p in self._procs:
