@@ -6,15 +6,18 @@ Needs root, ip/tc/bridge and a CPU cgroup; skipped elsewhere."""
 from __future__ import annotations
 
 import json
+import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 import pytest
 
 from crowdtrack.bench.hosts import EmulatedHosts, Link, remove_stale, unavailable
+from crowdtrack.io.tables import read_tracks
 
 pytestmark = pytest.mark.skipif(unavailable() is not None, reason=str(unavailable()))
 
@@ -202,11 +205,7 @@ def test_tls_and_access_control_hold_across_hosts(tmp_path):
     with a wrong password or without TLS cannot open a session, so they can neither read
     tracks nor publish frames or seeds; an authenticated reader gets every frame, and
     what it forges reaches nobody."""
-    import threading
-
     from acl import USERS, client_config, make_certs, router_config
-
-    from crowdtrack.io.tables import read_tracks
 
     names = ["router", "ingest", "merger", "worker", "viewer", "intruder"]
     with EmulatedHosts(names) as h:
@@ -278,3 +277,120 @@ def test_tls_and_access_control_hold_across_hosts(tmp_path):
     out = read_tracks(tmp_path / "out.csv")
     assert 999_998 not in out.ids.tolist() and 999_999 not in out.ids.tolist()
     assert "dropped: none" in (tmp_path / "tracker.log").read_text()
+
+
+ORDER = """
+import sys, zenoh
+from crowdtrack.wire.messages import parse
+def on(sample):
+    m = parse(bytes(sample.payload))
+    live = sorted(int(i) for i, s in zip(m.ids, m.state) if s != 3)
+    print(m.frame, ",".join(map(str, live)), flush=True)
+with zenoh.open(zenoh.Config.from_file(sys.argv[1])) as s:
+    sub = s.declare_subscriber(sys.argv[2], on)
+    print("ready", flush=True)
+    sys.stdin.read()
+"""
+
+
+@pytest.mark.slow
+def test_the_stream_survives_a_dead_worker_host_and_a_cut_one(tmp_path):
+    """Across emulated hosts (issue 14 item 5): worker1's host dies (every process killed)
+    mid-stream, and later worker0's host is cut off for 2 s and healed. A spare on a third
+    host takes worker1's tile. The stream goes on to the last frame; every frame arrives
+    once and in order; the people of the first frame are all there at the last; no tile
+    goes unanswered for more than 5 frames."""
+    names = ["router", "ingest", "merger", "worker0", "worker1", "spare", "viewer"]
+    frames = 60
+    with EmulatedHosts(names) as h:
+        endpoint = f"tcp/{h.address('router')}:7447"
+        zconf = tmp_path / "host.json5"
+        zconf.write_text('{ mode: "client", connect: { endpoints: ["' + endpoint + '"] }, '
+                         'scouting: { multicast: { enabled: false } }, '
+                         'transport: { shared_memory: { enabled: false } } }\n')
+        rconf = tmp_path / "router.json5"
+        rconf.write_text('{ scouting: { multicast: { enabled: false } }, '
+                         'transport: { shared_memory: { enabled: false } } }\n')
+        scene = tmp_path / "scene"
+        r = subprocess.run([sys.executable, "-m", "crowdtrack", "synth", "concourse", "--out",
+                            str(scene), "--frames", str(frames), "--size", "640x400",
+                            "--target-size", "12", "--people", "40"],
+                           capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr
+        py = [sys.executable, "-P", "-m", "crowdtrack"]
+        z = ["--zenoh-config", str(zconf)]
+        logs = {n: (tmp_path / f"{n}.log").open("w") for n in names}
+
+        def start(host: str, args: list[str]) -> subprocess.Popen:
+            return h.popen(host, [*py, *args], stdout=logs[host], stderr=subprocess.STDOUT)
+
+        router = start("router", ["router", "--listen", endpoint, "--zenoh-config", str(rconf)])
+        deadline = time.monotonic() + 120
+        while "listening on" not in (tmp_path / "router.log").read_text():
+            assert router.poll() is None and time.monotonic() < deadline, \
+                (tmp_path / "router.log").read_text()
+            time.sleep(0.05)
+        reader = h.popen("viewer", [sys.executable, "-u", "-c", ORDER, str(zconf),
+                                    "crowdtrack/hosts/tracks"], stdin=subprocess.PIPE,
+                         stdout=subprocess.PIPE, text=True)
+        assert reader.stdout.readline().strip() == "ready"
+        order: list[tuple[int, set[int]]] = []
+
+        def read() -> None:
+            for line in reader.stdout:
+                f, _, ids = line.strip().partition(" ")
+                order.append((int(f), {int(i) for i in ids.split(",") if i}))
+
+        threading.Thread(target=read, daemon=True).start()
+        tiles = ["--stream", "hosts", "--tiles", "1x2"]
+        stats = tmp_path / "merger.json"
+        start("merger", ["merger", *tiles, "--stats", str(stats), "--tile-timeout", "30", *z])
+        start("worker0", ["tracker", *tiles, "--tile", "0", *z])
+        start("worker1", ["tracker", *tiles, "--tile", "1", *z])
+        start("spare", ["tracker", *tiles, *z])
+        ingest = start("ingest", ["ingest", str(scene / "video.mp4"), *tiles, "--seeds",
+                                  str(scene / "seeds.csv"), "--margin", "200", "--rate", "6",
+                                  *z])
+
+        def wait_frame(f: int, timeout: float = 180.0) -> None:
+            deadline = time.monotonic() + timeout
+            while not order or order[-1][0] < f:
+                assert ingest.poll() is None and time.monotonic() < deadline, \
+                    (tmp_path / "ingest.log").read_text()[-2000:]
+                time.sleep(0.02)
+
+        wait_frame(12)
+        killed_at = order[-1][0]
+        assert h.kill("worker1"), "worker1's host had no process to kill"
+        wait_frame(35)
+        h.cut("worker0")
+        time.sleep(2.0)  # the fault itself: two seconds off the network
+        h.heal("worker0")
+        assert ingest.wait(300) == 0, (tmp_path / "ingest.log").read_text()[-2000:]
+        deadline = time.monotonic() + 60
+        while order[-1][0] < frames - 1 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        reader.stdin.close()
+        h.terminate()
+        for f in logs.values():
+            f.close()
+    got = [f for f, _ in order]
+    assert got == list(range(frames)), got  # each frame once, in order
+    # the people of an undisturbed crowdtrack track at the last frame are all there
+    ref = tmp_path / "track.csv"
+    r = subprocess.run([sys.executable, "-m", "crowdtrack", "track", str(scene / "video.mp4"),
+                        "--seeds", str(scene / "seeds.csv"), "--out", str(ref), "--quiet"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    t = read_tracks(ref)
+    theirs = set(t.ids[(t.frame == frames - 1) & (t.state != "ended")].tolist())
+    users = {i for i in theirs if i < 1_000_000}
+    assert users and users <= order[-1][1], sorted(users - order[-1][1])
+    # the spare answers for the dead worker's tile within 5 frames; while the cut host is
+    # away the merger waits for it (its tile-timeout is 30 s), so nothing else is missed
+    spare = (tmp_path / "spare.log").read_text()
+    took = re.search(r"frame (\d+): took over tile 1 \((\d+) targets", spare)
+    assert took, spare[-2000:]
+    assert int(took.group(1)) - killed_at <= 5, (killed_at, took.group(0))
+    s = json.loads(stats.read_text())
+    assert s["missing_answers"] <= 5 * int(took.group(2)), s

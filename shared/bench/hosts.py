@@ -315,6 +315,19 @@ class EmulatedHosts:
         self._procs.append(p)
         return p
 
+    def kill(self, name: str) -> list[int]:
+        """SIGKILL every process on host ``name`` (a host that dies); returns their pids."""
+        pids: set[int] = set()
+        for d in _cgroup_dirs(self._kind, self.netns(name)):
+            pids |= {int(p) for p in (d / "cgroup.procs").read_text().split()}
+        for pid in pids:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+        for p in self._procs:
+            if p.pid in pids:
+                p.wait(10.0)
+        return sorted(pids)
+
     def cut(self, name: str) -> None:
         """Cut host ``name`` off: its bridge port disabled, every packet to and from it
         dropped (its own link stays up, so its sockets see silence, not errors)."""
