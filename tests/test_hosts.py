@@ -154,6 +154,10 @@ def test_bench_scale_on_two_worker_hosts_equals_one_process(tmp_path):
         assert set(r["cpu_cores"]) == {"router", "ingest", "merger",
                                        *[f"worker{w}" for w in range(r["workers"])]}
     assert runs[0]["efficiency"] == 1.0
+    for r in runs:  # the second run, paced at 0.9 of the rate reached
+        assert r["paced"]["rate"] == pytest.approx(0.9 * r["fps"])
+        assert r["paced"]["equivalence"]["within_half_px"] == 1.0
+        assert r["paced"]["latency_p50_frames"] > 0
     assert (tmp_path / "scale.png").stat().st_size > 0
     # bench scale removed its hosts before exiting
     assert not [n for n in _namespaces("ctb") if n.split("-")[0] == f"ctb{p.pid}"]

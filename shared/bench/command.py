@@ -275,6 +275,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     "end, ms (default 0.5; needs netem in the kernel)")
     sc.add_argument("--rate-mbit", type=float, default=1000.0, help="rate of each link, "
                     "Mbit/s (default 1000)")
+    sc.add_argument("--paced", type=float, default=0.9, help="also run each count with "
+                    "ingest paced at this share of the frames/s reached, for the latency at "
+                    "the sustained rate (default 0.9; 0: no paced run)")
     sc.add_argument("--timeout", type=float, default=3600.0, help="give up on a run after "
                     "this many s (default 3600)")
     sc.add_argument("--seed", type=int, default=0, help="scene seed (default 0)")

@@ -14,11 +14,11 @@ processes run in a CPU cgroup capped at its quota (cgroup v2 ``cpu.max``, or v1
 real cores, and each host's CPU time is read back from the same cgroup.
 
 Root is needed (``ip netns``, ``tc``, cgroups). Everything is named after the pid of the
-process that made it, ``ctb<pid>-...``: on exit, and on SIGTERM or SIGINT (turned into
-:class:`KeyboardInterrupt` while the hosts exist), the processes are killed and the
-namespaces and cgroups removed; a run killed with SIGKILL leaves them behind, and the
-next :class:`EmulatedHosts` removes every set whose maker is gone
-(:func:`remove_stale`).
+process that made it, ``ctb<pid>-...``: on exit, and on SIGTERM, SIGINT or SIGHUP
+(turned into :class:`KeyboardInterrupt` while the hosts exist, when made on the main
+thread), the processes are killed and the namespaces and cgroups removed; a run killed
+with SIGKILL leaves them behind, and the next :class:`EmulatedHosts` removes every set
+whose maker is gone (:func:`remove_stale`).
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ import re
 import shutil
 import signal
 import subprocess
+import threading
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -236,8 +237,9 @@ class EmulatedHosts:
             raise CrowdtrackError(why)
         remove_stale()
         self._kind = _cgroup_kind()
-        for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
-            self._old_handlers[sig] = signal.signal(sig, _interrupt)
+        if threading.current_thread() is threading.main_thread():  # only it may set them
+            for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+                self._old_handlers[sig] = signal.signal(sig, _interrupt)
         try:
             self._build()
         except BaseException:

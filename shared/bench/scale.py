@@ -11,7 +11,10 @@ no scouting). Reported per run:
 - frames/s (the merger's, from its first to its last frame) and the efficiency
   ``fps(K) / (K * fps(1))``;
 - latency from ingest publishing a frame to the merger publishing its tracks, p50
-  and p99, also in frame intervals at the rate reached;
+  and p99, also in frame intervals at the rate reached. Unpaced, ingest keeps its
+  credit window (4 frames) full, so a frame waits behind the others; so each count is
+  run a second time with ingest paced at ``--paced`` (default 0.9) of the rate reached
+  (the sustained rate), and that run's p50 is reported too;
 - each host's CPU use over the run, in cores and as a share of its quota (the merger
   and ingest must not be the bottleneck);
 - bytes per frame through each link (received + sent), workers' mean and the
@@ -77,8 +80,11 @@ def _quota(text: str | None, what: str) -> float | None:
     return q
 
 
-def _one_run(hosts_cls, link, scene, ref, gt, workers: int, args, tmp: Path) -> dict:
-    """The pipeline on ``workers`` worker hosts; the row of numbers for it."""
+def _one_run(link, scene, ref, gt, workers: int, args, tmp: Path,
+             rate: float | None = None) -> dict:
+    """The pipeline on ``workers`` worker hosts (ingest paced at ``rate`` frames/s, if
+    given); the row of numbers for it."""
+    from crowdtrack.bench.hosts import EmulatedHosts
     from crowdtrack.bench.pipeline import compare_tracks
     from crowdtrack.eval import evaluate
     from crowdtrack.io.tables import read_tracks
@@ -90,11 +96,12 @@ def _one_run(hosts_cls, link, scene, ref, gt, workers: int, args, tmp: Path) -> 
     cfg = TrackerConfig()
     size = stream_size(scene["seeds"])
     margin = crop_margin(cfg, size, halo_width(cfg, size))
-    out, stats = tmp / f"tracks-{workers}.csv", tmp / f"merger-{workers}.json"
+    tag = f"{workers}{'p' if rate else ''}"
+    out, stats = tmp / f"tracks-{tag}.csv", tmp / f"merger-{tag}.json"
     stream = f"scale{os.getpid()}w{workers}"
     argv = service_argv(str(scene["video"]), str(scene["seeds_path"]), str(out), stream=stream,
                         tiles=tiles, workers=workers, margin=margin, stats=stats,
-                        frames=args.frames)
+                        frames=args.frames, rate=rate)
     argv["ingest"] += ["--wait-timeout", "600", "--stall-timeout", "600"]
     names = ["router", "ingest", "merger", *[f"worker{w}" for w in range(workers)]]
     cpu = {n: (args.cpu if n.startswith("worker") else args.service_cpu) for n in names}
@@ -103,16 +110,16 @@ def _one_run(hosts_cls, link, scene, ref, gt, workers: int, args, tmp: Path) -> 
     zconf = tmp / "zenoh-host.json5"
     zconf.write_text('{ transport: { shared_memory: { enabled: false } }, '
                      'scouting: { multicast: { enabled: false } } }\n')
-    with hosts_cls(names, cpu=cpu, link=link) as hosts:
+    with EmulatedHosts(names, cpu=cpu, link=link) as hosts:
         router = f"tcp/{hosts.address('router')}:{_PORT}"
         py = [sys.executable, "-P", "-m", "crowdtrack"]
-        logs = {n: (tmp / f"{n}-{workers}.log").open("w") for n in names}
+        logs = {n: (tmp / f"{n}-{tag}.log").open("w") for n in names}
         procs = {}
         try:
             procs["router"] = hosts.popen("router", [*py, "router", "--listen", router,
                                                     "--zenoh-config", str(zconf)],
                                           stdout=logs["router"], stderr=subprocess.STDOUT)
-            _wait_log(tmp / f"router-{workers}.log", "listening on", procs["router"], 120.0)
+            _wait_log(tmp / f"router-{tag}.log", "listening on", procs["router"], 120.0)
             client = ["--mode", "client", "--connect", router, "--zenoh-config", str(zconf)]
             for name in names[1:]:
                 service = f"tracker{name[6:]}" if name.startswith("worker") else name
@@ -126,7 +133,7 @@ def _one_run(hosts_cls, link, scene, ref, gt, workers: int, args, tmp: Path) -> 
                 for n, p in procs.items():
                     if p.poll() is not None and n != "ingest":
                         raise CrowdtrackError(f"{n} exited with {p.returncode}: "
-                                              f"{_tail(tmp / f'{n}-{workers}.log')}")
+                                              f"{_tail(tmp / f'{n}-{tag}.log')}")
                 if time.monotonic() > deadline:
                     raise CrowdtrackError(f"{workers} worker hosts: not done after "
                                           f"{args.timeout:g} s (--timeout)")
@@ -134,7 +141,7 @@ def _one_run(hosts_cls, link, scene, ref, gt, workers: int, args, tmp: Path) -> 
             wall = time.monotonic() - t0
             if procs["ingest"].returncode != 0:
                 raise CrowdtrackError(f"ingest exited with {procs['ingest'].returncode}: "
-                                      f"{_tail(tmp / f'ingest-{workers}.log')}")
+                                      f"{_tail(tmp / f'ingest-{tag}.log')}")
             used = {n: hosts.cpu_seconds(n) - cpu0[n] for n in names}
             moved = {n: sum(hosts.traffic(n)) - sum(net0[n]) for n in names}
             for n in ["merger", *[x for x in names if x.startswith("worker")], "router"]:
@@ -189,7 +196,7 @@ def _wait_log(path: Path, needle: str, proc, timeout: float) -> None:
 
 
 def run_scale(args: argparse.Namespace) -> int:
-    from crowdtrack.bench.hosts import EmulatedHosts, Link, unavailable
+    from crowdtrack.bench.hosts import Link, unavailable
     from crowdtrack.eval import evaluate
     from crowdtrack.io.tables import GroundTruth, read_ground_truth, read_seeds
     from crowdtrack.scenes.command import synthesize
@@ -204,6 +211,9 @@ def run_scale(args: argparse.Namespace) -> int:
     hosts = _counts(args.hosts, "hosts")
     args.cpu = _quota(args.cpu, "cpu")
     args.service_cpu = _quota(args.service_cpu, "service-cpu")
+    if not 0.0 <= args.paced <= 1.0:
+        raise InputError(f"--paced {args.paced}: give a share of the rate reached, 0-1 "
+                         "(0: no paced run)")
     link = Link(delay_ms=args.delay_ms, rate_mbit=args.rate_mbit)
     size = None if args.size is None else tuple(int(v) for v in args.size.lower().split("x"))
     runs, rows = [], []
@@ -225,7 +235,14 @@ def run_scale(args: argparse.Namespace) -> int:
             scene = {"video": files.video, "seeds_path": files.seeds, "seeds": seeds}
             base = None
             for k in hosts:
-                r = _one_run(EmulatedHosts, link, scene, ref, gt_cut, k, args, tmp)
+                r = _one_run(link, scene, ref, gt_cut, k, args, tmp)
+                if args.paced > 0 and r["fps"] > 0:
+                    p = _one_run(link, scene, ref, gt_cut, k, args, tmp,
+                                 rate=args.paced * r["fps"])
+                    r["paced"] = {k2: p[k2] for k2 in (
+                        "fps", "latency_p50_ms", "latency_p99_ms", "latency_p50_frames",
+                        "cpu_cores", "equivalence")}
+                    r["paced"]["rate"] = args.paced * r["fps"]
                 base = base if base is not None else (r["fps"] if k == 1 else None)
                 r["efficiency"] = (r["fps"] / (k * base)) if base else None
                 r.update(people=len(seeds.ids), acc15_track=acc_ref)
@@ -235,6 +252,8 @@ def run_scale(args: argparse.Namespace) -> int:
                     len(seeds.ids), k, r["tiles"], r["frames"], r["fps"],
                     "-" if r["efficiency"] is None else r["efficiency"],
                     "-" if r["latency_p50_frames"] is None else r["latency_p50_frames"],
+                    "-" if not r.get("paced") or r["paced"]["latency_p50_frames"] is None
+                    else r["paced"]["latency_p50_frames"],
                     r["cpu_cores"]["merger"], r["cpu_cores"]["ingest"],
                     float(np.mean([v for h, v in r["cpu_cores"].items()
                                    if h.startswith("worker")])),
@@ -244,11 +263,14 @@ def run_scale(args: argparse.Namespace) -> int:
                 print(f"scale: {len(seeds.ids)} people, {k} worker hosts: {r['fps']:.2f} "
                       f"frames/s", file=sys.stderr, flush=True)
     headers = ["people", "worker hosts", "tiles", "frames", "frames/s", "efficiency",
-               "p50 (frames)", "merger cores", "ingest cores", "worker cores",
+               "p50 (frames)", "paced p50 (frames)", "merger cores", "ingest cores", "worker cores",
                "MB/frame/worker link", "MB/frame merger link", "% within 0.5 px",
                "acc@15 - track"]
     print(format_table(headers, rows))
     shaping = runs[0]["shaping"] if runs else "-"
+    if args.paced > 0:
+        print(f"paced p50: ingest paced at {args.paced:g} of the frames/s reached; latency in "
+              "frame intervals of that rate")
     print(f"hosts: workers capped at {args.cpu or 'no cap'} cores each, merger/ingest/router "
           f"at {args.service_cpu or 'no cap'}; links {link.rate_mbit:g} Mbit/s"
           + (f", {link.delay_ms:g} ms each way (netem)" if shaping == "netem"
@@ -258,7 +280,8 @@ def run_scale(args: argparse.Namespace) -> int:
         write_json(Path(args.json), {
             "benchmark": "scale", "frames": args.frames, "cpu": args.cpu,
             "service_cpu": args.service_cpu, "delay_ms": link.delay_ms,
-            "rate_mbit": link.rate_mbit, "shaping": shaping, "runs": runs})
+            "rate_mbit": link.rate_mbit, "shaping": shaping, "paced": args.paced,
+            "runs": runs})
     if args.plot and runs:
         _plot(runs, Path(args.plot))
     return 0
