@@ -128,3 +128,15 @@ def test_the_container_image_copies_what_exists(line):
     assert line in text
     for name in line.split()[1:-1]:
         assert (DEPLOY.parent / name).exists(), name
+
+
+@pytest.mark.parametrize(("args", "says"), [
+    (["--tiles", "4x4", "--share", "9/8"], "--share 9/8: give K/N"),
+    (["--tiles", "4x4", "--share", "crowdtrack-tracker/8"], "pod name ending in -K"),
+    (["--tiles", "2x4", "--share", "0/9"], "9 workers for 8 tiles"),
+    (["--tiles", "2x2", "--share", "0/2", "--tile", "1"], "--share and --tile"),
+])
+def test_a_bad_share_is_refused_before_anything_starts(args, says):
+    p = subprocess.run([sys.executable, "-m", "crowdtrack", "tracker", "--stream", "s", *args],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and says in p.stderr and "Traceback" not in p.stderr, p.stderr
