@@ -15,8 +15,9 @@ no scouting). Reported per run:
   credit window (4 frames) full, so a frame waits behind the others; so each count is
   run a second time with ingest paced at ``--paced`` (default 0.9) of the rate reached
   (the sustained rate), and that run's p50 is reported too;
-- each host's CPU use over the run, in cores and as a share of its quota (the merger
-  and ingest must not be the bottleneck);
+- each host's CPU use from the first frame's tracks to the end (start-up left out), in
+  cores and as a share of its quota (the merger and ingest must not be the bottleneck),
+  and the workers' CPU time in all against one worker's (what tiling adds);
 - bytes per frame through each link (received + sent), workers' mean and the
   merger's, ingest's and the router's;
 - equivalence with the reference: share of points within 0.5 px (same id, same
@@ -125,6 +126,10 @@ def _one_run(link, scene, ref, gt, workers: int, args, tmp: Path,
                 service = f"tracker{name[6:]}" if name.startswith("worker") else name
                 procs[name] = hosts.popen(name, [*py, *argv[service], *client],
                                           stdout=logs[name], stderr=subprocess.STDOUT)
+            # CPU, bytes and time from the first frame's tracks on: start-up (imports,
+            # discovery, seeds) is not the pipeline's per-frame work
+            _wait_log(tmp / f"merger-{tag}.log", "tracks of frame 0 published",
+                      procs["merger"], args.timeout)
             cpu0 = {n: hosts.cpu_seconds(n) for n in names}
             net0 = {n: hosts.traffic(n) for n in names}
             t0 = time.monotonic()
@@ -170,9 +175,11 @@ def _one_run(link, scene, ref, gt, workers: int, args, tmp: Path,
         "cpu_cores": {n: used[n] / wall for n in names},
         "cpu_share_of_quota": {n: (used[n] / wall / cpu[n]) if cpu[n] else None
                                for n in names},
-        "bytes_per_frame": {n: moved[n] / max(frames, 1) for n in names},
+        # measured after frame 0 (the seeds' frame): frames 1.. on
+        "bytes_per_frame": {n: moved[n] / max(frames - 1, 1) for n in names},
         "worker_bytes_per_frame": float(np.mean([moved[n] for n in worker_names]))
-        / max(frames, 1),
+        / max(frames - 1, 1),
+        "worker_cpu_seconds": float(sum(used[n] for n in worker_names)),
         "equivalence": eq, "acc15": evaluate(gt, tracks).accuracy[15],
         "wall_seconds": wall, "shaping": shaping,
     }
@@ -243,8 +250,10 @@ def run_scale(args: argparse.Namespace) -> int:
                         "fps", "latency_p50_ms", "latency_p99_ms", "latency_p50_frames",
                         "cpu_cores", "equivalence")}
                     r["paced"]["rate"] = args.paced * r["fps"]
-                base = base if base is not None else (r["fps"] if k == 1 else None)
-                r["efficiency"] = (r["fps"] / (k * base)) if base else None
+                if k == 1:
+                    base = (r["fps"], r["worker_cpu_seconds"])
+                r["efficiency"] = (r["fps"] / (k * base[0])) if base else None
+                r["worker_cpu_vs_one"] = (r["worker_cpu_seconds"] / base[1]) if base else None
                 r.update(people=len(seeds.ids), acc15_track=acc_ref)
                 runs.append(r)
                 eq = r["equivalence"]
@@ -257,13 +266,15 @@ def run_scale(args: argparse.Namespace) -> int:
                     r["cpu_cores"]["merger"], r["cpu_cores"]["ingest"],
                     float(np.mean([v for h, v in r["cpu_cores"].items()
                                    if h.startswith("worker")])),
+                    "-" if r["worker_cpu_vs_one"] is None else r["worker_cpu_vs_one"],
                     r["worker_bytes_per_frame"] / 1e6, r["bytes_per_frame"]["merger"] / 1e6,
                     "-" if eq["within_half_px"] is None else 100 * eq["within_half_px"],
                     r["acc15"] - acc_ref])
                 print(f"scale: {len(seeds.ids)} people, {k} worker hosts: {r['fps']:.2f} "
                       f"frames/s", file=sys.stderr, flush=True)
     headers = ["people", "worker hosts", "tiles", "frames", "frames/s", "efficiency",
-               "p50 (frames)", "paced p50 (frames)", "merger cores", "ingest cores", "worker cores",
+               "p50 (frames)", "paced p50 (frames)", "merger cores", "ingest cores",
+               "worker cores", "worker CPU vs 1 host",
                "MB/frame/worker link", "MB/frame merger link", "% within 0.5 px",
                "acc@15 - track"]
     print(format_table(headers, rows))
