@@ -55,11 +55,6 @@ def _without_tiles(argv: list[str]) -> list[str]:
     return out
 
 
-def _tiles_for(workers: int, tiles: int) -> list[list[int]]:
-    """Tiles of each worker, round robin."""
-    return [[t for t in range(tiles) if t % workers == w] for w in range(workers)]
-
-
 class _Child:
     def __init__(self, name: str, argv: list[str], log_dir: Path, verbose: bool) -> None:
         self.name = name
@@ -100,13 +95,13 @@ def service_argv(video: str, seeds: str, out: str, *, stream: str, tiles: str, w
     """The ``crowdtrack`` arguments of each service of one pipeline, zenoh flags left out:
     ``merger``, ``tracker0``..``tracker{workers-1}`` (tiles shared round robin) and
     ``ingest``. Also what ``crowdtrack bench scale`` starts on its emulated hosts."""
-    from crowdtrack.tiling import parse_tiles
+    from crowdtrack.tiling import parse_tiles, round_robin
 
     rows, cols = parse_tiles(tiles)
     conf = (["--config", config] if config else []) + (["--no-detect"] if no_detect else [])
     argv = {"merger": ["merger", "--stream", stream, "--tiles", tiles, "--out", str(out),
                        "--stats", str(stats), *conf]}
-    for w, ts in enumerate(_tiles_for(workers, rows * cols)):
+    for w, ts in enumerate(round_robin(workers, rows * cols)):
         argv[f"tracker{w}"] = ["tracker", "--stream", stream, "--tiles", tiles, *conf,
                                *[a for t in ts for a in ("--tile", str(t))]]
     argv["ingest"] = ["ingest", video, "--stream", stream, "--seeds", str(seeds),

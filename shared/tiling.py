@@ -17,9 +17,15 @@ import numpy as np
 
 from crowdtrack.errors import InputError
 
-__all__ = ["Grid", "parse_tiles"]
+__all__ = ["Grid", "parse_tiles", "round_robin"]
 
 Rect = tuple[int, int, int, int]
+
+
+def round_robin(workers: int, tiles: int) -> list[list[int]]:
+    """The tiles of each of ``workers`` workers, round robin: worker ``w`` serves the
+    tiles ``t`` with ``t % workers == w`` (``crowdtrack run``, ``tracker --share``)."""
+    return [[t for t in range(tiles) if t % workers == w] for w in range(workers)]
 
 
 def parse_tiles(text: str) -> tuple[int, int]:

@@ -15,7 +15,7 @@ def share_tiles(share: str, tiles: str) -> list[int]:
     ``t % N == K``, round robin as ``crowdtrack run`` shares them. ``K`` may be the name of
     a Kubernetes StatefulSet pod, which ends in ``-K`` (``crowdtrack-tracker-3``)."""
     from crowdtrack.errors import InputError
-    from crowdtrack.tiling import parse_tiles
+    from crowdtrack.tiling import parse_tiles, round_robin
 
     who, _, of = share.rpartition("/")
     ordinal = who.rpartition("-")[2]
@@ -28,7 +28,7 @@ def share_tiles(share: str, tiles: str) -> list[int]:
         raise InputError(f"--share {share}: {n} workers for {rows * cols} tiles ({tiles}) "
                          f"leaves some without a tile; use at most {rows * cols}, or spares "
                          "(no --tile, no --share)")
-    return [t for t in range(rows * cols) if t % n == k]
+    return round_robin(n, rows * cols)[k]
 
 
 def _run(args: argparse.Namespace) -> int:

@@ -119,11 +119,10 @@ def _scenario(kind: str, scene: dict, args: argparse.Namespace, work: Path,
               margin: int) -> dict:
     """One run of the pipeline; ``kind`` is ``reference``, ``worker`` or ``merger``."""
     from crowdtrack.bench.procs import Pipeline, tracks_table
-    from crowdtrack.run import _tiles_for
-    from crowdtrack.tiling import parse_tiles
+    from crowdtrack.tiling import parse_tiles, round_robin
 
     rows, cols = parse_tiles(args.tiles)
-    served = _tiles_for(2, rows * cols)
+    served = round_robin(2, rows * cols)
     stream = f"failover-{kind}"
     tiles = ["--stream", stream, "--tiles", args.tiles]
     folder = work / kind

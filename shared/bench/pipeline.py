@@ -56,9 +56,10 @@ def _crop_bytes(width: int, height: int, tiles: str, margin: int) -> list[int]:
 def run_pipeline_bench(args: argparse.Namespace) -> int:
     from crowdtrack.eval import evaluate
     from crowdtrack.io.tables import GroundTruth, read_ground_truth, read_seeds, read_tracks
-    from crowdtrack.run import _tiles_for, default_tiles, run_pipeline
+    from crowdtrack.run import default_tiles, run_pipeline
     from crowdtrack.scenes.command import synthesize
     from crowdtrack.scenes.scene import find_scene
+    from crowdtrack.tiling import round_robin
     from crowdtrack.tracking.command import run_tracker
     from crowdtrack.tracking.config import TrackerConfig
     from crowdtrack.tracking.tiled import crop_margin, halo_width, stream_size
@@ -96,7 +97,7 @@ def run_pipeline_bench(args: argparse.Namespace) -> int:
                 tracks = read_tracks(out)
                 eq = compare_tracks(ref, tracks)
                 acc_run = evaluate(gt_cut, tracks).accuracy[15]
-                served = _tiles_for(min(w, len(crops)), len(crops))
+                served = round_robin(min(w, len(crops)), len(crops))
                 prop = stats.get("proposal_bytes_per_frame", {})
                 into = [sum(crops[t] for t in ts) + stats.get("state_bytes_per_frame", 0)
                         for ts in served]

@@ -210,8 +210,7 @@ def run_soak(args: argparse.Namespace) -> int:
     """Generate (or reuse) the scene, run it, sample, analyse, print, write ``--json``."""
     from crowdtrack.bench.procs import Pipeline, rss_kib
     from crowdtrack.io.tables import read_seeds
-    from crowdtrack.run import _tiles_for
-    from crowdtrack.tiling import parse_tiles
+    from crowdtrack.tiling import parse_tiles, round_robin
     from crowdtrack.tracking.config import TrackerConfig
     from crowdtrack.tracking.tiled import crop_margin, halo_width, stream_size
 
@@ -245,7 +244,7 @@ def run_soak(args: argparse.Namespace) -> int:
               f"workers, births: {births}; logs in {work}", flush=True)
         with Pipeline(work, stream, names, on_tracks=rec, stop_timeout=120.0) as p:
             p.start("merger", ["merger", *tiles, "--stats", str(work / "merger.json")])
-            for w, ts in enumerate(_tiles_for(workers, rows * cols)):
+            for w, ts in enumerate(round_robin(workers, rows * cols)):
                 p.start(f"w{w}", ["tracker", *tiles,
                                   *[a for t in ts for a in ("--tile", str(t))]])
             ingest = p.start("ingest", ingest_args)
