@@ -17,6 +17,7 @@ from pathlib import Path
 import pytest
 
 from crowdtrack.bench.hosts import EmulatedHosts, Link, remove_stale, unavailable
+from crowdtrack.bench.procs import wait_for_line
 from crowdtrack.io.tables import read_tracks
 
 pytestmark = pytest.mark.skipif(unavailable() is not None, reason=str(unavailable()))
@@ -168,12 +169,34 @@ import sys, zenoh
 from crowdtrack.wire.messages import parse
 def on(sample):
     m = parse(bytes(sample.payload))
-    print(m.frame, int(999_999 in m.ids.tolist()), flush=True)
+    live = sorted(int(i) for i, s in zip(m.ids, m.state) if s != 3)
+    print(m.frame, ",".join(map(str, live)), flush=True)
 with zenoh.open(zenoh.Config.from_file(sys.argv[1])) as s:
     sub = s.declare_subscriber(sys.argv[2], on)
     print("ready", flush=True)
     sys.stdin.read()  # until the test closes our stdin
 """
+
+
+def _reader(hosts: EmulatedHosts, on: str, config: Path, key: str
+            ) -> tuple[subprocess.Popen, list[tuple[int, set[int]]]]:
+    """A subscriber to ``key`` on host ``on``: the process (close its stdin to stop it)
+    and the list it fills, in arrival order, with each Tracks message's frame and live
+    ids."""
+    reader = hosts.popen(on, [sys.executable, "-u", "-c", READER, str(config), key],
+                         stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    assert reader.stdout.readline().strip() == "ready"
+    got: list[tuple[int, set[int]]] = []
+
+    def read() -> None:
+        for line in reader.stdout:
+            f, _, ids = line.strip().partition(" ")
+            got.append((int(f), {int(i) for i in ids.split(",") if i}))
+
+    threading.Thread(target=read, daemon=True).start()
+    return reader, got
+
+
 INTRUDER = """
 import sys, zenoh
 for path in sys.argv[1:]:
@@ -228,26 +251,15 @@ def test_tls_and_access_control_hold_across_hosts(tmp_path):
                                                                 "tracker")}
         router = h.popen("router", [*py, "router", "--zenoh-config", str(router_config(
             tmp_path, f"tls/{ip}:{port}"))], stdout=logs["router"], stderr=subprocess.STDOUT)
-        deadline = time.monotonic() + 120
-        while "listening on" not in (tmp_path / "router.log").read_text():
-            assert router.poll() is None and time.monotonic() < deadline, \
-                (tmp_path / "router.log").read_text()
-            time.sleep(0.05)
+        wait_for_line(tmp_path / "router.log", "listening on", router, 120.0)
         tried = h.popen("intruder", [sys.executable, "-c", INTRUDER, *map(str, bad)],
                         stdout=subprocess.PIPE, text=True).communicate(timeout=120)[0]
         assert tried.split() == ["refused"] * 3, tried
-        reader = h.popen("viewer", [sys.executable, "-u", "-c", READER, str(conf["viewer"]),
-                                    "crowdtrack/acl/tracks"], stdin=subprocess.PIPE,
-                         stdout=subprocess.PIPE, text=True)
-        assert reader.stdout.readline().strip() == "ready"
-        seen: dict[int, int] = {}
+        reader, got = _reader(h, "viewer", conf["viewer"], "crowdtrack/acl/tracks")
 
-        def read() -> None:
-            for line in reader.stdout:
-                frame, forged = line.split()
-                seen[int(frame)] = int(forged)
+        def seen() -> set[int]:
+            return {f for f, _ in got}
 
-        threading.Thread(target=read, daemon=True).start()
         tiles = ["--stream", "acl", "--tiles", "1x1"]
         h.popen("merger", [*py, "merger", *tiles, "--out", str(tmp_path / "out.csv"),
                            "--zenoh-config", str(conf["merger"])], stdout=logs["merger"],
@@ -260,41 +272,27 @@ def test_tls_and_access_control_hold_across_hosts(tmp_path):
                                     "--rate", "10", "--zenoh-config", str(conf["ingest"])],
                          stdout=logs["ingest"], stderr=subprocess.STDOUT)
         deadline = time.monotonic() + 180
-        while len(seen) < 3:
+        while len(seen()) < 3:
             assert ingest.poll() is None and time.monotonic() < deadline, \
                 (tmp_path / "ingest.log").read_text()
             time.sleep(0.05)
         forged = h.popen("viewer", [sys.executable, "-c", FORGER, str(conf["viewer"]),
-                                    str(max(seen) + 1)], stdout=subprocess.PIPE, text=True)
+                                    str(max(seen()) + 1)], stdout=subprocess.PIPE, text=True)
         assert forged.communicate(timeout=120)[0].strip() == "forged"
         assert ingest.wait(180) == 0, (tmp_path / "ingest.log").read_text()
         deadline = time.monotonic() + 60
-        while 19 not in seen and time.monotonic() < deadline:
+        while 19 not in seen() and time.monotonic() < deadline:
             time.sleep(0.05)
         reader.stdin.close()
         h.terminate()  # the merger writes out.csv on its way out
         assert tracker.returncode == 0 and router.returncode == 0
         for f in logs.values():
             f.close()
-    assert sorted(seen) == list(range(20)), sorted(seen)  # the reader got every frame
-    assert not any(seen.values())  # no forged tracks reached it
+    assert sorted(seen()) == list(range(20)), sorted(seen())  # the reader got every frame
+    assert not any(999_999 in ids for _, ids in got)  # no forged tracks reached it
     out = read_tracks(tmp_path / "out.csv")
     assert 999_998 not in out.ids.tolist() and 999_999 not in out.ids.tolist()
     assert "dropped: none" in (tmp_path / "tracker.log").read_text()
-
-
-ORDER = """
-import sys, zenoh
-from crowdtrack.wire.messages import parse
-def on(sample):
-    m = parse(bytes(sample.payload))
-    live = sorted(int(i) for i, s in zip(m.ids, m.state) if s != 3)
-    print(m.frame, ",".join(map(str, live)), flush=True)
-with zenoh.open(zenoh.Config.from_file(sys.argv[1])) as s:
-    sub = s.declare_subscriber(sys.argv[2], on)
-    print("ready", flush=True)
-    sys.stdin.read()
-"""
 
 
 @pytest.mark.slow
@@ -329,23 +327,8 @@ def test_the_stream_survives_a_dead_worker_host_and_a_cut_one(tmp_path):
             return h.popen(host, [*py, *args], stdout=logs[host], stderr=subprocess.STDOUT)
 
         router = start("router", ["router", "--listen", endpoint, "--zenoh-config", str(rconf)])
-        deadline = time.monotonic() + 120
-        while "listening on" not in (tmp_path / "router.log").read_text():
-            assert router.poll() is None and time.monotonic() < deadline, \
-                (tmp_path / "router.log").read_text()
-            time.sleep(0.05)
-        reader = h.popen("viewer", [sys.executable, "-u", "-c", ORDER, str(zconf),
-                                    "crowdtrack/hosts/tracks"], stdin=subprocess.PIPE,
-                         stdout=subprocess.PIPE, text=True)
-        assert reader.stdout.readline().strip() == "ready"
-        order: list[tuple[int, set[int]]] = []
-
-        def read() -> None:
-            for line in reader.stdout:
-                f, _, ids = line.strip().partition(" ")
-                order.append((int(f), {int(i) for i in ids.split(",") if i}))
-
-        threading.Thread(target=read, daemon=True).start()
+        wait_for_line(tmp_path / "router.log", "listening on", router, 120.0)
+        reader, order = _reader(h, "viewer", zconf, "crowdtrack/hosts/tracks")
         tiles = ["--stream", "hosts", "--tiles", "1x2"]
         stats = tmp_path / "merger.json"
         start("merger", ["merger", *tiles, "--stats", str(stats), "--tile-timeout", "30", *z])

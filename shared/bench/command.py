@@ -261,9 +261,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "share of points within 0.5 px of the reference (docs/PIPELINE.md). Needs root; "
         "removes what it made, also on Ctrl-C.",
     )
-    sc.add_argument("--people", default="2500,5000", help="seeded people per scene "
-                    "(default 2500,5000)")
-    sc.add_argument("--hosts", default="1,2,4,8", help="worker host counts (default 1,2,4,8)")
+    sc.add_argument("--people", type=parse_targets, default=(2500, 5000),
+                    help="seeded people per scene (default 2500,5000)")
+    sc.add_argument("--hosts", type=parse_targets, default=(1, 2, 4, 8),
+                    help="worker host counts (default 1,2,4,8)")
     sc.add_argument("--frames", type=int, default=20, help="frames per scene (default 20)")
     sc.add_argument("--size", metavar="WxH", help="frame size (default: the stadium "
                     "scene's, 1920x1080)")

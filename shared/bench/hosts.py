@@ -132,6 +132,19 @@ def _cgroup_dirs(kind: str, name: str) -> list[Path]:
     return [_CGROUP / ctl / name for ctl in ("cpu", "cpuacct") if (_CGROUP / ctl).is_dir()]
 
 
+def _cgroup_pids(dirs: Sequence[Path]) -> list[int]:
+    """The processes in the cgroups ``dirs`` (those that exist)."""
+    return sorted({int(p) for d in dirs if d.is_dir()
+                   for p in (d / "cgroup.procs").read_text().split()})
+
+
+def _sigkill(pids) -> None:
+    """SIGKILL each of ``pids``; one already gone is no error."""
+    for pid in pids:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(int(pid), signal.SIGKILL)
+
+
 def _kill_and_remove(dirs: Sequence[Path]) -> None:
     """SIGKILL every process of the cgroups ``dirs`` and remove them (waits up to 5 s)."""
     for d in dirs:
@@ -139,10 +152,8 @@ def _kill_and_remove(dirs: Sequence[Path]) -> None:
             continue
         deadline = time.monotonic() + 5.0
         while True:
-            pids = [int(p) for p in (d / "cgroup.procs").read_text().split()]
-            for pid in pids:
-                with contextlib.suppress(ProcessLookupError):
-                    os.kill(pid, signal.SIGKILL)
+            pids = _cgroup_pids([d])
+            _sigkill(pids)
             try:
                 d.rmdir()
                 break
@@ -163,9 +174,7 @@ def remove_stale() -> list[str]:
         ns = line.split()[0] if line.split() else ""
         m = re.fullmatch(rf"{_PREFIX}(\d+)-.+", ns)
         if m and not _alive(int(m.group(1))):
-            for pid in _run("ip", "netns", "pids", ns, check=False).stdout.split():
-                with contextlib.suppress(ProcessLookupError):
-                    os.kill(int(pid), signal.SIGKILL)
+            _sigkill(_run("ip", "netns", "pids", ns, check=False).stdout.split())
             _run("ip", "netns", "del", ns, check=False)
             gone.append(ns)
     if kind is not None:
@@ -319,16 +328,12 @@ class EmulatedHosts:
 
     def kill(self, name: str) -> list[int]:
         """SIGKILL every process on host ``name`` (a host that dies); returns their pids."""
-        pids: set[int] = set()
-        for d in _cgroup_dirs(self._kind, self.netns(name)):
-            pids |= {int(p) for p in (d / "cgroup.procs").read_text().split()}
-        for pid in pids:
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(pid, signal.SIGKILL)
+        pids = _cgroup_pids(_cgroup_dirs(self._kind, self.netns(name)))
+        _sigkill(pids)
         for p in self._procs:
             if p.pid in pids:
                 p.wait(10.0)
-        return sorted(pids)
+        return pids
 
     def cut(self, name: str) -> None:
         """Cut host ``name`` off: its bridge port disabled, every packet to and from it

@@ -25,7 +25,8 @@ import numpy as np
 
 from crowdtrack.errors import CrowdtrackError
 
-__all__ = ["Mesh", "Pipeline", "births_rows", "forge", "rss_kib", "tracks_table"]
+__all__ = ["Mesh", "Pipeline", "births_rows", "forge", "log_tail", "rss_kib", "tracks_table",
+           "wait_for_line"]
 
 
 def forge(msg, **fields) -> bytes:
@@ -54,6 +55,25 @@ def rss_kib(pid: int) -> int | None:
         if line.startswith("VmRSS:"):
             return int(line.split()[1])
     return None
+
+
+def log_tail(path: Path, lines: int = 3) -> str:
+    """The last ``lines`` lines of the log at ``path``, joined with `` | ``."""
+    text = path.read_text(errors="replace").strip().splitlines() if path.is_file() else []
+    return " | ".join(text[-lines:]) if text else "(no output)"
+
+
+def wait_for_line(path: Path, needle: str, proc: subprocess.Popen, timeout: float) -> None:
+    """Return once ``needle`` is in the log at ``path`` (a process saying it is ready);
+    CrowdtrackError if ``proc`` exits first or ``timeout`` s pass."""
+    deadline = time.monotonic() + timeout
+    while needle not in (path.read_text(errors="replace") if path.is_file() else ""):
+        if proc.poll() is not None:
+            raise CrowdtrackError(f"{path.stem} exited with {proc.returncode}: "
+                                  f"{log_tail(path)}")
+        if time.monotonic() > deadline:
+            raise CrowdtrackError(f"{path.stem}: no {needle!r} after {timeout:g} s")
+        time.sleep(0.05)
 
 
 def births_rows(frame: np.ndarray, ids: np.ndarray, xy: np.ndarray,

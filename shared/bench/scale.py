@@ -59,16 +59,6 @@ def balanced_tiles(workers: int) -> str:
     return f"{rows}x{n // rows}"
 
 
-def _counts(text: str, what: str) -> list[int]:
-    try:
-        out = [int(v) for v in text.split(",")]
-    except ValueError:
-        raise InputError(f"--{what} {text}: give whole numbers separated by commas") from None
-    if not out or min(out) < 1:
-        raise InputError(f"--{what} {text}: every count must be at least 1")
-    return out
-
-
 def _quota(text: str | None, what: str) -> float | None:
     if text is None or text == "none":
         return None
@@ -87,6 +77,7 @@ def _one_run(link, scene, ref, gt, workers: int, args, tmp: Path,
     given); the row of numbers for it."""
     from crowdtrack.bench.hosts import EmulatedHosts
     from crowdtrack.bench.pipeline import compare_tracks
+    from crowdtrack.bench.procs import log_tail, wait_for_line
     from crowdtrack.eval import evaluate
     from crowdtrack.io.tables import read_tracks
     from crowdtrack.run import service_argv
@@ -120,7 +111,7 @@ def _one_run(link, scene, ref, gt, workers: int, args, tmp: Path,
             procs["router"] = hosts.popen("router", [*py, "router", "--listen", router,
                                                     "--zenoh-config", str(zconf)],
                                           stdout=logs["router"], stderr=subprocess.STDOUT)
-            _wait_log(tmp / f"router-{tag}.log", "listening on", procs["router"], 120.0)
+            wait_for_line(tmp / f"router-{tag}.log", "listening on", procs["router"], 120.0)
             client = ["--mode", "client", "--connect", router, "--zenoh-config", str(zconf)]
             for name in names[1:]:
                 service = f"tracker{name[6:]}" if name.startswith("worker") else name
@@ -128,7 +119,7 @@ def _one_run(link, scene, ref, gt, workers: int, args, tmp: Path,
                                           stdout=logs[name], stderr=subprocess.STDOUT)
             # CPU, bytes and time from the first frame's tracks on: start-up (imports,
             # discovery, seeds) is not the pipeline's per-frame work
-            _wait_log(tmp / f"merger-{tag}.log", "tracks of frame 0 published",
+            wait_for_line(tmp / f"merger-{tag}.log", "tracks of frame 0 published",
                       procs["merger"], args.timeout)
             cpu0 = {n: hosts.cpu_seconds(n) for n in names}
             net0 = {n: hosts.traffic(n) for n in names}
@@ -138,7 +129,7 @@ def _one_run(link, scene, ref, gt, workers: int, args, tmp: Path,
                 for n, p in procs.items():
                     if p.poll() is not None and n != "ingest":
                         raise CrowdtrackError(f"{n} exited with {p.returncode}: "
-                                              f"{_tail(tmp / f'{n}-{tag}.log')}")
+                                              f"{log_tail(tmp / f'{n}-{tag}.log')}")
                 if time.monotonic() > deadline:
                     raise CrowdtrackError(f"{workers} worker hosts: not done after "
                                           f"{args.timeout:g} s (--timeout)")
@@ -146,7 +137,7 @@ def _one_run(link, scene, ref, gt, workers: int, args, tmp: Path,
             wall = time.monotonic() - t0
             if procs["ingest"].returncode != 0:
                 raise CrowdtrackError(f"ingest exited with {procs['ingest'].returncode}: "
-                                      f"{_tail(tmp / f'ingest-{tag}.log')}")
+                                      f"{log_tail(tmp / f'ingest-{tag}.log')}")
             used = {n: hosts.cpu_seconds(n) - cpu0[n] for n in names}
             moved = {n: sum(hosts.traffic(n)) - sum(net0[n]) for n in names}
             for n in ["merger", *[x for x in names if x.startswith("worker")], "router"]:
@@ -185,23 +176,6 @@ def _one_run(link, scene, ref, gt, workers: int, args, tmp: Path,
     }
 
 
-def _tail(path: Path, lines: int = 3) -> str:
-    text = path.read_text(errors="replace").strip().splitlines() if path.is_file() else []
-    return " | ".join(text[-lines:]) if text else "(no output)"
-
-
-def _wait_log(path: Path, needle: str, proc, timeout: float) -> None:
-    """Return once ``needle`` is in the log at ``path``; error if ``proc`` exits first or
-    ``timeout`` s pass."""
-    deadline = time.monotonic() + timeout
-    while needle not in (path.read_text(errors="replace") if path.is_file() else ""):
-        if proc.poll() is not None:
-            raise CrowdtrackError(f"{path.stem} exited with {proc.returncode}: {_tail(path)}")
-        if time.monotonic() > deadline:
-            raise CrowdtrackError(f"{path.stem}: no {needle!r} after {timeout:g} s")
-        time.sleep(0.05)
-
-
 def run_scale(args: argparse.Namespace) -> int:
     from crowdtrack.bench.hosts import Link, unavailable
     from crowdtrack.eval import evaluate
@@ -214,8 +188,7 @@ def run_scale(args: argparse.Namespace) -> int:
     why = unavailable()
     if why:
         raise CrowdtrackError(f"bench scale: {why}")
-    people = _counts(args.people, "people")
-    hosts = _counts(args.hosts, "hosts")
+    people, hosts = args.people, args.hosts
     args.cpu = _quota(args.cpu, "cpu")
     args.service_cpu = _quota(args.service_cpu, "service-cpu")
     if not 0.0 <= args.paced <= 1.0:
