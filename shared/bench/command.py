@@ -148,6 +148,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--plot", help="accuracy-vs-threshold PNG of the default configuration")
     t.set_defaults(run=_tracker)
     from crowdtrack.bench.speed import parse_scenes, parse_targets
+    from crowdtrack.scenes.command import parse_size
 
     sp = targets.add_parser(
         "speed",
@@ -266,8 +267,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     sc.add_argument("--hosts", type=parse_targets, default=(1, 2, 4, 8),
                     help="worker host counts (default 1,2,4,8)")
     sc.add_argument("--frames", type=int, default=20, help="frames per scene (default 20)")
-    sc.add_argument("--size", metavar="WxH", help="frame size (default: the stadium "
-                    "scene's, 1920x1080)")
+    sc.add_argument("--size", type=parse_size, metavar="WxH", help="frame size (default: "
+                    "the stadium scene's, 1920x1080)")
     sc.add_argument("--cpu", default="0.2", help="CPU quota of each worker host, cores "
                     "(default 0.2; none: no cap)")
     sc.add_argument("--service-cpu", default="none", help="CPU quota of the router, ingest "

@@ -21,7 +21,7 @@ import numpy as np
 
 from crowdtrack.bench.table import format_table, write_json
 
-__all__ = ["compare_tracks", "run_pipeline_bench"]
+__all__ = ["compare_tracks", "run_pipeline_bench", "stadium_reference"]
 
 #: stadium people per requested seeded target (about 92% of the people are seeded)
 _PEOPLE_PER_TARGET = 1.09
@@ -42,6 +42,31 @@ def compare_tracks(ref, other) -> dict:
     }
 
 
+def stadium_reference(out: Path, targets: int, frames: int, seed: int,
+                      size: tuple[int, int] | None = None):
+    """A stadium scene of about ``targets`` seeded people generated into ``out`` and
+    tracked by ``crowdtrack track`` in this process (the reference of the pipeline
+    benches). Returns ``(info, files, seeds, ref, summary, gt, acc15)``: the scene's
+    summary, its files, its seeds, the reference Tracks and run summary, the ground
+    truth of the frames tracked and the reference's acc@15 on them."""
+    from crowdtrack.eval import evaluate
+    from crowdtrack.io.tables import GroundTruth, read_ground_truth, read_seeds
+    from crowdtrack.scenes.command import synthesize
+    from crowdtrack.scenes.scene import find_scene
+    from crowdtrack.tracking.command import run_tracker
+    from crowdtrack.tracking.config import TrackerConfig
+
+    info = synthesize(argparse.Namespace(
+        scene="stadium", out=out, people=int(round(targets * _PEOPLE_PER_TARGET)),
+        frames=frames, size=size, target_size=None, fps=None, seed=seed))
+    files = find_scene(out)
+    seeds, gt = read_seeds(files.seeds), read_ground_truth(files.gt)
+    ref, summary = run_tracker(str(files.video), seeds, TrackerConfig(), frames=frames)
+    upto = gt.frame < summary["frames"]
+    gt = GroundTruth(frame=gt.frame[upto], ids=gt.ids[upto], xy=gt.xy[upto], wh=gt.wh[upto])
+    return info, files, seeds, ref, summary, gt, evaluate(gt, ref).accuracy[15]
+
+
 def _crop_bytes(width: int, height: int, tiles: str, margin: int) -> list[int]:
     from crowdtrack.tiling import Grid, parse_tiles
 
@@ -55,12 +80,9 @@ def _crop_bytes(width: int, height: int, tiles: str, margin: int) -> list[int]:
 
 def run_pipeline_bench(args: argparse.Namespace) -> int:
     from crowdtrack.eval import evaluate
-    from crowdtrack.io.tables import GroundTruth, read_ground_truth, read_seeds, read_tracks
+    from crowdtrack.io.tables import read_tracks
     from crowdtrack.run import default_tiles, run_pipeline
-    from crowdtrack.scenes.command import synthesize
-    from crowdtrack.scenes.scene import find_scene
     from crowdtrack.tiling import round_robin
-    from crowdtrack.tracking.command import run_tracker
     from crowdtrack.tracking.config import TrackerConfig
     from crowdtrack.tracking.tiled import crop_margin, halo_width, stream_size
 
@@ -70,20 +92,11 @@ def run_pipeline_bench(args: argparse.Namespace) -> int:
     cfg = TrackerConfig()
     with tempfile.TemporaryDirectory(prefix="crowdtrack-bench-pipeline-") as tmp:
         for n in targets:
-            d = Path(tmp) / f"stadium-{n}"
-            info = synthesize(argparse.Namespace(
-                scene="stadium", out=d, people=int(round(n * _PEOPLE_PER_TARGET)),
-                frames=args.frames, size=None, target_size=None, fps=None, seed=args.seed))
-            files = find_scene(d)
-            seeds, gt = read_seeds(files.seeds), read_ground_truth(files.gt)
+            info, files, seeds, ref, s, gt_cut, acc = stadium_reference(
+                Path(tmp) / f"stadium-{n}", n, args.frames, args.seed)
             size = stream_size(seeds)
             margin = crop_margin(cfg, size, halo_width(cfg, size))
-            ref, s = run_tracker(str(files.video), seeds, cfg, frames=args.frames)
             ref_path = Path(tmp) / f"track-{n}.csv"
-            upto = gt.frame < s["frames"]
-            gt_cut = GroundTruth(frame=gt.frame[upto], ids=gt.ids[upto], xy=gt.xy[upto],
-                                 wh=gt.wh[upto])
-            acc = evaluate(gt_cut, ref).accuracy[15]
             rows.append([len(seeds.ids), "track", "-", s["frames"], s["fps"], "-", "-", "-",
                          "-", "-", acc])
             runs.append({"targets": len(seeds.ids), "mode": "track", "summary": s,

@@ -44,7 +44,6 @@ from crowdtrack.errors import CrowdtrackError, InputError
 
 __all__ = ["balanced_tiles", "run_scale"]
 
-_PEOPLE_PER_TARGET = 1.09  # stadium people per seeded target, as bench pipeline
 _PORT = 7447
 
 
@@ -178,12 +177,7 @@ def _one_run(link, scene, ref, gt, workers: int, args, tmp: Path,
 
 def run_scale(args: argparse.Namespace) -> int:
     from crowdtrack.bench.hosts import Link, unavailable
-    from crowdtrack.eval import evaluate
-    from crowdtrack.io.tables import GroundTruth, read_ground_truth, read_seeds
-    from crowdtrack.scenes.command import synthesize
-    from crowdtrack.scenes.scene import find_scene
-    from crowdtrack.tracking.command import run_tracker
-    from crowdtrack.tracking.config import TrackerConfig
+    from crowdtrack.bench.pipeline import stadium_reference
 
     why = unavailable()
     if why:
@@ -195,23 +189,12 @@ def run_scale(args: argparse.Namespace) -> int:
         raise InputError(f"--paced {args.paced}: give a share of the rate reached, 0-1 "
                          "(0: no paced run)")
     link = Link(delay_ms=args.delay_ms, rate_mbit=args.rate_mbit)
-    size = None if args.size is None else tuple(int(v) for v in args.size.lower().split("x"))
     runs, rows = [], []
     with tempfile.TemporaryDirectory(prefix="crowdtrack-bench-scale-") as tmp_name:
         tmp = Path(tmp_name)
         for n in people:
-            d = tmp / f"stadium-{n}"
-            synthesize(argparse.Namespace(
-                scene="stadium", out=d, people=int(round(n * _PEOPLE_PER_TARGET)),
-                frames=args.frames, size=size, target_size=None, fps=None, seed=args.seed))
-            files = find_scene(d)
-            seeds, gt = read_seeds(files.seeds), read_ground_truth(files.gt)
-            ref, summary = run_tracker(str(files.video), seeds, TrackerConfig(),
-                                       frames=args.frames)
-            upto = gt.frame < summary["frames"]
-            gt_cut = GroundTruth(frame=gt.frame[upto], ids=gt.ids[upto], xy=gt.xy[upto],
-                                 wh=gt.wh[upto])
-            acc_ref = evaluate(gt_cut, ref).accuracy[15]
+            _, files, seeds, ref, _, gt_cut, acc_ref = stadium_reference(
+                tmp / f"stadium-{n}", n, args.frames, args.seed, args.size)
             scene = {"video": files.video, "seeds_path": files.seeds, "seeds": seeds}
             base = None
             for k in hosts:

@@ -16,10 +16,11 @@ if TYPE_CHECKING:
 
     from crowdtrack.scenes.motion import Motion
 
-__all__ = ["REAL_SCENES", "add_parser", "synthesize"]
+__all__ = ["REAL_SCENES", "add_parser", "parse_size", "synthesize"]
 
 
-def _size(text: str) -> tuple[int, int]:
+def parse_size(text: str) -> tuple[int, int]:
+    """``"1280x720"`` -> ``(1280, 720)``; argparse type (each side 64..8192)."""
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
@@ -182,7 +183,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, type=Path, help="scene directory to write")
     p.add_argument("--people", type=int, help="people in the scene at once (simulated only)")
     p.add_argument("--frames", type=int, help="number of frames (default: the scene's)")
-    p.add_argument("--size", type=_size, metavar="WxH", help="video size in pixels")
+    p.add_argument("--size", type=parse_size, metavar="WxH", help="video size in pixels")
     p.add_argument("--target-size", type=float, metavar="PX",
                    help="a person's size (shoulder width) in pixels")
     p.add_argument("--fps", type=float, help="frames per second (simulated only)")
