@@ -11,7 +11,13 @@ from crowdtrack.io.tables import Seeds
 from crowdtrack.tiling import Grid
 from crowdtrack.tracking.config import DetectorConfig, TrackerConfig
 from crowdtrack.tracking.entries import MotionPeaks, entry_rects, head_climb
-from crowdtrack.tracking.tiled import TileMerger, TileTracker, crop_margin, halo_width
+from crowdtrack.tracking.tiled import (
+    TileMerger,
+    TileTracker,
+    crop_margin,
+    halo_width,
+    propose_tiles,
+)
 from crowdtrack.tracking.tracker import Tracker
 from crowdtrack.wire.pipeline import pack_model, unpack_model
 
@@ -155,7 +161,8 @@ def test_tiles_find_the_same_people_as_one_process(heads):
     detected = 0
     for f in range(1, frames):
         # answers in the reverse order of the tiles: the order they arrive in is not fixed
-        answers = {tt.tile: tt.propose(*crop(draw[f], tt.tile), f) for tt in reversed(tiles)}
+        answers = propose_tiles({tt.tile: tt for tt in reversed(tiles)},
+                                {tt.tile: crop(draw[f], tt.tile) for tt in tiles}, f)
         m = merger.merge(answers)
         offers = []
         for tt in tiles:

@@ -16,6 +16,7 @@ from crowdtrack.tracking.tiled import (
     TileTracker,
     crop_margin,
     halo_width,
+    propose_tiles,
     stream_size,
 )
 from crowdtrack.tracking.tracker import Tracker
@@ -72,11 +73,13 @@ def _tiled_run(truth, grid, config, births=None, seeded=None, moves=None, ahead=
         img = draw(_visible(truth, f, n, births), f)
         for t in [t for t, g in (moves or {}).items() if g == f]:
             ids, model = tiles[t].handoff(tiles[t].ids)  # the hand-over checkpoint
-            ck = (ids, unpack_model(pack_model(model)))
+            modelled = tiles[t].modelled()
+            ck = (ids, unpack_model(pack_model(model)), modelled)
             tiles[t] = TileTracker.resume(t, grid, config, out[-1].state, *crop(img, t), size,
                                           halo, ck)
-            assert tiles[t].restored == len(ids)
-        answers = {tt.tile: tt.propose(*crop(img, tt.tile), f) for tt in tiles}
+            assert tiles[t].restored == int(modelled.sum())
+        answers = propose_tiles({tt.tile: tt for tt in tiles},
+                                {tt.tile: crop(img, tt.tile) for tt in tiles}, f)
         if ahead:
             for tt in tiles:
                 tt.learn_ahead()

@@ -58,6 +58,7 @@ from crowdtrack.wire.drops import Drops
 from crowdtrack.wire.messages import Frame, Seeds, parse
 from crowdtrack.wire.pipeline import (
     Assign,
+    Ghosts,
     Handoff,
     Proposals,
     Ready,
@@ -88,6 +89,8 @@ class WorkerCounters:
     dropped: Counter = field(default_factory=Counter)
     seconds_solving: float = 0.0
     last_solve: float = 0.0  # s, the last frame's solve over every tile served
+    ghost_wait: float = 0.0  # s waited for the neighbours' ghosts, in all
+    ghosts_missing: int = 0  # replicas solved without their owner's ghost (fixed)
     frame: int = -1  # the last frame proposed
     newest: int = -1  # the newest frame whose crops have arrived
     state: str = "starting"
@@ -100,6 +103,7 @@ class WorkerCounters:
             "models_sent": self.models_sent, "adopted": self.adopted,
             "taken": self.taken, "released": self.released,
             "solve_s": round(self.seconds_solving, 2),
+            "ghost_wait_s": round(self.ghost_wait, 2), "ghosts_missing": self.ghosts_missing,
             "last_solve_ms": round(1e3 * self.last_solve, 1),
             "targets": {str(t): n for t, n in dict(self.targets).items()},
             "dropped": dict(inbox.drops.counts),
@@ -110,7 +114,8 @@ class WorkerCounters:
         return (f"tiles {','.join(map(str, tiles))}: {self.frames} frames ({self.skipped} "
                 f"skipped), {self.proposals} "
                 f"proposals, {self.models_sent} models handed off, "
-                f"{self.seconds_solving:.1f} s solving; dropped: {drops}")
+                f"{self.seconds_solving:.1f} s solving, {self.ghost_wait:.1f} s waiting for "
+                f"neighbours' ghosts ({self.ghosts_missing} replicas without); dropped: {drops}")
 
 
 class _Inbox:
@@ -130,6 +135,7 @@ class _Inbox:
         self.pixels: dict[tuple[int, int], np.ndarray] = {}  # decoded, same keys
         self.states: dict[int, State] = {}
         self.handoffs: dict[int, dict[int, Handoff]] = {}
+        self.ghosts: dict[int, dict[int, Ghosts]] = {}  # frame -> tile -> its ghosts
         self.seeds: Seeds | None = None
         self.drops = Drops(f"{keys.ROOT}/{stream}/...", log,
                            max_bytes=int(self.limits.max_message_mb * 1e6))
@@ -286,6 +292,9 @@ class _Inbox:
                 self.checkpoints[msg.tile] = msg
         elif isinstance(msg, Handoff):
             self.handoffs.setdefault(msg.frame, {})[msg.tile] = msg
+        elif isinstance(msg, Ghosts):
+            if msg.frame > self.done:  # a frame tracked already needs them no more
+                self.ghosts.setdefault(msg.frame, {})[msg.tile] = msg
         elif isinstance(msg, Assign):
             if len(self.assigns) < 1000:  # bounded; every loop empties it
                 self.assigns.append(msg)
@@ -328,10 +337,12 @@ class _Inbox:
         return min(done) if done else None
 
     def forget(self, before: int) -> None:
-        """Drop crops of frames up to ``before`` and states and hand-offs before it."""
+        """Drop crops and ghosts of frames up to ``before`` and states and hand-offs
+        before it."""
         self.done = max(self.done, before)
         self.frames = {k: v for k, v in self.frames.items() if k[1] > before}
         self.pixels = {k: v for k, v in self.pixels.items() if k[1] > before}
+        self.ghosts = {k: v for k, v in self.ghosts.items() if k > before}
         self.states = {k: v for k, v in self.states.items() if k >= before}
         self.handoffs = {k: v for k, v in self.handoffs.items() if k >= before}
 
@@ -380,6 +391,9 @@ def run_worker(stream: str, tiles: list[int], grid_text: str, config: TrackerCon
                                                        inbox.callback(State)))
         stack.enter_context(session.declare_subscriber(keys.handoff_any(stream),
                                                        inbox.callback(Handoff)))
+        # every tile's (a tile adopted or taken must not miss its neighbours' first ones)
+        stack.enter_context(session.declare_subscriber(keys.ghosts_any(stream),
+                                                       inbox.callback(Ghosts)))
         stack.enter_context(session.declare_subscriber(keys.seeds(stream),
                                                        inbox.callback(Seeds)))
         stack.enter_context(session.declare_subscriber(keys.assign(stream),
@@ -420,6 +434,7 @@ class _Links:
         self.hands: dict[int, object] = {}
         self.ckpts: dict[int, object] = {}
         self.ready: dict[int, object] = {}
+        self.ghost_pubs: dict[int, object] = {}
         self.subs: dict[int, list] = {}  # tile -> its frames (and checkpoint) subscribers
         self.tokens: dict[int, object] = {}
         self.tiles_live: Presence | None = None
@@ -445,6 +460,9 @@ class _Links:
             s, keys.checkpoint(st, t), qos.SEEDS))
         self.ready[t] = self.stack.enter_context(qos.declare_publisher(
             s, keys.ready(st, t), qos.SEEDS))
+        self.ghost_pubs[t] = self.stack.enter_context(qos.declare_publisher(
+            s, keys.ghosts(st, t), qos.SEEDS))
+
 
     def unlisten(self, t: int) -> None:
         """Stop receiving the tile's frames (its publishers stay declared)."""
@@ -716,7 +734,8 @@ def _checkpoint_msg(ctx: _Context, t: int, frame: int) -> tuple[bytes, int]:
     tt = ctx.trackers[t]
     ids, model = tt.handoff(tt.ids)
     return Handoff(stream=ctx.stream, frame=frame, tile=t, ids=ids,
-                   model=pack_model(model) if model is not None else None).encode(), len(ids)
+                   model=pack_model(model) if model is not None else None,
+                   modelled=tt.modelled()).encode(), len(ids)
 
 
 def _adopt(ctx: _Context, f: int, st) -> None:
@@ -733,7 +752,7 @@ def _adopt(ctx: _Context, f: int, st) -> None:
                 problem = ctx.inbox.foreign(h)
                 if problem is not None:
                     raise WireError(problem[1], problem[0])
-                ck = (h.ids, unpack_model(h.model) if h.model is not None else None)
+                ck = (h.ids, unpack_model(h.model) if h.model is not None else None, h.modelled)
             except WireError as exc:  # the tile is still taken over: models from the crop
                 ctx.inbox.drops.drop(exc.category, f"checkpoint of tile {t}: {exc}")
         tt = TileTracker.resume(t, ctx.grid, ctx.config, st, ctx.inbox.pixels[(t, f)],
@@ -810,7 +829,8 @@ def _take(ctx: _Context, f: int, prev: int, st, moves) -> bool:
             ctx.log(f"frame {f}: no hand-over checkpoint of tile {t} after frame {prev} "
                     f"from worker {source[:8]} ({why}); models from "
                     f"{f'its checkpoint of frame {h.frame}' if h else 'the crop'}")
-        ck = (h.ids, unpack_model(h.model) if h.model is not None else None) if h else None
+        ck = ((h.ids, unpack_model(h.model) if h.model is not None else None, h.modelled)
+              if h else None)
         fr = inbox.frames[(t, f)]
         tt = TileTracker.resume(t, ctx.grid, ctx.config, st, inbox.pixels[(t, f)],
                                 tuple(fr.origin), ctx.size, ctx.halo, ck)
@@ -834,6 +854,7 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
     inbox, trackers, counters, stream = ctx.inbox, ctx.trackers, ctx.counters, ctx.stream
     st = None
     moves = ()
+    moving: set[int] = set()
     # the crops' features are computed on a thread while the merger's state comes in and
     # is applied (a tile adopted or taken below computes its own in propose)
     feats = ({t: _features_pool().submit(features, inbox.pixels[(t, f)]) for t in trackers}
@@ -905,12 +926,25 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
     if not _take(ctx, f, prev, st, moves):
         return False
     counters.last_solve = 0.0
+    spent = {}
+    local = []
+    for t, tt in trackers.items():  # each tile searches its own targets, tells neighbours
+        fr = inbox.frames[(t, f)]
+        t0 = time.perf_counter()
+        g = tt.prepare(inbox.pixels[(t, f)], tuple(fr.origin), f,
+                       feats=feats[t].result() if t in feats else None)
+        ctx.links.ghost_pubs[t].put(Ghosts.of(stream, g).encode())
+        local.append(g)
+        spent[t] = time.perf_counter() - t0
+    ghosts = _neighbours_ghosts(ctx, f, local, moving)
+    if ghosts is None:
+        return False
     for t, tt in trackers.items():
         fr = inbox.frames[(t, f)]
         t0 = time.perf_counter()
-        ans = tt.propose(inbox.pixels[(t, f)], tuple(fr.origin), f,
-                         feats=feats[t].result() if t in feats else None)
-        dt = time.perf_counter() - t0
+        ans = tt.finish(ghosts)
+        dt = spent[t] + time.perf_counter() - t0
+        counters.ghosts_missing += tt.missing_ghosts
         counters.seconds_solving += dt
         counters.last_solve += dt
         payload = Proposals(
@@ -928,6 +962,41 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
     for tt in trackers.values():  # while the merger merges: what apply will learn
         tt.learn_ahead()
     return True
+
+
+def _neighbours_ghosts(ctx: _Context, f: int, local: list, moving: set[int]) -> list | None:
+    """This worker's tiles' ghosts of frame ``f`` (``local``) and those of the other
+    tiles their problems need, once each is in — or its tile has no live worker, or is
+    given to this worker and not adopted yet, or its worker is past ``f`` (it took the
+    tile over later), or the merger merged ``f`` without this worker. A live tile silent
+    for ``[pipeline] ghost_wait`` s is left out (a lost message: its targets stay at
+    their predictions in this worker's problems, counted). None when stopped."""
+    inbox = ctx.inbox
+    need = set().union(*(tt.sources() for tt in ctx.trackers.values())) - set(ctx.trackers)
+
+    def missing() -> set[int]:
+        got = set(inbox.ghosts.get(f, {}))
+        later = {u for g, by in inbox.ghosts.items() if g > f for u in by}
+        silent = ctx.hosting.unserved(ctx.links.dead_tiles(ctx.grid.tiles), moving)
+        return need - got - later - silent
+
+    def arrived() -> bool:
+        nonlocal late
+        late = missing()
+        return not late or any(g >= f for g in inbox.states)
+
+    t0 = time.perf_counter()
+    late = missing()
+    if late:
+        wait = ctx.config.pipeline.ghost_wait
+        if not _wait_until(inbox, arrived, wait, ctx.stop) and ctx.stop():
+            return None
+        if late and not any(g >= f for g in inbox.states):
+            ctx.log(f"frame {f}: no ghosts from tile(s) {', '.join(map(str, sorted(late)))} "
+                    f"within {wait:g} s: their targets stay at their predictions in this "
+                    "worker's problems")
+    ctx.counters.ghost_wait += time.perf_counter() - t0
+    return local + [g for u, g in inbox.ghosts.get(f, {}).items() if u in need]
 
 
 @functools.cache

@@ -146,6 +146,16 @@ def _as_index(index, n: int) -> np.ndarray:
     return idx
 
 
+def _check_rows(rows, n: int, what: str) -> np.ndarray | None:
+    """``rows`` as distinct int64 target indices below ``n`` (None stays None)."""
+    if rows is None:
+        return None
+    r = np.asarray(rows, np.int64).reshape(-1)
+    if r.size and (r.min() < 0 or r.max() >= n or np.unique(r).size != r.size):
+        raise ValueError(f"{what}: rows must be distinct target indices in 0..{n - 1}")
+    return r
+
+
 def _rates(mask: np.ndarray, rate, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Targets to update ``(k,)`` and their rates ``(k,)`` float32."""
     m = np.asarray(mask, dtype=bool).reshape(-1)
@@ -206,11 +216,13 @@ class _Batched:
     channels: int | None
     workers: int | None
 
-    def _check(self, patches, what: str) -> np.ndarray:
-        """``patches`` validated against this model's window, channels and targets."""
+    def _check(self, patches, what: str, rows: np.ndarray | None = None) -> np.ndarray:
+        """``patches`` validated against this model's window, channels and targets (or
+        the ``rows`` of them)."""
         p = _as_patches(patches, self.window, self.channels, what)
-        if p.shape[0] != len(self):
-            raise ValueError(f"{what}: {p.shape[0]} patches for {len(self)} targets")
+        n = len(self) if rows is None else rows.size
+        if p.shape[0] != n:
+            raise ValueError(f"{what}: {p.shape[0]} patches for {n} targets")
         return p
 
     def __len__(self) -> int:
@@ -271,11 +283,19 @@ class _Batched:
         """Keep the targets at ``index`` (ints, in that order, repeats allowed; or an
         ``(N,)`` bool mask), in place; returns ``self``. What ``respond(keep=True)``
         kept is selected alike."""
-        idx = _as_index(index, len(self))
-        if len(self):
+        n = len(self)
+        idx = _as_index(index, n)
+        if n:
             for name in self._ARRAYS:
                 setattr(self, name, np.ascontiguousarray(getattr(self, name)[idx]))
-            if self._last is not None:
+            if self._last is not None and "rows" in self._last:  # kept for some rows
+                where = np.full(n, -1, np.int64)
+                where[self._last["rows"]] = np.arange(self._last["rows"].size)
+                src = where[idx]
+                kept = src >= 0
+                self._last = {"patches": np.asarray(self._last["patches"][src[kept]]),
+                              "rows": np.flatnonzero(kept)}
+            elif self._last is not None:
                 self._last = {k: v[idx] for k, v in self._last.items()}
         return self
 
@@ -549,22 +569,27 @@ class KCF(_Batched):
 
         self._parallel(job, n, self._bytes())
 
-    def respond(self, patches: np.ndarray, keep: bool = False) -> np.ndarray:
+    def respond(self, patches: np.ndarray, keep: bool = False,
+                rows: np.ndarray | None = None) -> np.ndarray:
         """Response maps ``(N, W, W)`` float32 on search patches ``(N, W, W, C)``;
         index ``(W // 2, W // 2)`` is zero displacement. ``keep``: keep the patches'
-        spectra for :meth:`update_from_last`."""
-        p = self._check(patches, "KCF.respond")
+        spectra for :meth:`update_from_last`. ``rows`` ``(K,)``: only those targets
+        answer, on ``(K, W, W, C)`` patches, and the result is ``(K, W, W)`` (what is
+        kept then serves only those rows)."""
+        rows = _check_rows(rows, len(self), "KCF.respond")
+        p = self._check(patches, "KCF.respond", rows)
         n, w = p.shape[0], self.window
         out = np.empty((n, w, w), np.float32)
         zfs = np.empty_like(self._xfc) if keep else None
-        zzs = np.empty(n, np.float32) if keep else None
+        zzs = np.zeros(len(self), np.float32) if keep else None
 
         def job(sl: slice) -> None:
             z, zz = self._prepare(p, sl)
             zf = self._fft(z)
+            at = sl if rows is None else rows[sl]
             if keep:
-                zfs[sl], zzs[sl] = zf, zz
-            out[sl] = self._respond_spectra(zf, zz, sl)
+                zfs[at], zzs[at] = zf, zz
+            out[sl] = self._respond_spectra(zf, zz, at)
 
         self._parallel(job, n, self._bytes())
         self._last = {"zf": zfs, "zz": zzs} if keep else None
@@ -604,7 +629,8 @@ class KCF(_Batched):
 
         self._parallel(job, idx.size, self._bytes())
 
-    def prepare_update(self, patches, fresh: np.ndarray) -> dict[str, np.ndarray]:
+    def prepare_update(self, patches, fresh: np.ndarray,
+                       rows: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """The new filters :meth:`update` would blend in for every target, computed now and
         blended later by :meth:`update_prepared` (a worker learns at the positions it
         proposed while the merger merges them): from ``patches`` (a :class:`Cut` at the
@@ -614,13 +640,18 @@ class KCF(_Batched):
 
         Returns ``zf_last`` (the kept spectra, not copied), ``zf_fresh`` ``(k, C, W, W//2+1)``
         complex64 of the ``k`` fresh targets, ``at_fresh`` ``(N,)`` each target's row there
-        (-1: not fresh) and ``alphaf`` ``(N, W, W//2+1)`` float32."""
+        (-1: not fresh) and ``alphaf`` ``(N, W, W//2+1)`` float32. ``rows``: only those
+        targets (the others' filters are left undefined: do not blend them)."""
         last = self._take_last("KCF.prepare_update")
         fresh = np.asarray(fresh, bool).reshape(-1)
         n, w = len(self), self.window
         if fresh.shape != (n,):
             raise ValueError(f"KCF.prepare_update: fresh has {fresh.size} entries, not {n}")
-        idx = np.flatnonzero(fresh)
+        use = np.ones(n, bool)
+        if rows is not None:
+            use[:] = False
+            use[_check_rows(rows, n, "KCF.prepare_update")] = True
+        idx = np.flatnonzero(fresh & use)
         at_fresh = np.full(n, -1, np.int64)
         at_fresh[idx] = np.arange(idx.size)
         zf_fresh = np.empty((idx.size, *self._xfc.shape[1:]), np.complex64)
@@ -634,7 +665,7 @@ class KCF(_Batched):
                 alphaf[idx[sl]] = self._train_spectra(zf, zz)
 
             self._parallel(job_fresh, idx.size, self._bytes())
-        kept = np.flatnonzero(~fresh)
+        kept = np.flatnonzero(~fresh & use)
 
         def job_kept(sl: slice) -> None:
             rows = kept[sl]
@@ -792,12 +823,17 @@ class NCC(_Batched):
         self.templates = self._cut(p)
         self._refresh_all()
 
-    def respond(self, patches: np.ndarray, keep: bool = False) -> np.ndarray:
+    def respond(self, patches: np.ndarray, keep: bool = False,
+                rows: np.ndarray | None = None) -> np.ndarray:
         """Correlation coefficients ``(N, W, W)`` float32 in [-1, 1] on search patches
         ``(N, W, W, C)``; 1 where the window equals the template up to gain and offset.
-        ``keep``: keep the patches for :meth:`update_from_last`."""
-        p = self._check(patches, "NCC.respond")
-        self._last = {"patches": p} if keep else None
+        ``keep``: keep the patches for :meth:`update_from_last`. ``rows`` ``(K,)``: only
+        those targets answer, on ``(K, W, W, C)`` patches (as :meth:`KCF.respond`)."""
+        rows = _check_rows(rows, len(self), "NCC.respond")
+        p = self._check(patches, "NCC.respond", rows)
+        self._last = None
+        if keep:
+            self._last = {"patches": p} if rows is None else {"patches": p, "rows": rows}
         n, w, s = p.shape[0], self.window, self.size
         m, lo = w - s + 1, s // 2
         out = np.full((n, w, w), _INVALID, np.float32)
@@ -805,11 +841,12 @@ class NCC(_Batched):
 
         def job(sl: slice) -> None:
             x = _channels_first(p[sl])  # zero-mean: NCC is unchanged, the sums lose less
-            num = self._ifft(_channel_dot(self._fft(x), self._tf[sl]))
+            at = sl if rows is None else rows[sl]
+            num = self._ifft(_channel_dot(self._fft(x), self._tf[at]))
             box1 = _box_sums(x, s)  # (k, C, m, m)
             energy = _box_sums(_channel_dot(x, x)[:, None], s)[:, 0]
             energy -= _channel_dot(box1, box1) * np.float32(1.0 / (s * s))
-            tnorm = self._tnorm[sl][:, None, None]
+            tnorm = self._tnorm[at][:, None, None]
             ok = (energy > floor) & (tnorm > floor)
             denom = np.sqrt(np.where(ok, energy * tnorm, 1.0))
             score = num[:, lo:lo + m, lo:lo + m] / denom
@@ -835,8 +872,26 @@ class NCC(_Batched):
         self._parallel(job, idx.size, self._bytes())
 
     def update_from_last(self, mask: np.ndarray, rate=None) -> None:
-        """:meth:`update` with the patches of the last ``respond(..., keep=True)``."""
-        self.update(self._take_last("NCC.update_from_last")["patches"], mask, rate)
+        """:meth:`update` with the patches of the last ``respond(..., keep=True)`` (of
+        the rows it answered for, if it was given ``rows``: ``mask`` within them)."""
+        last = self._take_last("NCC.update_from_last")
+        rows = last.get("rows")
+        if rows is None:
+            self.update(last["patches"], mask, rate)
+            return
+        idx, r = _rates(mask, self.rate if rate is None else rate, len(self))
+        where = np.full(len(self), -1, np.int64)
+        where[rows] = np.arange(rows.size)
+        if (where[idx] < 0).any():
+            raise ValueError("NCC.update_from_last: a target the last respond did not answer")
+        p = last["patches"]
+
+        def job(sl: slice) -> None:
+            at = idx[sl]
+            _blend(self.templates, at, self._cut(p[where[at]]), r[sl])
+            self._tf[at], self._tnorm[at] = self._derive(self.templates[at])
+
+        self._parallel(job, idx.size, self._bytes())
 
     def state(self, empty: bool = False) -> dict[str, np.ndarray]:
         """The model as plain numpy arrays: parameters (0-d arrays) and ``templates``

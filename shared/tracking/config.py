@@ -294,6 +294,10 @@ class PipelineConfig(_Model):
     relearn_wait: float = Field(2.0, gt=0.0, le=600.0, description="s: a worker waits this "
                                 "long for the models of targets entering from a dead tile, "
                                 "then learns them from its own crop")
+    ghost_wait: float = Field(20.0, gt=0.0, le=3600.0, description="s: a worker waits this "
+                              "long for a live neighbour tile's ghosts (the candidates of its "
+                              "targets in this tile's region), then solves with those "
+                              "targets fixed at their predictions (counted)")
     checkpoint_every: int = Field(10, ge=1, le=100_000, description="frames: each tile's "
                                   "region's models go to the merger this often (what a "
                                   "worker taking the tile over starts from)")

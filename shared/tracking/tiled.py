@@ -39,7 +39,7 @@ from crowdtrack.io.tables import Seeds
 from crowdtrack.tiling import Grid
 from crowdtrack.tracking.appearance import KCF, NCC
 from crowdtrack.tracking.camera import AUTO_ANCHOR, window_anchor
-from crowdtrack.tracking.candidates import subpixel_shift
+from crowdtrack.tracking.candidates import Candidates, subpixel_shift
 from crowdtrack.tracking.config import TrackerConfig
 from crowdtrack.tracking.dynamics import PER_TARGET, Dynamics
 from crowdtrack.tracking.entries import MotionPeaks, Peaks, detect, head_climb, user_id_problem
@@ -47,8 +47,8 @@ from crowdtrack.tracking.pairwise import pair_matrix, proximity_pairs
 from crowdtrack.tracking.patches import feature_channels, fft_size
 from crowdtrack.tracking.tracker import FrameTracks, Tracker, detector_pool, make_model
 
-__all__ = ["MergeResult", "TileAnswer", "TileMerger", "TileTracker", "crop_margin",
-           "halo_width", "stream_size"]
+__all__ = ["GhostSet", "MergeResult", "TileAnswer", "TileMerger", "TileTracker", "crop_margin",
+           "halo_width", "propose_tiles", "stream_size"]
 
 
 def stream_size(seeds: Seeds) -> float:
@@ -164,6 +164,11 @@ class TileTracker:
     """
 
     _proposed: np.ndarray | None = None  # the last proposal's positions, for learn_ahead
+    _search = None  # the own targets' search between prepare and finish
+    _job = None  # the detector's pixel stage on its thread, between prepare and finish
+    _peaks = Peaks.empty()
+    _frame = 0
+    missing_ghosts = 0  # replicas of the last finish that no ghost held (fixed there)
 
     def __init__(self, tile: int, grid: Grid, config: TrackerConfig, seeds: Seeds,
                  first_crop: np.ndarray, crop_origin: tuple[int, int], size: float,
@@ -190,12 +195,11 @@ class TileTracker:
     @classmethod
     def resume(cls, tile: int, grid: Grid, config: TrackerConfig,
                state: Mapping[str, np.ndarray], crop: np.ndarray, crop_origin: tuple[int, int],
-               size: float, halo: float,
-               checkpoint: tuple[np.ndarray, Mapping[str, np.ndarray]] | None = None
-               ) -> TileTracker:
+               size: float, halo: float, checkpoint: tuple | None = None) -> TileTracker:
         """Take over ``tile`` mid-stream (its worker died): the region's targets with
         everything from the merger's ``state``, appearance models from the tile's last
-        ``checkpoint`` ``(ids, model state)`` where it has them, the others learnt from
+        ``checkpoint`` ``(ids, model state[, modelled (K,) bool])`` where it has them
+        (``modelled`` False: a replica's blank model, not taken), the others learnt from
         ``crop`` (the frame about to be tracked) at their state positions. The
         detector has no past frame: it finds no motion in the first ``gap`` frames.
 
@@ -223,10 +227,12 @@ class TileTracker:
         obj._detector(size)
         obj.restored = 0
         if checkpoint is not None and checkpoint[1] is not None and len(at):
-            ids, model = checkpoint
+            ids, model = checkpoint[:2]
             cls_ = KCF if config.appearance.model == "kcf" else NCC
             saved = cls_.from_state(model)
             where, found = _lookup(np.asarray(ids, np.int64), obj.tracker.dyn.ids)
+            if len(checkpoint) > 2 and checkpoint[2] is not None:  # blank rows: replicas
+                found &= np.asarray(checkpoint[2], bool).reshape(-1)[where]
             mine = obj.tracker.model
             for name in mine._ARRAYS:
                 arr = getattr(mine, name)
@@ -260,45 +266,90 @@ class TileTracker:
 
     # ------------------------------------------------------------------ a frame
 
-    def propose(self, crop: np.ndarray, origin: tuple[int, int], frame: int, *,
-                feats: np.ndarray | None = None) -> TileAnswer:
-        """Solve the region's problem on frame ``frame``'s crop; answer for owned targets.
-        ``feats``: the crop's :func:`~crowdtrack.tracking.patches.features`, if already
-        computed. The detector's pixel stage runs on a thread beside the solve (as in
-        :meth:`Tracker.step`; in turn with ``compute.threads = 1``)."""
+    def prepare(self, crop: np.ndarray, origin: tuple[int, int], frame: int, *,
+                feats: np.ndarray | None = None) -> GhostSet:
+        """Frame ``frame``'s first half: search this tile's own targets on its crop
+        (responses and candidates, :meth:`Tracker.search`) and start the detector's
+        pixel stage on a thread (in turn with ``compute.threads = 1``). Returns the
+        candidates of the owned targets that lie in another tile's region: those tiles'
+        problems need them (their ghosts). ``feats``: the crop's
+        :func:`~crowdtrack.tracking.patches.features`, if already computed."""
         d = self.tracker.dyn
         own = self.owns(d.pos)
         self._owned = own
-        peaks, job = Peaks.empty(), None
+        self._frame = int(frame)
+        self._peaks, self._job = Peaks.empty(), None
         if self.detector is not None:
             fp = d.footprints(self.config.detector.gap)
             if self.config.compute.threads == 1:
-                peaks = self.detector(crop, origin, *fp)
+                self._peaks = self.detector(crop, origin, *fp)
             else:
-                job = detector_pool().submit(self.detector, crop, origin, *fp)
-        p = None
+                self._job = detector_pool().submit(self.detector, crop, origin, *fp)
+        self._search = None
         try:
-            if len(d):
-                p = self.tracker.propose(crop, origin, feats=feats)
+            if own.any():
+                self._search = self.tracker.search(crop, origin, feats=feats,
+                                                   rows=np.flatnonzero(own))
             else:
                 self.tracker.keep_features(crop, origin, feats=feats)
-        finally:
-            if job is not None:
-                peaks = job.result()
-        self._proposed = None if p is None else p.pos
-        if p is None:
+        except BaseException:
+            self._peaks = self._detected()
+            raise
+        return self._ghosts()
+
+    def _detected(self) -> Peaks:
+        job, self._job = self._job, None
+        return self._peaks if job is None else job.result()
+
+    def _ghosts(self) -> GhostSet:
+        """The owned targets in another tile's region, with their candidates."""
+        d, s = self.tracker.dyn, self._search
+        if s is None:
+            return GhostSet.empty(self.tile, self._frame)
+        k = np.flatnonzero(self._in_other_region(d.pos[s.rows]))
+        rows = _block_rows(s.cand.starts, s.cand.sizes, k)
+        return GhostSet(tile=self.tile, frame=self._frame, ids=d.ids[s.rows[k]].copy(),
+                        origin=s.origin[k].copy(), sizes=s.cand.sizes[k].copy(),
+                        pos=s.cand.pos[rows], cost=s.cand.cost[rows])
+
+    def sources(self) -> set[int]:
+        """The other tiles whose ghosts this tile's problem needs (those owning its
+        replicas), after :meth:`prepare`."""
+        d = self.tracker.dyn
+        rep = ~self._owned
+        if not rep.any() or self._search is None:
+            return set()
+        return set(int(u) for u in np.unique(self.grid.tile_of(d.pos[rep]))) - {self.tile}
+
+    def finish(self, ghosts: list[GhostSet] | tuple[GhostSet, ...] = ()) -> TileAnswer:
+        """Frame's second half: the region's BQP over the owned targets' candidates and
+        the replicas' from their owners' ``ghosts`` (a replica none of them holds is
+        fixed at its prediction: one candidate; counted in :attr:`missing_ghosts`);
+        the answer for the owned targets."""
+        d, s = self.tracker.dyn, self._search
+        peaks = self._detected()
+        frame = self._frame
+        self._proposed, self._search = None, None
+        self.missing_ghosts = 0
+        if s is None:
             return TileAnswer(tile=self.tile, frame=frame, ids=np.zeros(0, np.int64),
                               pos=np.zeros((0, 2)), score=np.zeros(0), peaks=peaks)
+        comp = np.flatnonzero(~self._owned)
+        others, others_origin, self.missing_ghosts = _replica_candidates(
+            d.ids[comp], d.predicted()[comp], ghosts)
+        p = self.tracker.solve(s, others, others_origin)
+        self._proposed = p.pos
+        own = self._owned
         border = own & self._in_other_region(d.pos)
         cand = p.candidates
         if border.any():
             b = np.flatnonzero(border)
             sizes = cand.sizes[b]
-            rows = np.concatenate([np.arange(s, s + k) for s, k in
-                                   zip(cand.starts[b], sizes, strict=True)])
+            rows = _block_rows(cand.starts, cand.sizes, b)
             refined = cand.pos[rows].astype(np.float64)
             if self.config.candidates.subpixel:
-                shift = subpixel_shift(p.response[cand.block_of[rows]], cand.offset[rows])
+                local = np.searchsorted(s.rows, cand.block_of[rows])  # its response
+                shift = subpixel_shift(p.response[local], cand.offset[rows])
                 if p.step is not None:  # windows cut at their targets' own scale
                     shift = shift * p.step[cand.block_of[rows], None]
                 refined = refined + shift
@@ -315,6 +366,14 @@ class TileTracker:
                           score=p.score[own], iterations=p.iterations,
                           targets=len(d), peaks=peaks, **extra)
 
+    def propose(self, crop: np.ndarray, origin: tuple[int, int], frame: int, *,
+                feats: np.ndarray | None = None,
+                ghosts: list[GhostSet] | tuple[GhostSet, ...] = ()) -> TileAnswer:
+        """:meth:`prepare` then :meth:`finish` with ``ghosts`` (known already: a tile
+        without neighbours, or a test). Tiles of one process: :func:`propose_tiles`."""
+        self.prepare(crop, origin, frame, feats=feats)
+        return self.finish(ghosts)
+
     def learn_ahead(self) -> None:
         """Compute the model updates at the positions just proposed, for :meth:`apply`
         to blend where the merged state puts a target on the same pixel
@@ -325,9 +384,10 @@ class TileTracker:
 
     def apply(self, state: Mapping[str, np.ndarray]) -> np.ndarray:
         """Take the merged state after the proposed frame: ended targets go, the others
-        get their merged positions and everything else, then every model that may
-        learn (``state["learn"]``) does. Returns the ids of the targets this tile owned
-        that now enter another tile's region (their models go there: :meth:`handoff`)."""
+        get their merged positions and everything else, then every owned target's model
+        that may learn (``state["learn"]``) does. Returns the ids of the targets this
+        tile owned that now cross into another tile (their models go to their new owner:
+        :meth:`handoff`)."""
         t = self.tracker
         before = t.dyn.pos.copy()
         owned_before = self._owned
@@ -337,16 +397,13 @@ class TileTracker:
             t.select(keep)
             at, before, owned_before = at[keep], before[keep], owned_before[keep]
         t.dyn.load(_subset(state, at))
-        t.learn(np.asarray(state["learn"], bool)[at])
+        self._owned = owned_before
+        # only the owned targets' models are this tile's to learn (the replicas' live
+        # with their owners)
+        t.learn(np.asarray(state["learn"], bool)[at] & owned_before)
         if "fresh" in state:  # tentative targets the detector moved: models learnt there
-            t.learn_afresh(np.asarray(state["fresh"], bool)[at])
-        now = t.dyn.pos
-        entering = np.zeros(len(now), bool)
-        for u in range(self.grid.tiles):
-            if u != self.tile:
-                entering |= (_in_region(self.grid, u, self.halo, now)
-                             & ~_in_region(self.grid, u, self.halo, before))
-        return t.dyn.ids[owned_before & entering]
+            t.learn_afresh(np.asarray(state["fresh"], bool)[at] & owned_before)
+        return t.dyn.ids[owned_before & ~self.owns(t.dyn.pos)]
 
     def handoff(self, ids: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray] | None]:
         """The appearance models of the targets ``ids``: ``(ids, model state)`` — one
@@ -365,24 +422,40 @@ class TileTracker:
         return np.asarray(state["ids"])[inside & ~known]
 
     def needs_models(self, state: Mapping[str, np.ndarray]) -> np.ndarray:
-        """Of :meth:`needs`, the ids whose models must come from other tiles (those born
+        """The ids this tile owns with ``state`` and did not own in the frame proposed:
+        their models must come from their last owners before :meth:`admit` (those born
         on this frame learn from this tile's crop instead)."""
-        new = self.needs(state)
-        at, _ = _lookup(state["ids"], new)
-        return new[np.asarray(state["age"])[at] > 0] if new.size else new
+        ids = np.asarray(state["ids"])
+        if not ids.size:
+            return ids
+        at, known = _lookup(self.tracker.dyn.ids, ids)
+        had = known & (self._owned[at] if len(self._owned) else False)
+        return ids[self.owns(state["pos"]) & ~had & (np.asarray(state["age"]) > 0)]
 
     def admit(self, state: Mapping[str, np.ndarray],
               handoffs: list[tuple[np.ndarray, Mapping[str, np.ndarray] | None]],
               relearn: bool = False) -> None:
-        """Drop the targets that left the region, add those that entered it, with their
-        models from the owners' :meth:`handoff` ``(ids, model state)`` pairs — or, for
-        targets born on this frame (age 0), learnt from this tile's crop of it. KeyError
-        when an entering target's model is in none of them, unless ``relearn`` (its
-        owner's worker died): then it is learnt from this tile's crop too."""
+        """Drop the targets that left the region, add those that entered it, and give the
+        targets this tile now owns (:meth:`needs_models`) the models their last owners
+        sent (:meth:`handoff`, ``(ids, model state)`` pairs); targets born on this frame
+        (age 0) learn from this tile's crop of it, and replicas get blank models (their
+        owners search them). KeyError when a model is in none of the hand-offs, unless
+        ``relearn`` (its owner's worker died): then it is learnt from this tile's crop."""
         t = self.tracker
+        wanted = set(int(i) for i in self.needs_models(state))
         stay = self.region(t.dyn.pos)
         if not stay.all():
             t.select(np.flatnonzero(stay))
+            self._owned = self._owned[stay]
+        models = self._offered(handoffs, wanted)
+        missing = sorted(wanted - set(models))
+        if missing and not relearn:
+            raise KeyError(f"tile {self.tile}: no model for entering targets {missing[:5]}")
+        # targets held as replicas that this tile now owns: their owners' models
+        _, rows = _lookup(np.asarray(sorted(wanted), np.int64), t.dyn.ids)
+        rows = np.flatnonzero(rows)
+        if rows.size:
+            self._take_models(rows, models)
         new = self.needs(state)
         if not new.size:
             return
@@ -397,27 +470,140 @@ class TileTracker:
                 if mine.any():
                     t.birth(np.asarray(state["ids"])[b[mine]], np.asarray(state["pos"])[b[mine]],
                             np.asarray(state["wh"])[b[mine]], tentative=tentative)
-            new = new[~born]
-            if not new.size:
-                return
-        cls = KCF if self.config.appearance.model == "kcf" else NCC
-        added = []
+            at = at[~born]
+        ids = np.asarray(state["ids"])[at]
+        mine = np.isin(ids, list(wanted))
+        got = mine & np.isin(ids, list(models))
+        if got.any():  # entering this tile straight from outside its region
+            cls = KCF if self.config.appearance.model == "kcf" else NCC
+            for i in ids[got]:
+                src, row = models[int(i)]
+                t.model.extend(cls.from_state(src).take([row]))
+            t.add(_subset(state, at[got]))
+        lost = mine & ~got
+        if lost.any():  # their owner's worker is gone: learn them from this tile's crop
+            t.relearn(_subset(state, at[lost]))
+        if (~mine).any():
+            t.add_unmodelled(_subset(state, at[~mine]))
+
+    def _offered(self, handoffs, wanted: set[int]) -> dict[int, tuple[dict, int]]:
+        """id -> (model state, row) of every wanted target found in ``handoffs``."""
+        out: dict[int, tuple[dict, int]] = {}
         for ids, model in handoffs:
             if model is None or not len(ids):
                 continue
-            rows = np.flatnonzero(np.isin(ids, new) & ~np.isin(ids, added))
-            if rows.size:
-                t.model.extend(cls.from_state(model).take(rows))
-                added.extend(int(i) for i in np.asarray(ids)[rows])
-        missing = sorted(set(int(i) for i in new) - set(added))
-        if missing and not relearn:
-            raise KeyError(f"tile {self.tile}: no model for entering targets {missing[:5]}")
-        if added:
-            at, _ = _lookup(state["ids"], np.asarray(added, np.int64))
-            t.add(_subset(state, at))
-        if missing:  # their owner's worker is gone: learn them from this tile's crop
-            at, _ = _lookup(state["ids"], np.asarray(missing, np.int64))
-            t.relearn(_subset(state, at))
+            for row, i in enumerate(np.asarray(ids).reshape(-1).tolist()):
+                if i in wanted and i not in out:
+                    out[i] = (model, row)
+        return out
+
+    def _take_models(self, rows: np.ndarray, models: dict[int, tuple[dict, int]]) -> None:
+        """Give the targets at ``rows`` (replicas until now) their owners' models, or
+        (their owners' workers gone) models learnt from the last crop."""
+        t = self.tracker
+        cls = KCF if self.config.appearance.model == "kcf" else NCC
+        relearn = np.zeros(len(t.dyn), bool)
+        for r in rows.tolist():
+            hit = models.get(int(t.dyn.ids[r]))
+            if hit is None:
+                relearn[r] = True
+                continue
+            one = cls.from_state(hit[0]).take([hit[1]])
+            for name in t.model._ARRAYS:
+                getattr(t.model, name)[r] = getattr(one, name)[0]
+        t.learn_afresh(relearn)
+
+    def modelled(self) -> np.ndarray:
+        """``(N,)`` bool, in :attr:`ids` order: the targets whose models this tile holds
+        (those it owns; a replica's model is blank here)."""
+        return self.owns(self.tracker.dyn.pos)
+
+
+@dataclass(frozen=True)
+class GhostSet:
+    """One tile's targets that lie in other tiles' regions, with their candidates for one
+    frame: what those tiles' problems need of them, computed once by their owner
+    (docs/PIPELINE.md, "Ghost candidates").
+
+    Attributes:
+        tile, frame: whose and which frame.
+        ids: ``(B,)`` the targets.
+        origin: ``(B, 2)`` int64 their search windows' centres, px.
+        sizes: ``(B,)`` int64 candidates per target, each >= 1.
+        pos: ``(M, 2)`` float64 candidate positions, px (not sub-pixel refined).
+        cost: ``(M,)`` float64 candidates' linear costs.
+    """
+
+    tile: int
+    frame: int
+    ids: np.ndarray
+    origin: np.ndarray
+    sizes: np.ndarray
+    pos: np.ndarray
+    cost: np.ndarray
+
+    @classmethod
+    def empty(cls, tile: int, frame: int) -> GhostSet:
+        return cls(tile=tile, frame=frame, ids=np.zeros(0, np.int64),
+                   origin=np.zeros((0, 2), np.int64), sizes=np.zeros(0, np.int64),
+                   pos=np.zeros((0, 2)), cost=np.zeros(0))
+
+
+def _block_rows(starts: np.ndarray, sizes: np.ndarray, blocks: np.ndarray) -> np.ndarray:
+    """Candidate indices of the blocks ``blocks``, block after block."""
+    k = np.asarray(sizes)[blocks]
+    if not k.size:
+        return np.zeros(0, np.int64)
+    first = np.repeat(np.asarray(starts)[blocks] - (np.cumsum(k) - k), k)
+    return (first + np.arange(int(k.sum()))).astype(np.int64)
+
+
+def _replica_candidates(ids: np.ndarray, predicted: np.ndarray, ghosts
+                        ) -> tuple[Candidates, np.ndarray, int]:
+    """The candidates of the replicas ``ids`` ``(R,)`` (in that order) from ``ghosts``
+    (:class:`GhostSet`), and their windows' centres ``(R, 2)``; a replica none holds gets
+    one candidate at its ``predicted`` position, cost 0. Also how many none held."""
+    sets = [g for g in ghosts if len(g.ids)]
+    n = len(ids)
+    if sets:
+        all_ids = np.concatenate([g.ids for g in sets])
+        sizes = np.concatenate([g.sizes for g in sets])
+        pos = np.concatenate([g.pos for g in sets]).reshape(-1, 2)
+        cost = np.concatenate([g.cost for g in sets])
+        origin = np.concatenate([g.origin for g in sets]).reshape(-1, 2)
+        at, found = _lookup(all_ids, np.asarray(ids, np.int64))
+    else:
+        all_ids = sizes = cost = np.zeros(0)
+        pos = origin = np.zeros((0, 2))
+        at, found = np.zeros(n, np.int64), np.zeros(n, bool)
+    k = np.where(found, sizes[at] if len(sizes) else 1, 1).astype(np.int64)
+    starts = (np.cumsum(sizes) - sizes).astype(np.int64) if len(sizes) else sizes
+    out_pos = np.empty((int(k.sum()), 2))
+    out_cost = np.zeros(int(k.sum()))
+    first = (np.cumsum(k) - k).astype(np.int64)
+    f = np.flatnonzero(found)
+    if f.size:
+        dst = _block_rows(first, k, f)
+        src = _block_rows(starts, sizes, at[f])
+        out_pos[dst], out_cost[dst] = pos[src], cost[src]
+    miss = np.flatnonzero(~found)
+    out_pos[first[miss]] = np.rint(predicted[miss])
+    win = np.empty((n, 2), np.int64)
+    if f.size:
+        win[f] = origin[at[f]]
+    win[miss] = np.rint(predicted[miss]).astype(np.int64)
+    cand = Candidates(offset=np.zeros((len(out_cost), 2), np.int64), pos=out_pos,
+                      cost=out_cost, score=np.zeros(len(out_cost)), sizes=k)
+    return cand, win, int(miss.size)
+
+
+def propose_tiles(trackers: Mapping[int, TileTracker], crops: Mapping[int, tuple],
+                  frame: int) -> dict[int, TileAnswer]:
+    """Every tile's answer for ``frame`` in one process, as the workers of a pipeline
+    give them: each searches its own targets (``crops[tile]`` = ``(crop, origin)``),
+    then solves with every other tile's ghosts."""
+    ghosts = [tt.prepare(*crops[t], frame) for t, tt in trackers.items()]
+    return {t: tt.finish(ghosts) for t, tt in trackers.items()}
 
 
 def _subset(state: Mapping[str, np.ndarray], at: np.ndarray) -> dict[str, np.ndarray]:

@@ -50,9 +50,9 @@ from crowdtrack.tracking.entries import MotionPeaks, Peaks, detect, head_climb, 
 from crowdtrack.tracking.flow import FlowMoves, grey
 from crowdtrack.tracking.occlusion import StaticAge
 from crowdtrack.tracking.pairwise import candidate_pairs
-from crowdtrack.tracking.patches import Cut, features, fft_size
+from crowdtrack.tracking.patches import Cut, feature_channels, features, fft_size
 
-__all__ = ["MOVING", "FrameTracks", "Proposal", "Tracker", "make_model"]
+__all__ = ["MOVING", "FrameTracks", "Proposal", "Search", "Tracker", "make_model"]
 
 MOVING = 0.25
 """Target sizes a target must have moved over its history (``neighbourhood.history``
@@ -106,6 +106,8 @@ class Proposal:
             low-confident candidate (``motion.hold``) or static background for a moving
             target (scored 0, ``appearance.static_after``). The merger applies both after
             re-solving a border.
+        searched: ``(K,)`` the rows :meth:`Tracker.search` searched, whose ``response``
+            ``(K, W, W)`` this is, when not all (a tile's own targets); None: all.
     """
 
     pos: np.ndarray
@@ -118,6 +120,63 @@ class Proposal:
     step: np.ndarray | None = None
     hold: np.ndarray | None = None
     held: np.ndarray | None = None
+    searched: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class Search:
+    """Steps 1-3 of a frame for the targets at ``rows`` (:meth:`Tracker.search`).
+
+    Attributes:
+        rows: ``(K,)`` the targets searched (rows of the tracker's state).
+        all: whether that is every target.
+        cand: their candidates, block k for target ``rows[k]``.
+        response: ``(K, W, W)`` their appearance responses.
+        origin: ``(K, 2)`` int64 their windows' centres, px (rounded predictions).
+        predicted: ``(K, 2)`` their predicted positions, px.
+        step: ``(N,)`` image px per window px of every target (:meth:`Tracker.steps`),
+            or None: 1 px.
+        static: ``(M,)`` bool, candidates on static background (None: test off);
+            ``moving`` ``(N,)`` bool, the searched targets that walked (None: test off).
+    """
+
+    rows: np.ndarray
+    all: bool
+    cand: Candidates
+    response: np.ndarray
+    origin: np.ndarray
+    predicted: np.ndarray
+    step: np.ndarray | None
+    static: np.ndarray | None
+    moving: np.ndarray | None
+
+
+def _assemble(n: int, rows: np.ndarray, local: Candidates, others: Candidates
+              ) -> tuple[Candidates, np.ndarray]:
+    """The candidates of ``n`` targets in row order: those of the targets at ``rows``
+    from ``local`` (in ``rows`` order), the others' from ``others`` (in row order).
+    Returns them and, for each of ``local``'s candidates, its index there."""
+    comp = np.setdiff1d(np.arange(n), rows)
+    if others.sizes.size != comp.size:
+        raise ValueError(f"solve: candidates of {others.sizes.size} other targets for "
+                         f"{comp.size}")
+    sizes = np.empty(n, np.int64)
+    sizes[rows], sizes[comp] = local.sizes, others.sizes
+    src = np.empty(n, np.int64)  # where each target's block starts in [local, others]
+    src[rows], src[comp] = local.starts, others.starts + len(local.cost)
+    starts = np.cumsum(sizes) - sizes
+    m = int(sizes.sum())
+    idx = np.arange(m) - np.repeat(starts - src, sizes)
+    both = Candidates(offset=np.concatenate([local.offset, others.offset]),
+                      pos=np.concatenate([local.pos, others.pos]),
+                      cost=np.concatenate([local.cost, others.cost]),
+                      score=np.concatenate([local.score, others.score]),
+                      sizes=sizes)
+    full = Candidates(offset=both.offset[idx], pos=both.pos[idx], cost=both.cost[idx],
+                      score=both.score[idx], sizes=sizes)
+    where = np.empty(len(idx), np.int64)
+    where[idx] = np.arange(len(idx))
+    return full, where[:len(local.cost)]
 
 @functools.cache
 def detector_pool() -> ThreadPoolExecutor:
@@ -189,7 +248,8 @@ class Tracker:
         self.model = make_model(config, self.window, self.size)
         self.dyn = Dynamics(seeds.ids, seeds.xy, seeds.wh, config, self.size)
         self._origin = np.rint(self.dyn.pos).astype(np.int64)  # last search windows' centres
-        self._ahead = None  # (ids, pixels, filters) of learn_ahead, until the next learn
+        self._ahead = None  # (ids, pixels, filters, rows) of learn_ahead, until the next learn
+        self._searched = None  # (N,) bool: the targets the last search searched (None: all)
         feats = features(first_frame)
         self._feats = (feats, np.asarray(origin, np.int64))  # the last frame's, and origin
         m = config.motion
@@ -300,28 +360,41 @@ class Tracker:
         """Steps 1-4 for every target on the next frame (or its crop at ``origin``):
         where each would go. Nothing changes but the features kept for :meth:`learn`.
         ``feats``: the frame's features, if already computed."""
+        return self.solve(self.search(frame_bgr, origin, feats=feats))
+
+    def search(self, frame_bgr: np.ndarray, origin: tuple[int, int] = (0, 0), *,
+               feats: np.ndarray | None = None, rows: np.ndarray | None = None) -> Search:
+        """Steps 1-3 on the next frame (or its crop at ``origin``): the appearance
+        responses and the candidates, with their linear costs, of the targets at ``rows``
+        ``(K,)`` (default: all). A tile searches its own targets and takes its replicas'
+        candidates from their owners (:meth:`solve`'s ``others``)."""
         cfg, d = self.config, self.dyn
         off = np.asarray(origin, np.int64)
         feats = features(frame_bgr) if feats is None else feats
         self._feats = (feats, off)
         self._ahead = None
-        known = d.motion_known()
-        predicted = d.predicted()
+        at = np.arange(len(d)) if rows is None else np.asarray(rows, np.int64).reshape(-1)
+        self._searched = None
+        if rows is not None:
+            self._searched = np.zeros(len(d), bool)
+            self._searched[at] = True
+        known = d.motion_known()[at]
+        predicted = d.predicted()[at]
         g = grey(frame_bgr) if self.flow is not None or self.static is not None else None
         if self.static is not None:
             self.static.update(g, origin)
         if self.flow is not None:  # the measured move, where it passes the check
-            move, ok = self.flow.moves(g, d.pos, origin,
+            move, ok = self.flow.moves(g, d.pos[at], origin,
                                        known == 0 if cfg.motion.flow == "first" else None)
-            predicted = np.where(ok[:, None], d.pos + move, predicted)
+            predicted = np.where(ok[:, None], d.pos[at] + move, predicted)
             known = np.maximum(known, ok)
         origin_px = np.rint(predicted).astype(np.int64)
-        cut = self._cut(feats, origin_px, d.wh, off)
-        step = cut.step  # image px per window px (None: 1)
-        response = self.model.respond(cut, keep=True)
-        self._origin = origin_px
-        size = d.wh.mean(axis=1)
-        nb_pred = d.neighbour_prediction() if cfg.neighbourhood.enabled else None
+        step_all = self.steps(d.wh)  # image px per window px (None: 1)
+        step = None if step_all is None else step_all[at]
+        cut = self._cut(feats, origin_px, d.wh[at], off)
+        response = self.model.respond(cut, keep=True, rows=None if rows is None else at)
+        size = d.wh[at].mean(axis=1)
+        nb_pred = d.neighbour_prediction()[at] if cfg.neighbourhood.enabled else None
         c = cfg.candidates
         cand = candidates(
             response, origin_px, predicted, nb_pred, c.radius * size,
@@ -331,47 +404,77 @@ class Tracker:
                            if cfg.neighbourhood.enabled else None),
             stride=c.stride, speedup=c.speedup, extrema=c.extrema, samples_step=c.samples_step,
             step=step)
-        static, moving = self._static(cand, off)
+        static, moving = self._static(cand, off, at)
         if static is not None:  # no evidence of a walking person: it scores 0
             cand = replace(cand, score=np.where(static, 0.0, cand.score))
-        Q = self.pair_matrix(cand, step)
-        s = cfg.solver
-        result = solve_bqp(Q, cand.cost, cand.sizes, method=s.method, eps=s.eps,
-                           max_iter=s.max_iter, convexify=s.convexify, kicks=s.kicks,
+        return Search(rows=at, all=rows is None, cand=cand, response=response,
+                      origin=origin_px, predicted=predicted, step=step_all, static=static,
+                      moving=moving)
+
+    def solve(self, s: Search, others: Candidates | None = None,
+              others_origin: np.ndarray | None = None) -> Proposal:
+        """Step 4: the joint BQP over the candidates :meth:`search` found and, for the
+        targets it did not search (in row order), ``others`` with their window centres
+        ``others_origin`` ``(N - K, 2)``; where each target would go."""
+        cfg, d = self.config, self.dyn
+        n = len(d)
+        if s.all:
+            cand, full_of_local = s.cand, None
+            self._origin = s.origin
+        else:
+            cand, full_of_local = _assemble(n, s.rows, s.cand, others)
+            self._origin = np.empty((n, 2), np.int64)
+            self._origin[s.rows] = s.origin
+            self._origin[np.setdiff1d(np.arange(n), s.rows)] = others_origin
+        Q = self.pair_matrix(cand, s.step)
+        sv = cfg.solver
+        result = solve_bqp(Q, cand.cost, cand.sizes, method=sv.method, eps=sv.eps,
+                           max_iter=sv.max_iter, convexify=sv.convexify, kicks=sv.kicks,
                            check=False)
         if self.on_problem is not None:  # benchmarks capture real per-frame instances
             self.on_problem(Q, cand.cost, cand.sizes, result.choice)
         pick = cand.starts + result.choice
         new = cand.pos[pick].copy()
-        if c.subpixel:
-            shift = subpixel_shift(response, cand.offset[pick])
-            new += shift if step is None else shift * step[:, None]
+        rows = s.rows
+        if cfg.candidates.subpixel:
+            shift = subpixel_shift(s.response, s.cand.offset[s.cand.starts + result.choice[rows]])
+            step = s.step
+            new[rows] += shift if step is None else shift * step[rows, None]
         hold = held = None
-        may = np.zeros(len(d), bool)
+        may = np.zeros(n, bool)
+        local_held = None
         if cfg.motion.enabled and cfg.motion.hold:  # no appearance evidence: coast
-            may = ((d.low >= cfg.motion.hold_after)
-                   & (peak_to_sidelobe(response) < cfg.motion.hold_psr))
-            held = may[cand.block_of] & (cand.score < cfg.lifecycle.min_score)
-        if static is not None:  # a moving target on static background coasts
-            held = static if held is None else held | static
-            may = may | moving
-        if held is not None:
+            may[rows] = ((d.low[rows] >= cfg.motion.hold_after)
+                         & (peak_to_sidelobe(s.response) < cfg.motion.hold_psr))
+            local_held = may[rows][s.cand.block_of] & (s.cand.score < cfg.lifecycle.min_score)
+        if s.static is not None:  # a moving target on static background coasts
+            local_held = s.static if local_held is None else local_held | s.static
+            may = may | s.moving
+        if local_held is not None:
+            if full_of_local is None:
+                held = local_held
+            else:
+                held = np.zeros(len(cand.cost), bool)
+                held[full_of_local] = local_held
+            predicted = np.zeros((n, 2))
+            predicted[rows] = s.predicted
             hold = np.where(may[:, None], predicted, np.nan)
             here = held[pick]
             new[here] = predicted[here]
         return Proposal(pos=new, score=cand.score[pick], candidates=cand,
                         choice=result.choice, iterations=result.iterations,
-                        objective=result.objective, response=response, step=step, hold=hold,
-                        held=held)
+                        objective=result.objective, response=s.response, step=s.step,
+                        hold=hold, held=held, searched=None if s.all else rows)
 
-    def _static(self, cand: Candidates, off: np.ndarray
+    def _static(self, cand: Candidates, off: np.ndarray, rows: np.ndarray
                 ) -> tuple[np.ndarray | None, np.ndarray | None]:
-        """Which candidates ``(M,)`` are static background for their target (``appearance.
-        static_after``): the box of the target's size there (around its window's centre)
-        is mostly unchanged for longer than that, and the target moved at least
-        :data:`MOVING` sizes over its recent history (``history``) at less than
-        ``appearance.static_speed`` sizes a frame. Also ``(N,)`` which targets are such
-        (they coast there). (None, None) when the test is off."""
+        """Which candidates ``(M,)`` of the targets at ``rows`` (``cand``'s blocks) are
+        static background for their target (``appearance.static_after``): the box of the
+        target's size there (around its window's centre) is mostly unchanged for longer
+        than that, and the target moved at least :data:`MOVING` sizes over its recent
+        history (``history``) at less than ``appearance.static_speed`` sizes a frame. Also
+        ``(N,)`` which targets are such (they coast there; only ``rows`` are set). (None,
+        None) when the test is off."""
         after = self.config.appearance.static_after
         if self.static is None or not len(cand.sizes):
             return None, None
@@ -383,13 +486,16 @@ class Tracker:
                           >= MOVING * size)
         # a fast target's prediction runs away from it: it is not coasted on
         moving &= np.linalg.norm(d.vel, axis=1) < self.config.appearance.static_speed * size
-        block = cand.block_of
+        only = np.zeros(len(d), bool)
+        only[rows] = True
+        moving &= only
+        block = rows[cand.block_of]
         static = np.zeros(len(block), bool)
-        rows = np.flatnonzero(moving[block])
-        if rows.size:
-            t = block[rows]
-            centres = self.at(cand.pos[rows], d.wh[t]) - off
-            static[rows] = self.static.share(centres, 0.5 * size[t], after) > 0.5
+        sel = np.flatnonzero(moving[block])
+        if sel.size:
+            t = block[sel]
+            centres = self.at(cand.pos[sel], d.wh[t]) - off
+            static[sel] = self.static.share(centres, 0.5 * size[t], after) > 0.5
         return static, moving
 
     def keep_features(self, frame_bgr: np.ndarray, origin: tuple[int, int] = (0, 0), *,
@@ -481,6 +587,8 @@ class Tracker:
         """Keep only the targets at ``index`` (in that order): state and models."""
         self.dyn.keep(index)
         self._origin = self._origin[index]
+        if self._searched is not None:
+            self._searched = self._searched[index]
         self.model.select(index)
 
     def birth(self, ids: np.ndarray, xy: np.ndarray, wh: np.ndarray,
@@ -509,7 +617,12 @@ class Tracker:
         self._learn_new(xy, wh)
         self.dyn.born(ids, xy, wh, tentative=tentative)
         self._origin = np.concatenate([self._origin, np.rint(xy).astype(np.int64)])
+        self._grow_searched(len(ids))
         self._remember(ids)
+
+    def _grow_searched(self, k: int) -> None:
+        if self._searched is not None:  # appended targets were not searched
+            self._searched = np.concatenate([self._searched, np.zeros(k, bool)])
 
     def _remember(self, ids) -> None:
         """Add users' ids to :attr:`ever` (detector ids come from a counter: unique
@@ -556,6 +669,23 @@ class Tracker:
         self.dyn.extend(state)
         self._origin = np.concatenate([self._origin,
                                        np.rint(np.asarray(state["pos"])).astype(np.int64)])
+        self._grow_searched(len(np.asarray(state["ids"]).reshape(-1)))
+
+    def add_unmodelled(self, state) -> None:
+        """Append targets (per-target arrays as in :meth:`Dynamics.state`) whose models
+        live elsewhere — a tile's replicas, whose owners search them — with blank
+        models in their place (zero patches; never searched nor learnt here)."""
+        k = len(np.asarray(state["ids"]).reshape(-1))
+        if not k:
+            return
+        blank = make_model(self.config, self.window, self.size)
+        channels = self.model.channels or len(feature_channels())
+        blank.init(np.zeros((k, self.window, self.window, channels), np.float32))
+        if len(self.model):
+            self.model.extend(blank)
+        else:
+            self.model = blank
+        self.add(state)
 
     def learn_ahead(self, pos: np.ndarray) -> None:
         """Compute now the model updates :meth:`learn` would make if every target ended at
@@ -571,8 +701,12 @@ class Tracker:
         feats, off = self._feats
         px = np.floor(pos + 0.5)
         fresh = ~np.all(px == self._origin, axis=1)
-        filters = self.model.prepare_update(self._cut(feats, pos, self.dyn.wh, off), fresh)
-        self._ahead = (self.dyn.ids.copy(), px, filters)
+        rows = None if self._searched is None else np.flatnonzero(self._searched)
+        filters = self.model.prepare_update(self._cut(feats, pos, self.dyn.wh, off),
+                                            fresh if rows is None else fresh & self._searched,
+                                            rows=rows)
+        at = slice(None) if rows is None else rows
+        self._ahead = (self.dyn.ids[at].copy(), px[at], filters, rows)
 
     def learn(self, ok: np.ndarray) -> None:
         """Update the appearance models of the targets in ``ok`` ``(N,)`` at their current
@@ -581,15 +715,18 @@ class Tracker:
         ahead, self._ahead = self._ahead, None
         if a.learning_rate <= 0 or not len(self.dyn) or not ok.any() or self._feats is None:
             return
+        if self._searched is not None:  # a tile learns only the targets it searched
+            ok = ok & self._searched
         feats, off = self._feats
         pos = self.dyn.pos
-        if ahead is not None:  # learnt ahead where the target ended on the pixel expected
-            ids, px, filters = ahead
+        if ahead is not None and len(ahead[0]):  # learnt ahead where the target ended on
+            ids, px, filters, src = ahead       # the pixel expected
             order = np.argsort(ids, kind="stable")
             at = order[np.clip(np.searchsorted(ids[order], self.dyn.ids), 0, len(ids) - 1)]
             hit = ok & (ids[at] == self.dyn.ids) & np.all(px[at] == np.floor(pos + 0.5), axis=1)
             rows = np.flatnonzero(hit)
-            self.model.update_prepared(filters, rows, at[rows], rate=a.learning_rate)
+            self.model.update_prepared(filters, rows, at[rows] if src is None else src[at[rows]],
+                                       rate=a.learning_rate)
             ok = ok & ~hit
             if not ok.any():
                 return

@@ -120,6 +120,17 @@ def handoff_any(stream: str) -> str:
     return f"{ROOT}/{check_stream(stream)}/handoff/*"
 
 
+def ghosts(stream: str, tile: int) -> str:
+    """A tile's candidates of its targets in other tiles' regions, each frame, to the
+    workers of those tiles."""
+    return f"{ROOT}/{check_stream(stream)}/ghosts/{_tile(tile)}"
+
+
+def ghosts_any(stream: str) -> str:
+    """Every tile's ghosts."""
+    return f"{ROOT}/{check_stream(stream)}/ghosts/*"
+
+
 def checkpoint(stream: str, tile: int) -> str:
     """A tile's periodic checkpoint of its region's appearance models, to the merger."""
     return f"{ROOT}/{check_stream(stream)}/checkpoint/{_tile(tile)}"

@@ -6,9 +6,13 @@
   tracker state after a frame (:meth:`crowdtrack.tracking.dynamics.Dynamics.state`
   plus who may learn), from which every tile advances its targets.
 - :class:`Handoff` (``crowdtrack/<stream>/handoff/<tile>``, worker -> workers):
-  appearance models of a tile's targets entering another tile's region, after a
-  frame. Every tile sends one per frame, possibly empty, so receivers know when
-  they have them all.
+  appearance models of a tile's targets crossing into another tile, after a frame.
+  Every tile sends one per frame, possibly empty, so receivers know when they have them
+  all. A tile's checkpoint is a Handoff too (``crowdtrack/<stream>/checkpoint/<tile>``).
+- :class:`Ghosts` (``crowdtrack/<stream>/ghosts/<tile>``, worker -> workers): the
+  candidates of a tile's targets inside other tiles' regions for one frame, which those
+  tiles' problems take instead of searching replicas themselves. Every tile sends one
+  per frame, possibly empty.
 - :class:`Assign` (``crowdtrack/<stream>/assign``, merger -> workers): a tile given to a
   worker — its worker died, or it moves to a worker that joined (``source``).
 - :class:`Ready` (``crowdtrack/<stream>/ready/<tile>``, worker -> merger): the worker a
@@ -28,7 +32,7 @@ import numpy as np
 from crowdtrack.wire.codec import WireError
 from crowdtrack.wire.messages import Fields, Message, register
 
-__all__ = ["Assign", "Handoff", "Move", "Proposals", "Ready", "State", "pack_model",
+__all__ = ["Assign", "Ghosts", "Handoff", "Move", "Proposals", "Ready", "State", "pack_model",
            "unpack_model"]
 
 
@@ -292,13 +296,17 @@ def unpack_model(packed: dict[str, Any]) -> dict[str, np.ndarray]:
 @register
 @dataclass(frozen=True, eq=False)
 class Handoff(Message):
-    """Models of a tile's targets entering other tiles' regions after ``frame``.
+    """Models of a tile's targets crossing into other tiles after ``frame`` (or, as a
+    checkpoint, of every target of its region).
 
     Attributes:
         stream, frame, tile: which tile's hand-off after which frame.
         ids: ``(K,)`` the targets, in the model's order.
         model: :func:`pack_model` of one appearance model holding those K targets
             (absent when K = 0).
+        modelled: ``(K,)`` bool, the targets whose model the tile holds; a checkpoint's
+            others are replicas whose models are blank there (optional: absent means
+            all).
     """
 
     kind: ClassVar[str] = "handoff"
@@ -307,10 +315,14 @@ class Handoff(Message):
     tile: int
     ids: np.ndarray
     model: dict[str, Any] | None = None
+    modelled: np.ndarray | None = None
 
     def to_wire(self) -> dict[str, Any]:
-        return {**self._head(), "stream": self.stream, "frame": self.frame, "tile": self.tile,
-                "ids": _arr(np.asarray(self.ids, "<i8")), "model": self.model}
+        out = {**self._head(), "stream": self.stream, "frame": self.frame, "tile": self.tile,
+               "ids": _arr(np.asarray(self.ids, "<i8")), "model": self.model}
+        if self.modelled is not None:
+            out["modelled"] = _arr(np.asarray(self.modelled, "|b1"))
+        return out
 
     @classmethod
     def from_wire(cls, wire: dict[str, Any]) -> Handoff:
@@ -322,8 +334,68 @@ class Handoff(Message):
             raise WireError(f"{cls.kind}: field 'model': missing for {ids.size} targets")
         if ids.size:
             _check_model(f, model, ids.size)
+        modelled = None
+        if "modelled" in wire:
+            modelled = f.array("modelled", "|b1")
+            f.same_length({"ids": ids, "modelled": modelled})
         return cls(stream=f.stream(), frame=f.frame(), tile=f.int("tile", lo=0),
-                   ids=ids, model=model if ids.size else None)
+                   ids=ids, model=model if ids.size else None, modelled=modelled)
+
+
+@register
+@dataclass(frozen=True, eq=False)
+class Ghosts(Message):
+    """A tile's targets inside other tiles' regions with their candidates for ``frame``
+    (:class:`crowdtrack.tracking.tiled.GhostSet`): the neighbours' problems take them
+    as they are (docs/PIPELINE.md, "Ghost candidates").
+
+    Attributes:
+        stream, frame, tile: whose candidates for which frame.
+        ids: ``(B,)`` int64 the targets; ``origin`` ``(B, 2)`` int64 px their search
+            windows' centres; ``sizes`` ``(B,)`` int64 candidates per target (>= 1).
+        pos: ``(M, 2)`` float64 px candidate positions; ``cost`` ``(M,)`` float64 their
+            linear costs (M = the sum of ``sizes``).
+    """
+
+    kind: ClassVar[str] = "ghosts"
+    stream: str
+    frame: int
+    tile: int
+    ids: np.ndarray
+    origin: np.ndarray
+    sizes: np.ndarray
+    pos: np.ndarray
+    cost: np.ndarray
+
+    _ARRAYS: ClassVar[tuple[tuple[str, str, tuple], ...]] = (
+        ("ids", "<i8", (None,)), ("origin", "<i8", (None, 2)), ("sizes", "<i8", (None,)),
+        ("pos", "<f8", (None, 2)), ("cost", "<f8", (None,)))
+
+    @classmethod
+    def of(cls, stream: str, g) -> Ghosts:
+        """The message of a :class:`~crowdtrack.tracking.tiled.GhostSet`."""
+        return cls(stream=stream, frame=g.frame, tile=g.tile, ids=g.ids, origin=g.origin,
+                   sizes=g.sizes, pos=g.pos, cost=g.cost)
+
+    def to_wire(self) -> dict[str, Any]:
+        out = {**self._head(), "stream": self.stream, "frame": self.frame, "tile": self.tile}
+        for name, dtype, _ in self._ARRAYS:
+            out[name] = _arr(np.asarray(getattr(self, name), dtype))
+        return out
+
+    @classmethod
+    def from_wire(cls, wire: dict[str, Any]) -> Ghosts:
+        f = Fields(cls.kind, wire)
+        arrays = {name: f.array(name, dtype, shape=shape) for name, dtype, shape in cls._ARRAYS}
+        f.same_length({k: arrays[k] for k in ("ids", "origin", "sizes")})
+        f.same_length({k: arrays[k] for k in ("pos", "cost")})
+        f.unique("ids", arrays["ids"])
+        if arrays["sizes"].size and int(arrays["sizes"].min()) < 1:
+            raise f.error("sizes", "a target with no candidates")
+        if int(arrays["sizes"].sum()) != len(arrays["cost"]):
+            raise WireError(f"{cls.kind}: candidate sizes sum to {int(arrays['sizes'].sum())}, "
+                            f"{len(arrays['cost'])} candidates sent")
+        return cls(stream=f.stream(), frame=f.frame(), tile=f.int("tile", lo=0), **arrays)
 
 
 def _check_model(f: Fields, model: dict, n: int) -> None:
