@@ -129,7 +129,7 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
     from crowdtrack.tiling import Grid, parse_tiles
     from crowdtrack.tracking.command import check_seeds
     from crowdtrack.tracking.config import load_config
-    from crowdtrack.tracking.tiled import crop_margin, halo_width, stream_size
+    from crowdtrack.tracking.tiled import crop_margin, stream_size
 
     if workers < 1:
         raise InputError(f"--workers {workers}: need at least one worker")
@@ -155,7 +155,7 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
                 max_targets=cfg.pipeline.max_targets)
     Grid(info.width, info.height, rows, cols)  # the tiles fit the image
     size = stream_size(seed_table)
-    margin = crop_margin(cfg, size, halo_width(cfg, size))
+    margin = crop_margin(cfg, size)
     n_tiles = rows * cols
     if workers > n_tiles:
         log(f"run: {workers} workers for {n_tiles} tiles; {workers - n_tiles} would be idle, "

@@ -147,7 +147,7 @@ def test_tiles_find_the_same_people_as_one_process(heads):
     grid = Grid(W, H, 2, 2)
     seeds = Seeds(ids=np.arange(n), xy=truth[0, :n].copy(), wh=np.full((n, 2), SIZE))
     halo = halo_width(config, SIZE)
-    margin = crop_margin(config, SIZE, halo)
+    margin = crop_margin(config, SIZE)
 
     def crop(img, t):
         x0, y0, x1, y1 = grid.crop(t, margin)

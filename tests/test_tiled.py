@@ -58,7 +58,7 @@ def _tiled_run(truth, grid, config, births=None, seeded=None, moves=None, ahead=
                   wh=np.full((n, 2), SIZE) if wh is None else wh)
     size = stream_size(seeds)
     halo = halo_width(config, size)
-    margin = crop_margin(config, size, halo)
+    margin = crop_margin(config, size)
 
     def crop(img, t):
         x0, y0, x1, y1 = grid.crop(t, margin)

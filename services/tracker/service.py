@@ -587,7 +587,7 @@ def _serve(session, stream, tiles, grid_rc, config, inbox: _Inbox, links: _Links
     trackers = {}
     for t in tiles:
         fr = inbox.frames[(t, 0)]
-        _check_crop(fr, grid_rc, config, size, halo)
+        _check_crop(fr, grid_rc, config, size)
         trackers[t] = TileTracker(t, grid, config, seeds, inbox.pixels[(t, 0)], tuple(fr.origin),
                                   size, halo)
         inbox.expect[t] = (fr.width, fr.height, tuple(fr.rect))
@@ -600,18 +600,18 @@ def _serve(session, stream, tiles, grid_rc, config, inbox: _Inbox, links: _Links
     _loop(ctx, 0)
 
 
-def _check_crop(fr: Frame, grid_rc, config, size: float, halo: float) -> None:
+def _check_crop(fr: Frame, grid_rc, config, size: float) -> None:
     """InputError if the crop is cut for another grid or with too small a margin."""
     t = fr.tile
     if tuple(fr.grid) != grid_rc:
         raise InputError(f"frames of tile {t} are cut for a {fr.grid[0]}x{fr.grid[1]} grid, "
                          f"this worker was started for {grid_rc[0]}x{grid_rc[1]}: give "
                          "ingest, merger and workers the same --tiles")
-    need = crop_margin(config, size, halo)
+    need = crop_margin(config, size)
     if fr.margin < need:
         raise InputError(f"frames of tile {t} carry a {fr.margin} px margin; this "
-                         f"configuration needs {need} px (halo {halo:.0f} px + search "
-                         f"window): start ingest with --margin {need}")
+                         f"configuration needs {need} px (the search windows of the "
+                         f"tile's targets): start ingest with --margin {need}")
 
 
 def _loop(ctx: _Context, prev: int | None) -> None:
@@ -653,7 +653,7 @@ def _idle(ctx: _Context) -> int | None:
         fr = inbox.frames[have[0][::-1]] if have else None
         newest = max(inbox.states, default=None)
         if fr is not None:
-            _check_crop(fr, ctx.grid_rc, ctx.config, ctx.size, ctx.halo)
+            _check_crop(fr, ctx.grid_rc, ctx.config, ctx.size)
             if ctx.grid is None:
                 ctx.grid = Grid(fr.width, fr.height, *ctx.grid_rc)
             ctx.counters.state = "running"

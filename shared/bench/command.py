@@ -269,6 +269,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     sc.add_argument("--frames", type=int, default=20, help="frames per scene (default 20)")
     sc.add_argument("--size", type=parse_size, metavar="WxH", help="frame size (default: "
                     "the stadium scene's, 1920x1080)")
+    sc.add_argument("--tiles-per-worker", type=int, default=1, choices=range(1, 9),
+                    metavar="N", help="tiles of each worker: the squarest grid of N x hosts "
+                    "tiles (default 1; 2 is crowdtrack run's choice)")
     sc.add_argument("--cpu", default="0.2", help="CPU quota of each worker host, cores "
                     "(default 0.2; none: no cap)")
     sc.add_argument("--service-cpu", default="none", help="CPU quota of the router, ingest "

@@ -262,7 +262,7 @@ def run_failover_bench(args: argparse.Namespace) -> int:
     from crowdtrack.eval import evaluate
     from crowdtrack.io.tables import GroundTruth, read_births, read_ground_truth, read_seeds
     from crowdtrack.tracking.config import TrackerConfig
-    from crowdtrack.tracking.tiled import crop_margin, halo_width, stream_size
+    from crowdtrack.tracking.tiled import crop_margin, stream_size
 
     with tempfile.TemporaryDirectory(prefix="crowdtrack-bench-failover-") as tmp:
         work = Path(args.out) if args.out else Path(tmp)
@@ -270,7 +270,7 @@ def run_failover_bench(args: argparse.Namespace) -> int:
         seeds = read_seeds(scene["seeds"])
         cfg = TrackerConfig()
         size = stream_size(seeds)
-        margin = crop_margin(cfg, size, halo_width(cfg, size))
+        margin = crop_margin(cfg, size)
         gt = read_ground_truth(scene["gt"])
         cut = gt.frame < args.frames
         gt = GroundTruth(frame=gt.frame[cut], ids=gt.ids[cut], xy=gt.xy[cut], wh=gt.wh[cut])

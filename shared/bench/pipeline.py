@@ -84,7 +84,7 @@ def run_pipeline_bench(args: argparse.Namespace) -> int:
     from crowdtrack.run import default_tiles, run_pipeline
     from crowdtrack.tiling import round_robin
     from crowdtrack.tracking.config import TrackerConfig
-    from crowdtrack.tracking.tiled import crop_margin, halo_width, stream_size
+    from crowdtrack.tracking.tiled import crop_margin, stream_size
 
     targets = [int(t) for t in args.targets.split(",")]
     workers = [int(w) for w in args.workers.split(",")]
@@ -95,7 +95,7 @@ def run_pipeline_bench(args: argparse.Namespace) -> int:
             info, files, seeds, ref, s, gt_cut, acc = stadium_reference(
                 Path(tmp) / f"stadium-{n}", n, args.frames, args.seed)
             size = stream_size(seeds)
-            margin = crop_margin(cfg, size, halo_width(cfg, size))
+            margin = crop_margin(cfg, size)
             ref_path = Path(tmp) / f"track-{n}.csv"
             rows.append([len(seeds.ids), "track", "-", s["frames"], s["fps"], "-", "-", "-",
                          "-", "-", acc])

@@ -47,13 +47,15 @@ __all__ = ["balanced_tiles", "run_scale"]
 _PORT = 7447
 
 
-def balanced_tiles(workers: int) -> str:
+def balanced_tiles(workers: int, per_worker: int = 1) -> str:
     """A tiling that gives every worker the same number of tiles: one tile for one
-    worker, else the squarest grid of exactly two tiles a worker (``2x2`` for 2, ``2x4``
-    for 4, ``4x4`` for 8)."""
+    worker, else the squarest grid of exactly ``per_worker`` tiles a worker (one: ``1x2``
+    for 2, ``2x2`` for 4, ``2x4`` for 8; two: ``2x2``, ``2x4``, ``4x4``). Fewer tiles mean
+    fewer replicas at the borders; two a worker let the merger move tiles between
+    workers one at a time."""
     if workers <= 1:
         return "1x1"
-    n = 2 * workers
+    n = per_worker * workers
     rows = max(r for r in range(1, int(n ** 0.5) + 1) if n % r == 0)
     return f"{rows}x{n // rows}"
 
@@ -81,12 +83,12 @@ def _one_run(link, scene, ref, gt, workers: int, args, tmp: Path,
     from crowdtrack.io.tables import read_tracks
     from crowdtrack.run import service_argv
     from crowdtrack.tracking.config import TrackerConfig
-    from crowdtrack.tracking.tiled import crop_margin, halo_width, stream_size
+    from crowdtrack.tracking.tiled import crop_margin, stream_size
 
-    tiles = balanced_tiles(workers)
+    tiles = balanced_tiles(workers, args.tiles_per_worker)
     cfg = TrackerConfig()
     size = stream_size(scene["seeds"])
-    margin = crop_margin(cfg, size, halo_width(cfg, size))
+    margin = crop_margin(cfg, size)
     tag = f"{workers}{'p' if rate else ''}"
     out, stats = tmp / f"tracks-{tag}.csv", tmp / f"merger-{tag}.json"
     stream = f"scale{os.getpid()}w{workers}"
@@ -248,6 +250,7 @@ def run_scale(args: argparse.Namespace) -> int:
             "benchmark": "scale", "frames": args.frames, "cpu": args.cpu,
             "service_cpu": args.service_cpu, "delay_ms": link.delay_ms,
             "rate_mbit": link.rate_mbit, "shaping": shaping, "paced": args.paced,
+            "tiles_per_worker": args.tiles_per_worker,
             "runs": runs})
     if args.plot and runs:
         _plot(runs, Path(args.plot))

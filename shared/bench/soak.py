@@ -212,7 +212,7 @@ def run_soak(args: argparse.Namespace) -> int:
     from crowdtrack.io.tables import read_seeds
     from crowdtrack.tiling import parse_tiles, round_robin
     from crowdtrack.tracking.config import TrackerConfig
-    from crowdtrack.tracking.tiled import crop_margin, halo_width, stream_size
+    from crowdtrack.tracking.tiled import crop_margin, stream_size
 
     frames = args.frames or int(round(args.minutes * 60 * args.fps))
     with tempfile.TemporaryDirectory(prefix="crowdtrack-bench-soak-") as tmp:
@@ -223,7 +223,7 @@ def run_soak(args: argparse.Namespace) -> int:
         seeds = read_seeds(folder / "seeds.csv")
         cfg = TrackerConfig()
         size = stream_size(seeds)
-        margin = crop_margin(cfg, size, halo_width(cfg, size))
+        margin = crop_margin(cfg, size)
         rows, cols = parse_tiles(args.tiles)
         workers = min(args.workers, rows * cols)
         stream = "soak"

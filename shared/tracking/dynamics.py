@@ -117,22 +117,28 @@ class Dynamics:
         motion prior: its velocity is unknown, not zero), else 0.0."""
         return (self.age >= 1).astype(np.float64)
 
-    def _coherence(self):
+    def _coherence(self, only: np.ndarray | None = None):
         nb = self.config.neighbourhood
         radius = max(nb.radius, self.config.group.radius) * self.size
-        return coherence(self.pos, self.history, radius)
+        return coherence(self.pos, self.history, radius, only)
 
-    def neighbour_prediction(self) -> np.ndarray:
+    def neighbour_prediction(self, rows: np.ndarray | None = None) -> np.ndarray:
         """``(N, 2)`` neighbourhood-motion prediction: position plus the weighted mean
-        velocity of up to ``max_neighbours`` coherent neighbours (own velocity if none)."""
+        velocity of up to ``max_neighbours`` coherent neighbours (own velocity if none);
+        of the targets at ``rows`` only ``(K, 2)``, if given."""
         nb = self.config.neighbourhood
-        pairs, dist, corr = self._coherence()
+        only = None
+        if rows is not None:
+            only = np.zeros(len(self.ids), bool)
+            only[rows] = True
+        pairs, dist, corr = self._coherence(only)
         coherent = (corr >= nb.min_correlation) & (dist <= nb.radius * self.size)
         W = neighbour_weights(len(self.ids), pairs, dist, coherent, nb.max_neighbours,
                               nb.scale * self.size)
         v_nm = W @ self.vel
         has = np.diff(W.indptr) > 0
-        return self.pos + np.where(has[:, None], v_nm, self.vel)
+        out = self.pos + np.where(has[:, None], v_nm, self.vel)
+        return out if rows is None else out[rows]
 
     def edge_index(self) -> tuple[np.ndarray, np.ndarray]:
         """Group edges as current target indices ``(E', 2)`` and their lengths ``(E',)``

@@ -50,6 +50,15 @@ class FlowMoves:
         self._criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.03)
         self._last: tuple[np.ndarray, tuple[int, int]] | None = None
 
+    @staticmethod
+    def reach(size: float, levels: int = 2) -> int:
+        """Pixels around a target's position that its move's measurement reads (the
+        window at the coarsest level, with the pyramid's filter, forward and back): a
+        crop holding this much around every target measures what the full frame
+        would."""
+        w = int(np.clip(round(size), 7, 31)) | 1
+        return (w // 2 + 2) * 2 ** int(levels) * 2
+
     def keep(self, image: np.ndarray, origin: tuple[int, int] = (0, 0)) -> None:
         """Remember ``image`` ``(H, W)`` uint8 grey (a crop whose top-left pixel is at
         ``origin`` px) as the last frame."""

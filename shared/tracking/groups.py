@@ -21,7 +21,7 @@ _STILL = 0.05  # px/frame: below this mean speed a target counts as standing
 
 
 def coherence(
-    pos: np.ndarray, history: np.ndarray, radius: float
+    pos: np.ndarray, history: np.ndarray, radius: float, only: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pairs of targets within ``radius`` and the correlation of their velocities.
 
@@ -30,6 +30,7 @@ def coherence(
         history: ``(N, T, 2)`` positions over the last T frames (oldest first), NaN
             where a target was not yet tracked.
         radius: pair distance limit, px.
+        only: ``(N,)`` bool: only the pairs with one of these targets (default all).
 
     Returns:
         ``(pairs, dist, corr)``: ``(P, 2)`` int64 index pairs (i < j), ``(P,)``
@@ -41,6 +42,8 @@ def coherence(
     if n < 2:
         return np.zeros((0, 2), np.int64), np.zeros(0), np.zeros(0)
     pairs = cKDTree(pos).query_pairs(radius, output_type="ndarray").astype(np.int64)
+    if only is not None and pairs.size:
+        pairs = pairs[only[pairs[:, 0]] | only[pairs[:, 1]]]
     if not pairs.size:
         return np.zeros((0, 2), np.int64), np.zeros(0), np.zeros(0)
     vel = np.diff(history, axis=1)  # (N, T-1, 2)

@@ -43,6 +43,7 @@ from crowdtrack.tracking.candidates import Candidates, subpixel_shift
 from crowdtrack.tracking.config import TrackerConfig
 from crowdtrack.tracking.dynamics import PER_TARGET, Dynamics
 from crowdtrack.tracking.entries import MotionPeaks, Peaks, detect, head_climb, user_id_problem
+from crowdtrack.tracking.flow import FlowMoves
 from crowdtrack.tracking.pairwise import pair_matrix, proximity_pairs
 from crowdtrack.tracking.patches import feature_channels, fft_size
 from crowdtrack.tracking.tracker import FrameTracks, Tracker, detector_pool, make_model
@@ -58,35 +59,46 @@ def stream_size(seeds: Seeds) -> float:
 
 
 def halo_width(config: TrackerConfig, size: float) -> float:
-    """Halo, px, around a tile: the reach of one target's terms (SPEC §2: at least the
-    search radius + proximity range + longest group edge), so that an owned target's
-    coupled partners — and their neighbours, whose motion predicts them — are all in
-    the tile's problem: ``2 x search radius + proximity range + max(group radius,
-    neighbourhood radius)``."""
+    """Halo, px, around a tile: the reach of one target's terms, so that an owned
+    target's coupled partners are all in the tile's problem. SPEC §2 asks at least
+    ``search radius + proximity range + longest group edge``; the pair terms reach
+    ``2 x search radius + proximity range`` between two targets' centres, and an owned
+    target's neighbourhood motion reads its neighbours within ``neighbourhood radius``.
+    The largest of the three (a replica's own neighbours need not be here: its owner
+    searches it, :class:`GhostSet`)."""
     c = config
-    reach = (2.0 * c.candidates.radius + c.proximity.cutoff * c.proximity.sigma
-             + max(c.group.radius, c.neighbourhood.radius))
-    return float(reach * size)
+    r, prox = c.candidates.radius, c.proximity.cutoff * c.proximity.sigma
+    return float(max(r + prox + c.group.radius, 2.0 * r + prox, c.neighbourhood.radius) * size)
 
 
-def crop_margin(config: TrackerConfig, size: float, halo: float) -> int:
-    """Pixels a tile's crop extends beyond the tile: the halo, plus one target size of
-    motion, the search radius and half a filter window (windows cut at up to 3x with
-    ``appearance.scale``, and moved down by ``appearance.anchor``), plus 2 px so that the
-    features' 3x3 gradient is the full frame's everywhere a window reaches."""
+def crop_margin(config: TrackerConfig, size: float) -> int:
+    """Pixels a tile's crop extends beyond the tile: what the search windows of the
+    tile's own targets reach (replicas are searched by their owners) — one target size
+    of motion, the search radius and half a filter window (windows cut at up to 3x
+    with ``appearance.scale``, and moved down by ``appearance.anchor``) — plus 2 px so
+    that the features' 3x3 gradient is the full frame's everywhere a window reaches;
+    with ``motion.flow``, at least what measuring a move reads (:meth:`FlowMoves.reach`)."""
     a = config.appearance
     window = fft_size(size, a.padding)
     grow = 3.0 if a.scale else 1.0
     # "auto" is decided from the seeds by each worker: count what it may choose
     anchor = max(AUTO_ANCHOR, abs(a.anchor) if a.anchor != "auto" else 0.0)
-    return int(math.ceil(halo + (1.0 + config.candidates.radius) * size
-                         + grow * (window / 2 + anchor * size) + 2))
+    search = int(math.ceil((1.0 + config.candidates.radius) * size
+                           + grow * (window / 2 + anchor * size) + 2))
+    m = config.motion
+    flow = FlowMoves.reach(size) if m.enabled and m.flow != "off" else 0
+    return max(search, flow)
 
 
 def _in_region(grid: Grid, tile: int, halo: float, xy: np.ndarray) -> np.ndarray:
     x0, y0, x1, y1 = grid.rect(tile)
     x, y = xy[:, 0], xy[:, 1]
     return (x >= x0 - halo) & (x < x1 + halo) & (y >= y0 - halo) & (y < y1 + halo)
+
+
+def _overlap(a, b, gap: float) -> bool:
+    """Whether rectangles ``a`` and ``b`` ``(x0, y0, x1, y1)`` come within ``gap`` px."""
+    return a[0] < b[2] + gap and b[0] < a[2] + gap and a[1] < b[3] + gap and b[1] < a[3] + gap
 
 
 def _lookup(ids: np.ndarray, wanted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -253,11 +265,20 @@ class TileTracker:
         return self.grid.tile_of(xy) == self.tile if len(xy) else np.zeros(0, bool)
 
     def _in_other_region(self, xy: np.ndarray) -> np.ndarray:
+        """``(N,)`` bool: points (of this tile's region) inside another tile's region."""
         out = np.zeros(len(xy), bool)
-        for u in range(self.grid.tiles):
-            if u != self.tile:
-                out |= _in_region(self.grid, u, self.halo, xy)
+        for u in self._neighbours():
+            out |= _in_region(self.grid, u, self.halo, xy)
         return out
+
+    def _neighbours(self) -> list[int]:
+        """The other tiles whose regions overlap this one's."""
+        near = getattr(self, "_near", None)
+        if near is None:
+            mine = self.grid.rect(self.tile)
+            near = self._near = [u for u in range(self.grid.tiles) if u != self.tile
+                                 and _overlap(mine, self.grid.rect(u), 2 * self.halo)]
+        return near
 
     @property
     def ids(self) -> np.ndarray:

@@ -394,7 +394,8 @@ class Tracker:
         cut = self._cut(feats, origin_px, d.wh[at], off)
         response = self.model.respond(cut, keep=True, rows=None if rows is None else at)
         size = d.wh[at].mean(axis=1)
-        nb_pred = d.neighbour_prediction()[at] if cfg.neighbourhood.enabled else None
+        nb_pred = ((d.neighbour_prediction() if rows is None else d.neighbour_prediction(at))
+                   if cfg.neighbourhood.enabled else None)
         c = cfg.candidates
         cand = candidates(
             response, origin_px, predicted, nb_pred, c.radius * size,
