@@ -117,16 +117,17 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
                  config: str | None = None, frames: int | None = None,
                  births: str | None = None, stats: str | None = None,
                  verbose: bool = False, no_detect: bool = False, rate: float | None = None,
-                 log=None) -> dict:
-    """Run the distributed pipeline on ``video``; returns the merger's stats. ``log``: where
-    its lines go (default: stdout, flushed at once — a pipe reading them sees each line
-    when it is said, e.g. the children's pids)."""
+                 balance: bool = False, log=None) -> dict:
+    """Run the distributed pipeline on ``video``; returns the merger's stats. ``balance``:
+    cut the tiles at the quantiles of the seeds' positions (:func:`~crowdtrack.tiling.
+    balanced_tiling`). ``log``: where its lines go (default: stdout, flushed at once — a
+    pipe reading them sees each line when it is said, e.g. the children's pids)."""
     if log is None:
         log = functools.partial(print, flush=True)
     from crowdtrack.io.tables import read_seeds
     from crowdtrack.io.video import open_video
     from crowdtrack.net.session import free_ports
-    from crowdtrack.tiling import Grid, parse_tiles
+    from crowdtrack.tiling import balanced_tiling, parse_tiling
     from crowdtrack.tracking.command import check_seeds
     from crowdtrack.tracking.config import load_config
     from crowdtrack.tracking.tiled import crop_margin, stream_size
@@ -136,7 +137,8 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
     if frames is not None and frames < 1:
         raise InputError(f"--frames {frames}: need at least one frame")
     tiles = tiles or default_tiles(workers)
-    rows, cols = parse_tiles(tiles)
+    tiling = parse_tiling(tiles)
+    rows, cols = tiling.rows, tiling.cols
     cfg = load_config(config, no_detect=no_detect)
     seed_table = read_seeds(seeds)
     from crowdtrack.tracking.entries import user_id_problem
@@ -153,7 +155,13 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
     info, _ = open_video(video)
     check_seeds(seed_table, info.width, info.height, Path(seeds),
                 max_targets=cfg.pipeline.max_targets)
-    Grid(info.width, info.height, rows, cols)  # the tiles fit the image
+    if balance:
+        if tiling.xs or tiling.ys:
+            raise InputError(f"--balance with --tiles {tiles}: give either the cuts or "
+                             "--balance, not both")
+        tiling = balanced_tiling(seed_table.xy, rows, cols, info.width, info.height)
+        tiles = str(tiling)
+    tiling.grid(info.width, info.height)  # the tiles fit the image
     size = stream_size(seed_table)
     margin = crop_margin(cfg, size)
     n_tiles = rows * cols
@@ -184,7 +192,7 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
             for name in names:
                 children.append(_Child(name, [*argv[name], *zenoh_args(name)], Path(tmp),
                                        verbose))
-            log(f"run: stream {stream}, {rows}x{cols} tiles on {workers} worker"
+            log(f"run: stream {stream}, {tiles} tiles on {workers} worker"
                 f"{'s' if workers > 1 else ''} (margin {margin} px), "
                 + ", ".join(f"{c.name} pid {c.proc.pid} (tcp/127.0.0.1:{ports[c.name]})"
                             for c in children))
@@ -244,7 +252,7 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
 def _run(args: argparse.Namespace) -> int:
     s = run_pipeline(args.video, args.seeds, args.out, workers=args.workers, tiles=args.tiles,
                      config=args.config, frames=args.frames, births=args.births,
-                     no_detect=args.no_detect, rate=args.rate,
+                     no_detect=args.no_detect, rate=args.rate, balance=args.balance,
                      stats=args.stats, verbose=args.verbose)
     lat = s.get("latency_p50_ms")
     print(f"{args.out}: {s.get('frames', 0) + 1} frames through {s['workers']} worker"
@@ -271,7 +279,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, default=1, help="tracker worker processes "
                    "(default 1: on one host one worker's threads use every core)")
     p.add_argument("--tiles", metavar="RxC", help="tiling (default: 1x1 for one worker, "
-                   "else the squarest grid with two tiles a worker, e.g. 2x2 for 2)")
+                   "else the squarest grid with two tiles a worker, e.g. 2x2 for 2); cuts "
+                   "may be given in px: 2x4@x=540,1036,1358@y=648")
+    p.add_argument("--balance", action="store_true", help="cut the tiles where each holds "
+                   "about as many seeded people (at the quantiles of their positions) "
+                   "rather than evenly: the busiest tile sets the pace")
     p.add_argument("--config", help="tracker configuration (TOML, as for crowdtrack track)")
     p.add_argument("--no-detect", action="store_true", help=NO_DETECT_HELP)
     p.add_argument("--frames", type=int, help="stop after this many frames")

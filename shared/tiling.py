@@ -4,8 +4,13 @@ A :class:`Grid` cuts a ``width x height`` image into ``rows x cols`` tiles,
 numbered row-major (tile ``t`` is row ``t // cols``, column ``t % cols``). Tile
 edges are integers, the tiles are half-open rectangles ``[x0, x1) x [y0, y1)``
 and cover the image exactly, without overlap. A worker receives its tile's
-:meth:`Grid.crop` (the tile plus a margin, the halo) and owns the targets whose
-centre :meth:`Grid.tile_of` puts in its tile.
+:meth:`Grid.crop` (the tile plus a margin) and owns the targets whose centre
+:meth:`Grid.tile_of` puts in its tile.
+
+The cuts are even unless a tiling says where they go (``"2x4@x=540,1036,1358@y=648"``,
+:func:`parse_tiling`): :func:`balanced_tiling` puts them at the quantiles of the
+people's positions, so that every tile holds about as many (a crowd is rarely even,
+and the busiest tile sets the pace of the frame).
 """
 
 from __future__ import annotations
@@ -17,7 +22,7 @@ import numpy as np
 
 from crowdtrack.errors import InputError
 
-__all__ = ["Grid", "parse_tiles", "round_robin"]
+__all__ = ["Grid", "Tiling", "balanced_tiling", "parse_tiles", "parse_tiling", "round_robin"]
 
 Rect = tuple[int, int, int, int]
 
@@ -29,11 +34,84 @@ def round_robin(workers: int, tiles: int) -> list[list[int]]:
 
 
 def parse_tiles(text: str) -> tuple[int, int]:
-    """``"RxC"`` (e.g. ``"2x2"``, ``"1x4"``) -> ``(rows, cols)``; InputError otherwise."""
-    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", str(text))
+    """``"RxC"`` (e.g. ``"2x2"``, ``"1x4"``, with or without cuts, :func:`parse_tiling`)
+    -> ``(rows, cols)``; InputError otherwise."""
+    t = parse_tiling(text)
+    return t.rows, t.cols
+
+
+_TILING = re.compile(r"\s*(\d+)\s*[xX]\s*(\d+)\s*((?:@\s*[xy]\s*=\s*[\d,\s]*)*)")
+
+
+@dataclass(frozen=True)
+class Tiling:
+    """A tiling as services are given it: ``rows x cols`` tiles, with the inner column
+    cuts ``xs`` (``cols - 1`` px, increasing) and row cuts ``ys`` (``rows - 1``), or
+    empty for even ones."""
+
+    rows: int
+    cols: int
+    xs: tuple[int, ...] = ()
+    ys: tuple[int, ...] = ()
+
+    def grid(self, width: int, height: int) -> Grid:
+        """The tiles of a ``width x height`` image (InputError if the cuts do not fit)."""
+        return Grid(width, height, self.rows, self.cols, xs=self.xs, ys=self.ys)
+
+    def __str__(self) -> str:
+        text = f"{self.rows}x{self.cols}"
+        if self.xs:
+            text += "@x=" + ",".join(map(str, self.xs))
+        if self.ys:
+            text += "@y=" + ",".join(map(str, self.ys))
+        return text
+
+
+def parse_tiling(text: str) -> Tiling:
+    """``"RxC"`` with even cuts, or ``"RxC@x=X1,X2,...@y=Y1,..."`` with the inner
+    column and row cuts in px (either list may be left out: even cuts there), as
+    :func:`balanced_tiling` writes them. InputError naming the problem otherwise."""
+    m = _TILING.fullmatch(str(text))
     if not m or int(m.group(1)) < 1 or int(m.group(2)) < 1:
-        raise InputError(f"--tiles {text!r}: expected ROWSxCOLS with both >= 1, e.g. 2x2 or 1x4")
-    return int(m.group(1)), int(m.group(2))
+        raise InputError(f"--tiles {text!r}: expected ROWSxCOLS with both >= 1, e.g. 2x2 or "
+                         "1x4 (optionally with cuts: 2x4@x=540,1036,1358@y=648)")
+    rows, cols = int(m.group(1)), int(m.group(2))
+    cuts: dict[str, tuple[int, ...]] = {}
+    for part in filter(None, (p.strip() for p in m.group(3).split("@"))):
+        axis, _, values = part.partition("=")
+        axis = axis.strip()
+        if axis in cuts:
+            raise InputError(f"--tiles {text!r}: @{axis}= given twice")
+        try:
+            cuts[axis] = tuple(int(v) for v in values.split(",") if v.strip())
+        except ValueError:
+            raise InputError(f"--tiles {text!r}: @{axis}= takes integers, px") from None
+    xs, ys = cuts.get("x", ()), cuts.get("y", ())
+    for axis, vals, n in (("x", xs, cols), ("y", ys, rows)):
+        if vals and len(vals) != n - 1:
+            raise InputError(f"--tiles {text!r}: @{axis}= gives {len(vals)} cuts, "
+                             f"{rows}x{cols} tiles have {n - 1}")
+        if any(b <= a for a, b in zip(vals, vals[1:], strict=False)) or any(v <= 0 for v in vals):
+            raise InputError(f"--tiles {text!r}: @{axis}= cuts must be > 0 and increasing")
+    return Tiling(rows, cols, xs, ys)
+
+
+def balanced_tiling(xy: np.ndarray, rows: int, cols: int, width: int, height: int) -> Tiling:
+    """``rows x cols`` tiles of a ``width x height`` image cut at the quantiles of the
+    points ``xy`` ``(N, 2)`` px (the seeds): rows hold about as many points each, and
+    so do columns (even cuts where there are too few points to say)."""
+    xy = np.asarray(xy, np.float64).reshape(-1, 2)
+
+    def cuts(v: np.ndarray, n: int, size: int) -> tuple[int, ...]:
+        if n < 2 or len(v) < 2 * n:
+            return ()  # even
+        q = np.clip(np.rint(np.quantile(v, np.arange(1, n) / n)).astype(int), 1, size - 1)
+        if np.any(np.diff(q) < 1):  # many people on one line: even cuts
+            return ()
+        return tuple(int(c) for c in q)
+
+    ok = np.isfinite(xy).all(axis=1)
+    return Tiling(rows, cols, cuts(xy[ok, 0], cols, width), cuts(xy[ok, 1], rows, height))
 
 
 @dataclass(frozen=True)
@@ -41,13 +119,16 @@ class Grid:
     """``rows x cols`` tiles over a ``width x height`` image (pixels).
 
     Tile column ``c`` spans ``x`` in ``[c * width // cols, (c + 1) * width // cols)``,
-    rows likewise; every tile is at least 1 px wide and high.
+    rows likewise, unless ``xs`` (``cols - 1`` inner column cuts, px) and ``ys`` (row
+    cuts) say where; every tile is at least 1 px wide and high.
     """
 
     width: int
     height: int
     rows: int = 1
     cols: int = 1
+    xs: tuple[int, ...] = ()
+    ys: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         for name in ("width", "height", "rows", "cols"):
@@ -57,6 +138,14 @@ class Grid:
         if self.cols > self.width or self.rows > self.height:
             raise InputError(f"{self.rows}x{self.cols} tiles do not fit a {self.width}x"
                              f"{self.height} image (at most one tile per pixel); use fewer tiles")
+        for axis, cuts, n, size in (("x", self.xs, self.cols, self.width),
+                                    ("y", self.ys, self.rows, self.height)):
+            if cuts and (len(cuts) != n - 1 or cuts[0] <= 0 or cuts[-1] >= size
+                         or any(b <= a for a, b in zip(cuts, cuts[1:], strict=False))):
+                raise InputError(f"tile cuts {axis}={','.join(map(str, cuts))} do not cut a "
+                                 f"{self.width}x{self.height} image into {self.rows}x"
+                                 f"{self.cols} tiles (give {n - 1} increasing cuts inside "
+                                 f"0..{size})")
 
     @property
     def tiles(self) -> int:
@@ -66,11 +155,15 @@ class Grid:
     @property
     def x_edges(self) -> np.ndarray:
         """``(cols + 1,)`` int64 column edges, px, from 0 to width."""
+        if self.xs:
+            return np.array([0, *self.xs, self.width], np.int64)
         return np.arange(self.cols + 1, dtype=np.int64) * self.width // self.cols
 
     @property
     def y_edges(self) -> np.ndarray:
         """``(rows + 1,)`` int64 row edges, px, from 0 to height."""
+        if self.ys:
+            return np.array([0, *self.ys, self.height], np.int64)
         return np.arange(self.rows + 1, dtype=np.int64) * self.height // self.rows
 
     def _check(self, t: int) -> tuple[int, int]:

@@ -35,11 +35,12 @@ def _points(tracks, frame):
     return dict(zip(tracks.ids[m].tolist(), tracks.xy[m], strict=True))
 
 
-def _assert_same(a_path: Path, b_path: Path) -> None:
-    """Same ids in every frame, every point within 0.5 px."""
+def _assert_same(a_path: Path, b_path: Path, frames: int | None = None) -> None:
+    """Same ids in every frame (of the first ``frames``), every point within 0.5 px."""
     a, b = read_tracks(a_path), read_tracks(b_path)
-    assert sorted(set(a.frame.tolist())) == sorted(set(b.frame.tolist()))
-    for f in sorted(set(a.frame.tolist())):
+    fa = sorted(g for g in set(a.frame.tolist()) if frames is None or g < frames)
+    assert fa == sorted(set(b.frame.tolist()))
+    for f in fa:
         pa, pb = _points(a, f), _points(b, f)
         assert set(pa) == set(pb), f"frame {f}: ids differ"
         d = np.array([np.linalg.norm(pa[i] - pb[i]) for i in pa])
@@ -78,6 +79,13 @@ def test_run_equals_track_on_a_generated_scene(tmp_path):
     assert r.returncode == 0, r.stderr + r.stdout
     assert "frames/s" in r.stdout
     _assert_same(ref, out)
+    # tiles cut where each holds about as many people: the same tracks again
+    balanced = tmp_path / "balanced.csv"
+    r = _cli("run", str(video), "--seeds", str(scene / "seeds.csv"), "--out", str(balanced),
+             "--workers", "2", "--tiles", "2x2", "--balance", "--frames", "20")
+    assert r.returncode == 0, r.stderr + r.stdout
+    assert "2x2@x=" in r.stdout and "@y=" in r.stdout, r.stdout
+    _assert_same(ref, balanced, frames=20)
     # people walked in: the detector (on by default) found them in the tiles as in one
     # process, tentative first
     t = read_tracks(out)

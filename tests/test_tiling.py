@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from crowdtrack.errors import InputError
-from crowdtrack.tiling import Grid, parse_tiles
+from crowdtrack.tiling import Grid, balanced_tiling, parse_tiles, parse_tiling
 
 SHAPES = [(1920, 1080, 2, 2), (320, 240, 1, 1), (101, 37, 3, 4), (7, 5, 5, 7), (640, 480, 1, 4)]
 
@@ -92,3 +92,57 @@ def test_bad_grids():
         Grid(4, 4, 1, 5)
     with pytest.raises(ValueError, match="width"):
         Grid(0, 4)
+
+
+def test_tilings_with_cuts_parse_print_and_cut_there():
+    t = parse_tiling(" 2x4 @x=540,1036,1358 @y=648 ")
+    assert (t.rows, t.cols, t.xs, t.ys) == (2, 4, (540, 1036, 1358), (648,))
+    assert parse_tiling(str(t)) == t and str(t) == "2x4@x=540,1036,1358@y=648"
+    assert parse_tiles(str(t)) == (2, 4)
+    assert parse_tiling("1x3@x=10,20") == parse_tiling("1x3@x=10,20@y=")
+    g = t.grid(1920, 1080)
+    assert g.rect(0) == (0, 0, 540, 648) and g.rect(7) == (1358, 648, 1920, 1080)
+    cover = np.zeros((1080, 1920), np.int32)
+    for k in range(g.tiles):
+        x0, y0, x1, y1 = g.rect(k)
+        cover[y0:y1, x0:x1] += 1
+    assert (cover == 1).all()
+    xy = np.random.default_rng(1).uniform([0, 0], [1920, 1080], (400, 2))
+    for (x, y), k in zip(xy, g.tile_of(xy), strict=True):
+        x0, y0, x1, y1 = g.rect(int(k))
+        assert x0 <= x < x1 and y0 <= y < y1
+    assert parse_tiling("2x2@y=10").grid(100, 100).rect(3) == (50, 10, 100, 100)
+
+
+@pytest.mark.parametrize(("text", "needle"), [
+    ("2x4@x=540", "gives 1 cuts, 2x4 tiles have 3"), ("2x4@x=9,5,7", "increasing"),
+    ("2x2@x=0", "> 0"), ("2x2@x=5@x=6", "given twice"), ("2x2@z=4", "expected ROWSxCOLS"),
+    ("2x2@x=a", "expected ROWSxCOLS")])
+def test_bad_cuts_are_refused_naming_the_problem(text, needle):
+    with pytest.raises(InputError, match=needle):
+        parse_tiling(text)
+
+
+def test_cuts_that_do_not_fit_the_image_are_refused():
+    with pytest.raises(InputError, match="do not cut a 500x300 image"):
+        parse_tiling("1x2@x=700").grid(500, 300)
+
+
+def test_balanced_tiling_gives_every_tile_about_as_many_people():
+    rng = np.random.default_rng(0)
+    # a crowd packed into the lower right: even tiles hold 5 to 1000+ people
+    xy = np.vstack([rng.uniform([0, 0], [1920, 1080], (200, 2)),
+                    rng.normal([1500, 900], [150, 80], (2300, 2)).clip([0, 0], [1919, 1079])])
+    even = Grid(1920, 1080, 2, 4)
+    counts = np.bincount(even.tile_of(xy), minlength=8)
+    assert counts.max() > 10 * counts.min()
+    g = balanced_tiling(xy, 2, 4, 1920, 1080).grid(1920, 1080)
+    # rows and columns are cut at quantiles (to the pixel): each holds its share
+    rows = np.searchsorted(g.y_edges[1:-1], xy[:, 1], side="right")
+    cols = np.searchsorted(g.x_edges[1:-1], xy[:, 0], side="right")
+    assert np.ptp(np.bincount(rows)) <= 0.01 * len(xy)
+    assert np.ptp(np.bincount(cols)) <= 0.01 * len(xy)
+    counts = np.bincount(g.tile_of(xy), minlength=8)
+    assert counts.max() < 3 * counts.min()
+    # too few people to say: even cuts
+    assert balanced_tiling(xy[:3], 2, 4, 1920, 1080).grid(1920, 1080) == even

@@ -20,7 +20,7 @@ from crowdtrack.net import qos
 from crowdtrack.net.health import Health
 from crowdtrack.net.presence import Presence, declare_token
 from crowdtrack.net.session import open_session, poll_until
-from crowdtrack.tiling import Grid, parse_tiles
+from crowdtrack.tiling import Grid, parse_tiling
 from crowdtrack.wire import keys
 from crowdtrack.wire.messages import Frame, Seeds
 
@@ -102,8 +102,7 @@ def plan_ingest(stream: str, width: int, height: int, config: IngestConfig) -> I
     if config.tiles is None:
         grid = Grid(width, height, 1, 1)
         return IngestPlan(grid, False, ((0, 0, width, height),), (keys.frames(stream),))
-    rows, cols = parse_tiles(config.tiles)
-    grid = Grid(width, height, rows, cols)
+    grid = parse_tiling(config.tiles).grid(width, height)
     return IngestPlan(grid, True, tuple(grid.crop(t, config.margin) for t in range(grid.tiles)),
                       tuple(keys.frames(stream, t) for t in range(grid.tiles)))
 

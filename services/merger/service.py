@@ -40,7 +40,7 @@ from crowdtrack.net.mailbox import Mailbox
 from crowdtrack.net.options import ZenohOptions
 from crowdtrack.net.presence import Presence, declare_token
 from crowdtrack.net.session import open_session
-from crowdtrack.tiling import Grid, parse_tiles
+from crowdtrack.tiling import Tiling, parse_tiling
 from crowdtrack.tracking.command import tracks_table
 from crowdtrack.tracking.config import PipelineConfig, TrackerConfig
 from crowdtrack.tracking.entries import Peaks
@@ -298,7 +298,8 @@ def run_merger(stream: str, grid_text: str, config: TrackerConfig, zenoh: ZenohO
         Both default to the configuration's ``[pipeline]`` values.
     """
     keys.check_stream(stream)
-    rows, cols = parse_tiles(grid_text)
+    tiling = parse_tiling(grid_text)
+    rows, cols = tiling.rows, tiling.cols
     tiles = rows * cols
     limits = config.pipeline
     wait_timeout = limits.wait_timeout if wait_timeout is None else wait_timeout
@@ -348,7 +349,7 @@ def run_merger(stream: str, grid_text: str, config: TrackerConfig, zenoh: ZenohO
             trackers = stack.enter_context(Presence(session, keys.alive_any(stream, "tracker")))
             failover = _Failover(stream, tiles, workers, assign_pub, inbox, counters, log,
                                  trackers)
-            _serve(session, stream, (rows, cols), config, inbox, tracks_pub, state_pub,
+            _serve(session, stream, tiling, config, inbox, tracks_pub, state_pub,
                    counters, frames, tile_timeout, log, stop,
                    Path(checkpoint) if checkpoint else None, failover)
         except KeyboardInterrupt:
@@ -438,7 +439,7 @@ def _save_checkpoint(path: Path, frame: int, state_payload: bytes, merger: TileM
     os.replace(tmp, path)
 
 
-def _load_checkpoint(path: Path, config, grid_rc, stream: str):
+def _load_checkpoint(path: Path, config, tiling: Tiling, stream: str):
     """``(frame, State payload, TileMerger)`` from a checkpoint; InputError if unreadable."""
     try:
         with np.load(path) as z:
@@ -451,19 +452,19 @@ def _load_checkpoint(path: Path, config, grid_rc, stream: str):
                          "afresh") from None
     if st.stream != stream:
         raise InputError(f"{path}: a checkpoint of stream {st.stream!r}, not {stream!r}")
-    grid = Grid(int(width), int(height), *grid_rc)
+    grid = tiling.grid(int(width), int(height))
     return frame, payload, TileMerger.restored(st.dynamics(), config, grid, size, ever,
                                                next_id)
 
 
-def _serve(session, stream, grid_rc, config, inbox: _Inbox, tracks_pub, state_pub, counters,
+def _serve(session, stream, tiling, config, inbox: _Inbox, tracks_pub, state_pub, counters,
            frames, tile_timeout, log, stop, checkpoint: Path | None = None,
            failover: _Failover | None = None) -> None:
-    tiles = grid_rc[0] * grid_rc[1]
+    tiles = tiling.rows * tiling.cols
     merger = None
     last = 0
     if checkpoint is not None and checkpoint.is_file():
-        last, payload, merger = _load_checkpoint(checkpoint, config, grid_rc, stream)
+        last, payload, merger = _load_checkpoint(checkpoint, config, tiling, stream)
         inbox.last = last
         if failover is not None:  # hand-overs in flight when the last merger stopped
             failover.restore(parse(payload, expect=State).moves, last)
@@ -536,7 +537,7 @@ def _serve(session, stream, grid_rc, config, inbox: _Inbox, tracks_pub, state_pu
                 f"after {tile_timeout:g} s; merging without them")
         if merger is None:
             p = next(iter(got.values()))
-            grid = Grid(p.width, p.height, *grid_rc)
+            grid = tiling.grid(p.width, p.height)
             try:
                 merger = TileMerger(seeds, config, grid, stream_size(seeds))
             except ValueError as exc:  # seeds in the detector's id range

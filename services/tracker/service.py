@@ -42,7 +42,7 @@ from crowdtrack.net.mailbox import Mailbox
 from crowdtrack.net.options import ZenohOptions
 from crowdtrack.net.presence import Presence, declare_token
 from crowdtrack.net.session import open_session
-from crowdtrack.tiling import Grid
+from crowdtrack.tiling import Grid, Tiling
 from crowdtrack.tracking.config import PipelineConfig, TrackerConfig
 from crowdtrack.tracking.patches import features
 from crowdtrack.tracking.tiled import (
@@ -367,10 +367,11 @@ def run_worker(stream: str, tiles: list[int], grid_text: str, config: TrackerCon
             before giving up with an error naming what is missing (default: the
             configuration's ``[pipeline] wait_timeout``).
     """
-    from crowdtrack.tiling import parse_tiles
+    from crowdtrack.tiling import parse_tiling
 
     keys.check_stream(stream)
-    rows, cols = parse_tiles(grid_text)
+    tiling = parse_tiling(grid_text)
+    rows, cols = tiling.rows, tiling.cols
     for t in tiles:
         if not 0 <= t < rows * cols:
             raise InputError(f"--tile {t}: not one of the {rows}x{cols} grid's tiles "
@@ -413,7 +414,7 @@ def run_worker(stream: str, tiles: list[int], grid_text: str, config: TrackerCon
                                    lambda: counters.report(inbox)))
         try:
             counters.state = "waiting"
-            _serve(session, stream, tiles, (rows, cols), config, inbox, links, counters,
+            _serve(session, stream, tiles, tiling, config, inbox, links, counters,
                    wait_timeout, worker, log, stop, resend)
         except KeyboardInterrupt:
             pass
@@ -550,7 +551,7 @@ def _seed_table(msg: Seeds) -> SeedTable:
                      wh=np.stack([msg.w, msg.h], axis=1))
 
 
-def _serve(session, stream, tiles, grid_rc, config, inbox: _Inbox, links: _Links, counters,
+def _serve(session, stream, tiles, tiling, config, inbox: _Inbox, links: _Links, counters,
            wait_timeout, worker, log, stop, resend) -> None:
     def query_seeds() -> bool:
         if inbox.seeds is None:
@@ -566,7 +567,7 @@ def _serve(session, stream, tiles, grid_rc, config, inbox: _Inbox, links: _Links
         size = stream_size(seeds)
         halo = halo_width(config, size)
         inbox.set_model_check(model_check(config, size))
-        ctx = _Context(stream, None, grid_rc, config, size, halo, TileHosting(worker, log=log),
+        ctx = _Context(stream, None, tiling, config, size, halo, TileHosting(worker, log=log),
                        inbox, links, counters,
                        wait_timeout, worker, stop, resend, log)
         _loop(ctx, None)
@@ -580,33 +581,41 @@ def _serve(session, stream, tiles, grid_rc, config, inbox: _Inbox, links: _Links
         return
     seeds = _seed_table(inbox.seeds)
     first = inbox.frames[(tiles[0], 0)]
-    grid = Grid(first.width, first.height, *grid_rc)
+    try:
+        grid = tiling.grid(first.width, first.height)
+    except InputError as exc:
+        raise InputError(f"--tiles {tiling}: {exc}") from None
     size = stream_size(seeds)
     halo = halo_width(config, size)
     inbox.set_model_check(model_check(config, size))
     trackers = {}
     for t in tiles:
         fr = inbox.frames[(t, 0)]
-        _check_crop(fr, grid_rc, config, size)
+        _check_crop(fr, grid, config, size)
         trackers[t] = TileTracker(t, grid, config, seeds, inbox.pixels[(t, 0)], tuple(fr.origin),
                                   size, halo)
         inbox.expect[t] = (fr.width, fr.height, tuple(fr.rect))
     counters.state = "running"
     log(f"{len(seeds.ids)} seeds; halo {halo:.0f} px; targets per tile "
         + ", ".join(f"{t}: {len(trackers[t].ids)}" for t in tiles))
-    ctx = _Context(stream, grid, grid_rc, config, size, halo,
+    ctx = _Context(stream, grid, tiling, config, size, halo,
                    TileHosting(worker, trackers, log), inbox, links, counters, wait_timeout,
                    worker, stop, resend, log)
     _loop(ctx, 0)
 
 
-def _check_crop(fr: Frame, grid_rc, config, size: float) -> None:
-    """InputError if the crop is cut for another grid or with too small a margin."""
+def _check_crop(fr: Frame, grid: Grid, config, size: float) -> None:
+    """InputError if the crop is cut for another grid (or other cuts) or with too small
+    a margin."""
     t = fr.tile
-    if tuple(fr.grid) != grid_rc:
+    if tuple(fr.grid) != (grid.rows, grid.cols):
         raise InputError(f"frames of tile {t} are cut for a {fr.grid[0]}x{fr.grid[1]} grid, "
-                         f"this worker was started for {grid_rc[0]}x{grid_rc[1]}: give "
+                         f"this worker was started for {grid.rows}x{grid.cols}: give "
                          "ingest, merger and workers the same --tiles")
+    if tuple(fr.rect) != grid.crop(t, fr.margin):
+        raise InputError(f"frames of tile {t} are cut at {tuple(fr.rect)}, this worker's "
+                         f"tiling cuts it at {grid.crop(t, fr.margin)}: give ingest, merger "
+                         "and workers the same --tiles (with the same @x=/@y= cuts)")
     need = crop_margin(config, size)
     if fr.margin < need:
         raise InputError(f"frames of tile {t} carry a {fr.margin} px margin; this "
@@ -653,9 +662,12 @@ def _idle(ctx: _Context) -> int | None:
         fr = inbox.frames[have[0][::-1]] if have else None
         newest = max(inbox.states, default=None)
         if fr is not None:
-            _check_crop(fr, ctx.grid_rc, ctx.config, ctx.size)
             if ctx.grid is None:
-                ctx.grid = Grid(fr.width, fr.height, *ctx.grid_rc)
+                try:
+                    ctx.grid = ctx.tiling.grid(fr.width, fr.height)
+                except InputError as exc:
+                    raise InputError(f"--tiles {ctx.tiling}: {exc}") from None
+            _check_crop(fr, ctx.grid, ctx.config, ctx.size)
             ctx.counters.state = "running"
             # the loop goes on from a frame whose state is (or will be) here: states
             # older than the newest were let go while idle
@@ -672,7 +684,7 @@ class _Context:
 
     stream: str
     grid: Grid | None  # None until a spare sees its first crop
-    grid_rc: tuple[int, int]
+    tiling: Tiling
     config: TrackerConfig
     size: float
     halo: float
@@ -685,6 +697,11 @@ class _Context:
     stop: object
     resend: _Resender
     log: object
+
+    @property
+    def grid_rc(self) -> tuple[int, int]:
+        """``(rows, cols)`` of the stream's tiling."""
+        return self.tiling.rows, self.tiling.cols
 
     @property
     def trackers(self) -> dict:

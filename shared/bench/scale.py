@@ -82,10 +82,14 @@ def _one_run(link, scene, ref, gt, workers: int, args, tmp: Path,
     from crowdtrack.eval import evaluate
     from crowdtrack.io.tables import read_tracks
     from crowdtrack.run import service_argv
+    from crowdtrack.tiling import balanced_tiling, parse_tiles
     from crowdtrack.tracking.config import TrackerConfig
     from crowdtrack.tracking.tiled import crop_margin, stream_size
 
     tiles = balanced_tiles(workers, args.tiles_per_worker)
+    if not args.even:  # cut where each tile holds about as many people
+        rows, cols = parse_tiles(tiles)
+        tiles = str(balanced_tiling(scene["seeds"].xy, rows, cols, *scene["size"]))
     cfg = TrackerConfig()
     size = stream_size(scene["seeds"])
     margin = crop_margin(cfg, size)
@@ -180,6 +184,7 @@ def _one_run(link, scene, ref, gt, workers: int, args, tmp: Path,
 def run_scale(args: argparse.Namespace) -> int:
     from crowdtrack.bench.hosts import Link, unavailable
     from crowdtrack.bench.pipeline import stadium_reference
+    from crowdtrack.io.video import open_video
 
     why = unavailable()
     if why:
@@ -197,7 +202,9 @@ def run_scale(args: argparse.Namespace) -> int:
         for n in people:
             _, files, seeds, ref, _, gt_cut, acc_ref = stadium_reference(
                 tmp / f"stadium-{n}", n, args.frames, args.seed, args.size)
-            scene = {"video": files.video, "seeds_path": files.seeds, "seeds": seeds}
+            info, _ = open_video(str(files.video))
+            scene = {"video": files.video, "seeds_path": files.seeds, "seeds": seeds,
+                     "size": (info.width, info.height)}
             base = None
             for k in hosts:
                 r = _one_run(link, scene, ref, gt_cut, k, args, tmp)
@@ -250,7 +257,7 @@ def run_scale(args: argparse.Namespace) -> int:
             "benchmark": "scale", "frames": args.frames, "cpu": args.cpu,
             "service_cpu": args.service_cpu, "delay_ms": link.delay_ms,
             "rate_mbit": link.rate_mbit, "shaping": shaping, "paced": args.paced,
-            "tiles_per_worker": args.tiles_per_worker,
+            "tiles_per_worker": args.tiles_per_worker, "even": args.even,
             "runs": runs})
     if args.plot and runs:
         _plot(runs, Path(args.plot))
