@@ -146,3 +146,18 @@ def test_balanced_tiling_gives_every_tile_about_as_many_people():
     assert counts.max() < 3 * counts.min()
     # too few people to say: even cuts
     assert balanced_tiling(xy[:3], 2, 4, 1920, 1080).grid(1920, 1080) == even
+
+
+def test_a_worker_refuses_crops_cut_for_other_cuts_naming_the_way_out():
+    from crowdtrack.tracker.service import _check_crop
+    from crowdtrack.tracking.config import TrackerConfig
+    from crowdtrack.wire.messages import Frame
+
+    config = TrackerConfig()
+    even, cut = Grid(640, 400, 1, 2), parse_tiling("1x2@x=200").grid(640, 400)
+    x0, y0, x1, y1 = even.crop(1, 80)
+    fr = Frame.from_image("s", 0, 0.0, np.zeros((y1 - y0, x1 - x0, 3), np.uint8), width=640,
+                          height=400, tile=1, origin=(x0, y0), grid=(1, 2), margin=80)
+    _check_crop(fr, even, config, 12.0)  # cut as this worker cuts
+    with pytest.raises(InputError, match="the same --tiles .with the same @x=/@y= cuts"):
+        _check_crop(fr, cut, config, 12.0)

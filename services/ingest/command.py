@@ -55,9 +55,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--births", help="births CSV (frame,id,x,y,w,h): each row published as a "
                    "seeds message for its frame, right after that frame")
     p.add_argument("--tiles", metavar="RxC", help="cut each frame into R x C tiles and publish "
-                   "one crop per tile (default: whole frames)")
-    p.add_argument("--margin", type=int, metavar="PX", help="halo around each tile, px "
-                   "(default 120)")
+                   "one crop per tile (default: whole frames); cuts may be given in px: "
+                   "2x4@x=540,1036,1358@y=648 (as crowdtrack run --balance makes them)")
+    p.add_argument("--margin", type=int, metavar="PX", help="pixels around each tile in its "
+                   "crop (default 120; the workers say what they need)")
     p.add_argument("--encoding", choices=ENCODINGS, help="frame pixels on the wire (default "
                    "raw; zlib and png are lossless and smaller, jpeg is lossy; "
                    "docs/PROTOCOL.md measures them)")

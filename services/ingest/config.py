@@ -31,11 +31,12 @@ class _Model(BaseModel):
 class IngestConfig(_Model):
     """How ingest cuts, encodes, paces and hands out the frames."""
 
-    tiles: str | None = Field(None, max_length=16, description="ROWSxCOLS tiles (e.g. 2x2): "
-                              "each tile's crop on frames/<tile>; none: whole frames on "
-                              "frames/all")
-    margin: int = Field(120, ge=0, le=4096, description="halo around each tile in its crop, "
-                        "px (>= search radius + proximity range + longest group edge)")
+    tiles: str | None = Field(None, max_length=1024, description="ROWSxCOLS tiles (e.g. 2x2, "
+                              "or with cuts in px: 2x4@x=540,1036,1358@y=648): each tile's "
+                              "crop on frames/<tile>; none: whole frames on frames/all")
+    margin: int = Field(120, ge=0, le=4096, description="pixels around each tile in its "
+                        "crop (what the workers' search windows read: crowdtrack run "
+                        "gives tiled.crop_margin)")
     encoding: Literal["raw", "zlib", "png", "jpeg"] = Field(
         DEFAULT_ENCODING, description="frame pixels on the wire: raw, zlib, png (lossless) or "
         "jpeg (lossy: trackers would not see the source's pixels)")

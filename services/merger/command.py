@@ -38,7 +38,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "docs/PROTOCOL.md.",
     )
     p.add_argument("--stream", required=True, help="stream name")
-    p.add_argument("--tiles", required=True, metavar="RxC", help="the stream's tiling")
+    p.add_argument("--tiles", required=True, metavar="RxC", help="the stream's tiling, cuts "
+                   "included (the same as ingest's and the workers')")
     p.add_argument("--config", help="tracker configuration (TOML, the workers' file)")
     p.add_argument("--no-detect", action="store_true", help=NO_DETECT_HELP)
     p.add_argument("--out", help="also write every frame's tracks to this CSV at the end "

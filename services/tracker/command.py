@@ -64,7 +64,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--stream", required=True, help="stream name")
     p.add_argument("--tiles", required=True, metavar="RxC",
-                   help="the stream's tiling (the same as ingest's and the merger's)")
+                   help="the stream's tiling, cuts included (the same as ingest's and the "
+                   "merger's)")
     p.add_argument("--tile", type=int, action="append", default=[], metavar="T",
                    help="a tile this worker serves (repeatable), 0..R*C-1, row-major; none: a "
                    "spare, given tiles by the merger (a dead worker's, or one of the busiest "

@@ -63,14 +63,19 @@ def log_tail(path: Path, lines: int = 3) -> str:
     return " | ".join(text[-lines:]) if text else "(no output)"
 
 
-def wait_for_line(path: Path, needle: str, proc: subprocess.Popen, timeout: float) -> None:
+def wait_for_line(path: Path, needle: str, proc: subprocess.Popen, timeout: float,
+                  others: dict[str, tuple[subprocess.Popen, Path]] | None = None) -> None:
     """Return once ``needle`` is in the log at ``path`` (a process saying it is ready);
-    CrowdtrackError if ``proc`` exits first or ``timeout`` s pass."""
+    CrowdtrackError if ``proc`` (or one of ``others``, name -> (process, its log)) exits
+    first or ``timeout`` s pass."""
     deadline = time.monotonic() + timeout
     while needle not in (path.read_text(errors="replace") if path.is_file() else ""):
         if proc.poll() is not None:
             raise CrowdtrackError(f"{path.stem} exited with {proc.returncode}: "
                                   f"{log_tail(path)}")
+        for name, (p, log) in (others or {}).items():
+            if p.poll() is not None:
+                raise CrowdtrackError(f"{name} exited with {p.returncode}: {log_tail(log)}")
         if time.monotonic() > deadline:
             raise CrowdtrackError(f"{path.stem}: no {needle!r} after {timeout:g} s")
         time.sleep(0.05)

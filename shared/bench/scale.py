@@ -125,7 +125,8 @@ def _one_run(link, scene, ref, gt, workers: int, args, tmp: Path,
             # CPU, bytes and time from the first frame's tracks on: start-up (imports,
             # discovery, seeds) is not the pipeline's per-frame work
             wait_for_line(tmp / f"merger-{tag}.log", "tracks of frame 0 published",
-                      procs["merger"], args.timeout)
+                          procs["merger"], args.timeout,
+                          {n: (p, tmp / f"{n}-{tag}.log") for n, p in procs.items()})
             cpu0 = {n: hosts.cpu_seconds(n) for n in names}
             net0 = {n: hosts.traffic(n) for n in names}
             t0 = time.monotonic()
