@@ -138,7 +138,7 @@ def test_bench_scale_on_two_worker_hosts_equals_one_process(tmp_path):
     p = subprocess.run(
         [sys.executable, "-m", "crowdtrack", "bench", "scale", "--people", "120", "--hosts",
          "1,2", "--frames", "6", "--size", "768x480", "--cpu", "0.5", "--json", str(out),
-         "--plot", str(tmp_path / "scale.png")],
+         "--plot", str(tmp_path / "scale.png"), "--repeat", "2"],
         capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr[-2000:]
     assert "efficiency" in p.stdout and "worker hosts" in p.stdout
@@ -146,6 +146,10 @@ def test_bench_scale_on_two_worker_hosts_equals_one_process(tmp_path):
     assert [r["workers"] for r in runs] == [1, 2]
     for r in runs:
         assert r["frames"] == 6 and r["fps"] > 0
+        # two rounds each; the row is one of them (the lower median of two)
+        assert len(r["rounds_fps"]) == 2 and r["fps"] == min(r["rounds_fps"])
+        # tiles cut where each holds about as many people: 1x2 with its cut
+        assert r["tiles"] == "1x1" if r["workers"] == 1 else r["tiles"].startswith("1x2@x=")
         # the same tracks as crowdtrack track
         assert r["equivalence"]["within_half_px"] == 1.0
         assert r["equivalence"]["only_reference"] == r["equivalence"]["only_pipeline"] == 0

@@ -315,7 +315,7 @@ def run_merger(stream: str, grid_text: str, config: TrackerConfig, zenoh: ZenohO
         tracks_pub = stack.enter_context(qos.declare_publisher(session, keys.tracks(stream),
                                                                qos.TRACKS_OFFLINE))
         state_pub = stack.enter_context(qos.declare_publisher(session, keys.state(stream),
-                                                              qos.SEEDS))
+                                                              qos.PIPELINE))
         workers = stack.enter_context(Presence(session, keys.tile_alive_any(stream)))
         stack.enter_context(Health(session, stream, "merger", str(session.zid()),
                                    lambda: counters.report(inbox)))

@@ -454,15 +454,15 @@ class _Links:
         if t in self.props:
             return
         self.props[t] = self.stack.enter_context(qos.declare_publisher(
-            s, keys.proposals(st, t), qos.SEEDS))
+            s, keys.proposals(st, t), qos.PIPELINE))
         self.hands[t] = self.stack.enter_context(qos.declare_publisher(
-            s, keys.handoff(st, t), qos.SEEDS))
+            s, keys.handoff(st, t), qos.PIPELINE))
         self.ckpts[t] = self.stack.enter_context(qos.declare_publisher(
             s, keys.checkpoint(st, t), qos.SEEDS))
         self.ready[t] = self.stack.enter_context(qos.declare_publisher(
             s, keys.ready(st, t), qos.SEEDS))
         self.ghost_pubs[t] = self.stack.enter_context(qos.declare_publisher(
-            s, keys.ghosts(st, t), qos.SEEDS))
+            s, keys.ghosts(st, t), qos.PIPELINE))
 
 
     def unlisten(self, t: int) -> None:

@@ -272,6 +272,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     sc.add_argument("--tiles-per-worker", type=int, default=1, choices=range(1, 9),
                     metavar="N", help="tiles of each worker: the squarest grid of N x hosts "
                     "tiles (default 1; 2 is crowdtrack run's choice)")
+    sc.add_argument("--repeat", type=int, default=1, choices=range(1, 21), metavar="N",
+                    help="run each host count N times, rounds interleaved, and report the "
+                    "run of median frames/s (default 1; these machines are noisy)")
     sc.add_argument("--even", action="store_true", help="cut the tiles evenly (default: "
                     "where each holds about as many seeded people, as run --balance)")
     sc.add_argument("--cpu", default="0.2", help="CPU quota of each worker host, cores "

@@ -206,9 +206,22 @@ def run_scale(args: argparse.Namespace) -> int:
             info, _ = open_video(str(files.video))
             scene = {"video": files.video, "seeds_path": files.seeds, "seeds": seeds,
                      "size": (info.width, info.height)}
+            tries: dict[int, list[dict]] = {k: [] for k in hosts}
+            for rnd in range(args.repeat):  # rounds interleaved: slow spells hit every count
+                for k in hosts:
+                    r = _one_run(link, scene, ref, gt_cut, k, args, tmp)
+                    r["round"] = rnd
+                    tries[k].append(r)
+                    print(f"scale: {len(seeds.ids)} people, {k} worker hosts"
+                          + (f", round {rnd + 1} of {args.repeat}" if args.repeat > 1 else "")
+                          + f": {r['fps']:.2f} frames/s", file=sys.stderr, flush=True)
             base = None
             for k in hosts:
-                r = _one_run(link, scene, ref, gt_cut, k, args, tmp)
+                # the run of median frames/s stands for the count; all are in the JSON
+                by_fps = sorted(tries[k], key=lambda t: t["fps"])
+                r = dict(by_fps[(len(by_fps) - 1) // 2])
+                r["rounds_fps"] = [t["fps"] for t in tries[k]]
+                r["rounds_worker_cpu_seconds"] = [t["worker_cpu_seconds"] for t in tries[k]]
                 if args.paced > 0 and r["fps"] > 0:
                     p = _one_run(link, scene, ref, gt_cut, k, args, tmp,
                                  rate=args.paced * r["fps"])
@@ -217,9 +230,10 @@ def run_scale(args: argparse.Namespace) -> int:
                         "cpu_cores", "equivalence")}
                     r["paced"]["rate"] = args.paced * r["fps"]
                 if k == 1:
-                    base = (r["fps"], r["worker_cpu_seconds"])
+                    base = (r["fps"], float(np.median(r["rounds_worker_cpu_seconds"])))
                 r["efficiency"] = (r["fps"] / (k * base[0])) if base else None
-                r["worker_cpu_vs_one"] = (r["worker_cpu_seconds"] / base[1]) if base else None
+                r["worker_cpu_vs_one"] = (float(np.median(r["rounds_worker_cpu_seconds"]))
+                                          / base[1]) if base else None
                 r.update(people=len(seeds.ids), acc15_track=acc_ref)
                 runs.append(r)
                 eq = r["equivalence"]
@@ -236,8 +250,6 @@ def run_scale(args: argparse.Namespace) -> int:
                     r["worker_bytes_per_frame"] / 1e6, r["bytes_per_frame"]["merger"] / 1e6,
                     "-" if eq["within_half_px"] is None else 100 * eq["within_half_px"],
                     r["acc15"] - acc_ref])
-                print(f"scale: {len(seeds.ids)} people, {k} worker hosts: {r['fps']:.2f} "
-                      f"frames/s", file=sys.stderr, flush=True)
     headers = ["people", "worker hosts", "tiles", "frames", "frames/s", "efficiency",
                "p50 (frames)", "paced p50 (frames)", "merger cores", "ingest cores",
                "worker cores", "worker CPU vs 1 host",
@@ -248,6 +260,9 @@ def run_scale(args: argparse.Namespace) -> int:
     if args.paced > 0:
         print(f"paced p50: ingest paced at {args.paced:g} of the frames/s reached; latency in "
               "frame intervals of that rate")
+    if args.repeat > 1:
+        print(f"each count run {args.repeat} times, rounds interleaved: the row is the run of "
+              "median frames/s; worker CPU vs 1 host compares medians")
     print(f"hosts: workers capped at {args.cpu or 'no cap'} cores each, merger/ingest/router "
           f"at {args.service_cpu or 'no cap'}; links {link.rate_mbit:g} Mbit/s"
           + (f", {link.delay_ms:g} ms each way (netem)" if shaping == "netem"
@@ -259,6 +274,7 @@ def run_scale(args: argparse.Namespace) -> int:
             "service_cpu": args.service_cpu, "delay_ms": link.delay_ms,
             "rate_mbit": link.rate_mbit, "shaping": shaping, "paced": args.paced,
             "tiles_per_worker": args.tiles_per_worker, "even": args.even,
+            "repeat": args.repeat,
             "runs": runs})
     if args.plot and runs:
         _plot(runs, Path(args.plot))

@@ -12,6 +12,10 @@ Per key (docs/PROTOCOL.md explains each choice):
   (they are ingest's credit) and overtake queued frames.
 - tracks, live: reliable, DROP, DATA_HIGH, express: a slow subscriber never holds up
   the merger.
+- the pipeline's per-frame messages (proposals, state, hand-offs, ghosts): reliable,
+  BLOCK, DATA_HIGH: every worker waits for them each frame, so they overtake the crops
+  queued for later frames (ingest sends up to its credit window ahead) rather than
+  wait behind megabytes of them on every link.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ import zenoh
 __all__ = [
     "FRAMES_LIVE",
     "FRAMES_OFFLINE",
+    "PIPELINE",
     "SEEDS",
     "TRACKS_LIVE",
     "TRACKS_OFFLINE",
@@ -66,6 +71,7 @@ class QoS:
 FRAMES_OFFLINE = QoS(block=True)
 FRAMES_LIVE = QoS(block=False)
 SEEDS = QoS(block=True)
+PIPELINE = QoS(block=True, priority="DATA_HIGH")
 TRACKS_OFFLINE = QoS(block=True, priority="DATA_HIGH", express=True)
 TRACKS_LIVE = QoS(block=False, priority="DATA_HIGH", express=True)
 
