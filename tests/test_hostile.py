@@ -174,3 +174,32 @@ def test_a_spare_joining_a_long_stream_takes_its_states_and_crops():
     inbox.forget(5000)  # tracked frame 5000
     assert inbox.foreign(crop(5000))[0] == "late"
     assert inbox.foreign(crop(5010)) is None
+
+
+def test_crops_of_a_tile_let_go_are_dropped_not_filed():
+    """A worker that let a tile go still had its crops queued: filed, they told a later
+    move of the tile back here that its crops were held from then on (the merger fixed the
+    hand-over at a frame whose crop never came, and the stream froze). They are dropped
+    and counted; crops of a tile listened to again are filed from then on."""
+    from crowdtrack.tracker.service import _Inbox
+    from crowdtrack.wire.messages import Frame
+
+    inbox = _Inbox("s", lambda _: None, (1, 2))
+
+    def file(f):
+        fr = Frame.from_image("s", f, 0.0, np.zeros((H, 200, 3), np.uint8), width=W, height=H,
+                              tile=1, origin=(W - 200, 0), grid=(1, 2), margin=40)
+        inbox._take("crowdtrack/s/frames/1", (fr, fr.pixels(), None), 0)
+
+    inbox.listening.add(1)
+    file(3)
+    assert (1, 3) in inbox.frames and inbox.first_crop[1] == 3
+    inbox.listening.discard(1)  # let go (what _Links.unlisten does)
+    del inbox.frames[(1, 3)], inbox.pixels[(1, 3)]
+    inbox.first_crop.pop(1)
+    file(4)
+    assert (1, 4) not in inbox.frames and 1 not in inbox.first_crop
+    assert inbox.drops.counts["tile not listened to"] == 1
+    inbox.listening.add(1)  # moved back here
+    file(9)
+    assert inbox.first_crop[1] == 9

@@ -11,6 +11,7 @@ from crowdtrack.io.tables import Seeds
 from crowdtrack.tiling import Grid
 from crowdtrack.tracking.config import TrackerConfig
 from crowdtrack.tracking.tiled import (
+    GhostSet,
     TileAnswer,
     TileMerger,
     TileTracker,
@@ -22,7 +23,14 @@ from crowdtrack.tracking.tiled import (
 from crowdtrack.tracking.tracker import Tracker
 from crowdtrack.wire.codec import WireError
 from crowdtrack.wire.messages import parse
-from crowdtrack.wire.pipeline import Handoff, Proposals, State, pack_model, unpack_model
+from crowdtrack.wire.pipeline import (
+    Ghosts,
+    Handoff,
+    Proposals,
+    State,
+    pack_model,
+    unpack_model,
+)
 
 SIZE = 12.0
 W, H = 360, 240
@@ -368,6 +376,59 @@ def test_pipeline_messages_round_trip_and_reject_bad_ones():
     wire["model"] = None
     with pytest.raises(WireError, match="model"):
         parse(encode(wire))
+    assert got.modelled is None  # absent: every row modelled
+    ck = parse(Handoff(stream="s", frame=3, tile=0, ids=np.array([7, 8, 9]),
+                       model=pack_model(model.state()),
+                       modelled=np.array([True, False, True])).encode())
+    np.testing.assert_array_equal(ck.modelled, [True, False, True])
+    wire = ck.to_wire()
+    wire["modelled"] = np.array([True])
+    with pytest.raises(WireError, match="modelled"):
+        parse(encode(wire))
+
+
+def test_ghosts_round_trip_and_reject_bad_ones():
+    g = GhostSet(tile=2, frame=7, ids=np.array([4, 9]), origin=np.array([[10, 20], [30, 40]]),
+                 sizes=np.array([2, 1]), pos=np.array([[10.0, 20.0], [11.0, 20.0], [30.0, 41.5]]),
+                 cost=np.array([0.1, 0.2, 0.3]))
+    back = parse(Ghosts.of("s", g).encode(), expect=Ghosts)
+    assert (back.tile, back.frame) == (2, 7)
+    for name in ("ids", "origin", "sizes", "pos", "cost"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(g, name))
+    empty = parse(Ghosts.of("s", GhostSet.empty(1, 7)).encode(), expect=Ghosts)
+    assert empty.ids.size == 0 and empty.pos.shape == (0, 2)
+    from crowdtrack.wire.codec import encode
+
+    for field_, value, needle in (("sizes", np.array([2, 2]), "candidate sizes"),
+                                  ("sizes", np.array([3, 0]), "no candidates"),
+                                  ("ids", np.array([4, 4]), "ids"),
+                                  ("cost", np.array([0.1, np.inf, 0.3]), "cost"),
+                                  ("origin", np.array([[1, 2]]), "origin")):
+        wire = Ghosts.of("s", g).to_wire()
+        wire[field_] = value
+        with pytest.raises(WireError, match=needle):
+            parse(encode(wire))
+
+
+def test_a_replica_without_its_owners_ghosts_is_fixed_at_its_prediction():
+    """A tile solved without a neighbour's ghosts (a lost message): its replicas take one
+    candidate each, at their predicted positions, and the owned targets still answer."""
+    truth = _crowd(frames=3, n=40, seed=5)
+    config = TrackerConfig()
+    grid = Grid(W, H, 2, 2)
+    seeds = Seeds(ids=np.arange(40) + 100, xy=truth[0].copy(), wh=np.full((40, 2), SIZE))
+    size = stream_size(seeds)
+    halo, margin = halo_width(config, size), crop_margin(config, size)
+    img = _frame(truth[0], 0)
+    x0, y0, x1, y1 = grid.crop(0, margin)
+    tt = TileTracker(0, grid, config, seeds, img[y0:y1, x0:x1], (x0, y0), size, halo)
+    nxt = _frame(truth[1], 1)
+    tt.prepare(nxt[y0:y1, x0:x1], (x0, y0), 1)
+    replicas = int((~tt.modelled()).sum())
+    assert replicas > 0 and tt.sources()
+    a = tt.finish([])
+    assert tt.missing_ghosts == replicas
+    assert len(a.ids) == int(tt.modelled().sum()) and np.isfinite(a.pos).all()
 
 
 def test_merger_refuses_reused_ids_and_births_outside_the_image():

@@ -144,6 +144,7 @@ class _Inbox:
         self.expect: dict[int, tuple] = {}  # tile -> (width, height, crop rect) from frame 0
         self.assigns: list[Assign] = []  # tiles the merger gives (to this worker or others)
         self.first_crop: dict[int, int] = {}  # tile -> first frame of its crops received
+        self.listening: set[int] = set()  # tiles whose crops this worker subscribes to
         self.checkpoints: dict[int, Handoff] = {}  # tile -> newest checkpoint (tiles taken)
         self.alternates: dict[tuple[int, int], list] = {}  # other images' crops, pre-seeds
 
@@ -198,6 +199,12 @@ class _Inbox:
             self.drops.drop(problem[0], f"{key}: {problem[1]}")
             return
         if isinstance(msg, Frame):
+            if msg.tile not in self.listening:
+                # a crop still queued when its tile went: filed, it would tell a later
+                # move of the tile here that crops from its frame on are held
+                self.drops.drop("tile not listened to", f"{key}: frame {msg.frame} of tile "
+                                f"{msg.tile}, whose crops this worker no longer takes")
+                return
             known = self.expect.get(msg.tile)
             size = self._image_size()
             filed = self.frames.get((msg.tile, msg.frame))
@@ -446,6 +453,7 @@ class _Links:
         moving here) and declare its publishers."""
         s, st = self.session, self.stream
         if t not in self.subs:
+            self.inbox.listening.add(t)
             self.subs[t] = [s.declare_subscriber(keys.frames(st, t),
                                                  self.inbox.callback(Frame))]
             if checkpoints:
@@ -469,6 +477,7 @@ class _Links:
         """Stop receiving the tile's frames (its publishers stay declared)."""
         for sub in self.subs.pop(t, []):
             sub.undeclare()
+        self.inbox.listening.discard(t)
         self.inbox.first_crop.pop(t, None)
         self.inbox.checkpoints.pop(t, None)
         for k in [k for k in self.inbox.frames if k[0] == t]:
