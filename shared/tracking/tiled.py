@@ -181,6 +181,7 @@ class TileTracker:
     _peaks = Peaks.empty()
     _frame = 0
     missing_ghosts = 0  # replicas of the last finish that no ghost held (fixed there)
+    _near: list[int] | None = None  # the tiles whose regions overlap this one's
 
     def __init__(self, tile: int, grid: Grid, config: TrackerConfig, seeds: Seeds,
                  first_crop: np.ndarray, crop_origin: tuple[int, int], size: float,
@@ -273,12 +274,11 @@ class TileTracker:
 
     def _neighbours(self) -> list[int]:
         """The other tiles whose regions overlap this one's."""
-        near = getattr(self, "_near", None)
-        if near is None:
+        if self._near is None:
             mine = self.grid.rect(self.tile)
-            near = self._near = [u for u in range(self.grid.tiles) if u != self.tile
-                                 and _overlap(mine, self.grid.rect(u), 2 * self.halo)]
-        return near
+            self._near = [u for u in range(self.grid.tiles) if u != self.tile
+                          and _overlap(mine, self.grid.rect(u), 2 * self.halo)]
+        return self._near
 
     @property
     def ids(self) -> np.ndarray:
