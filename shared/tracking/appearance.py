@@ -325,6 +325,19 @@ class _Batched:
         self.channels = other.channels
         self._last = None
 
+    def blank_like(self, k: int) -> _Batched:
+        """A model of ``k`` targets of zeros, shaped as this one's (which holds at least
+        one): rows for targets whose models live elsewhere, never searched nor learnt."""
+        if not len(self):
+            raise ValueError("blank_like: the model holds no target to take shapes from")
+        new = type(self).from_state(self.state(empty=True))
+        new.workers = self.workers
+        for name in self._ARRAYS:
+            a = getattr(self, name)
+            setattr(new, name, np.zeros((int(k), *a.shape[1:]), a.dtype))
+        new.channels = self.channels
+        return new
+
     def extend_from_patches(self, patches: np.ndarray) -> None:
         """Train new targets on ``(K, W, W, C)`` patches and append them in place."""
         new = type(self).from_state(self.state(empty=True))

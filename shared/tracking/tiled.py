@@ -189,9 +189,11 @@ class TileTracker:
         self.tile, self.grid, self.config, self.halo = int(tile), grid, config, float(halo)
         keep = self.region(seeds.xy)
         local = Seeds(ids=seeds.ids[keep], xy=seeds.xy[keep], wh=seeds.wh[keep])
+        # the replicas' models are their owners' to learn: blank here
         self.tracker = Tracker(local, first_crop, config, origin=crop_origin,
                                image_size=(grid.width, grid.height), size=size, detector=False,
-                               anchor=window_anchor(config, seeds.xy, seeds.wh, grid.height))
+                               anchor=window_anchor(config, seeds.xy, seeds.wh, grid.height),
+                               learn=self.owns(local.xy))
         self._owned = self.owns(self.tracker.dyn.pos)  # ownership in the frame proposed
         self._detector(size)
         if self.detector is not None:
@@ -235,7 +237,7 @@ class TileTracker:
                                np.asarray(state["wh"]).reshape(-1, 2), grid.height)
         obj.tracker = Tracker(seeds, crop, config, origin=crop_origin,
                               image_size=(grid.width, grid.height), size=size, detector=False,
-                              resumed=True, anchor=anchor)
+                              resumed=True, anchor=anchor, learn=obj.owns(seeds.xy))
         obj.tracker.dyn.load(sub)
         obj._detector(size)
         obj.restored = 0

@@ -216,6 +216,9 @@ class Tracker:
         anchor: the window anchor, target sizes (default: ``appearance.anchor``, with
             ``"auto"`` decided from these seeds, :func:`~crowdtrack.tracking.camera.window_anchor`;
             the tiles pass the stream's, so every tile cuts alike).
+        learn: ``(N,)`` bool, the seeds whose models are learnt from ``first_frame``
+            (default all); the others get blank ones (a tile's replicas: their owners'
+            tiles learn them).
 
     Ids: seeds and births carry their users' ids, below ``detector.first_id`` while the
     detector is on (ValueError otherwise); detected targets are numbered from
@@ -236,6 +239,7 @@ class Tracker:
         detector: bool | None = None,
         resumed: bool = False,
         anchor: float | None = None,
+        learn: np.ndarray | None = None,
     ) -> None:
         self.config = config
         self.on_problem = on_problem
@@ -266,7 +270,8 @@ class Tracker:
         self.ever = set(int(i) for i in self.dyn.ids if not (resumed and i >= first))
         self.next_id = config.detector.first_id  # the next detected target's id
         if len(self.dyn):
-            self.model.init(self._cut(feats, self.dyn.pos, self.dyn.wh, np.asarray(origin)))
+            self._learn_seeds(np.ones(len(self.dyn), bool) if learn is None
+                              else np.asarray(learn, bool).reshape(-1))
         if len(self.dyn) >= 2:
             self.dyn.rebuild_groups()
         on = config.detector.enabled if detector is None else detector
@@ -621,6 +626,24 @@ class Tracker:
         self._grow_searched(len(ids))
         self._remember(ids)
 
+    def _learn_seeds(self, learn: np.ndarray) -> None:
+        """Models of the targets: learnt from the last frame's pixels where ``learn``,
+        blank elsewhere (in the targets' order)."""
+        feats, off = self._feats
+        d = self.dyn
+        # none to learn: all learnt anyway (a blank model takes its shapes from a learnt one)
+        if learn.all() or not learn.any():
+            self.model.init(self._cut(feats, d.pos, d.wh, off))
+            return
+        rows = np.flatnonzero(learn)
+        self.model.init(self._cut(feats, d.pos[rows], d.wh[rows], off))
+        self.model.extend(self.model.blank_like(len(d) - rows.size))
+        # learnt rows first, then the blank ones: put each target's back in its place
+        order = np.empty(len(d), np.int64)
+        order[rows] = np.arange(rows.size)
+        order[np.flatnonzero(~learn)] = rows.size + np.arange(len(d) - rows.size)
+        self.model.select(order)
+
     def _grow_searched(self, k: int) -> None:
         if self._searched is not None:  # appended targets were not searched
             self._searched = np.concatenate([self._searched, np.zeros(k, bool)])
@@ -679,9 +702,12 @@ class Tracker:
         k = len(np.asarray(state["ids"]).reshape(-1))
         if not k:
             return
-        blank = make_model(self.config, self.window, self.size)
-        channels = self.model.channels or len(feature_channels())
-        blank.init(np.zeros((k, self.window, self.window, channels), np.float32))
+        if len(self.model):
+            blank = self.model.blank_like(k)
+        else:
+            blank = make_model(self.config, self.window, self.size)
+            blank.init(np.zeros((k, self.window, self.window, len(feature_channels())),
+                                np.float32))
         if len(self.model):
             self.model.extend(blank)
         else:
