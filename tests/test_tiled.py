@@ -135,7 +135,8 @@ def test_births_in_tiles_match_births_in_one_process():
 
 @pytest.mark.parametrize("changes", [
     {}, {"appearance": {"anchor": 0.3}}, {"appearance": {"scale": True, "anchor": 0.0}},
-    {"motion": {"hold": True, "hold_psr": 1000.0}}, {"appearance": {"static_after": 2}}])
+    {"motion": {"hold": True, "hold_psr": 1000.0}}, {"appearance": {"static_after": 2}},
+    {"appearance": {"model": "ncc"}}])
 def test_tiles_and_merger_reproduce_the_single_process_tracker(changes):
     """Also with the windows moved down from the tracked point, with windows cut at
     each target's size (boxes of 1x and 1.5x the size; the crops reach as far as those

@@ -325,6 +325,14 @@ class _Batched:
         self.channels = other.channels
         self._last = None
 
+    def assign(self, rows, other: _Batched, src=None) -> None:
+        """Set the targets at ``rows`` to ``other``'s (its targets at ``src``, default
+        all, in that order): the same kind and parameters, in place."""
+        rows = np.asarray(rows, np.int64).reshape(-1)
+        src = np.arange(rows.size) if src is None else np.asarray(src, np.int64).reshape(-1)
+        for name in self._ARRAYS:
+            getattr(self, name)[rows] = getattr(other, name)[src]
+
     def blank_like(self, k: int) -> _Batched:
         """A model of ``k`` targets of zeros, shaped as this one's (which holds at least
         one): rows for targets whose models live elsewhere, never searched nor learnt."""
@@ -875,11 +883,16 @@ class NCC(_Batched):
         idx, r = _rates(mask, self.rate if rate is None else rate, len(self))
         if not idx.size:
             return
+        self._blend_templates(idx, r, lambda rows: p[rows])
+
+    def _blend_templates(self, idx: np.ndarray, r: np.ndarray, patches_of) -> None:
+        """Blend into the targets at ``idx`` (rates ``r``) templates cut from
+        ``patches_of(rows)``, the patches of those rows, chunk by chunk."""
         every = idx.size == len(self)
 
         def job(sl: slice) -> None:
             rows = sl if every else idx[sl]
-            _blend(self.templates, rows, self._cut(p[rows]), r[sl])
+            _blend(self.templates, rows, self._cut(patches_of(rows)), r[sl])
             self._tf[rows], self._tnorm[rows] = self._derive(self.templates[rows])
 
         self._parallel(job, idx.size, self._bytes())
@@ -893,18 +906,14 @@ class NCC(_Batched):
             self.update(last["patches"], mask, rate)
             return
         idx, r = _rates(mask, self.rate if rate is None else rate, len(self))
+        if not idx.size:
+            return
         where = np.full(len(self), -1, np.int64)
         where[rows] = np.arange(rows.size)
         if (where[idx] < 0).any():
             raise ValueError("NCC.update_from_last: a target the last respond did not answer")
         p = last["patches"]
-
-        def job(sl: slice) -> None:
-            at = idx[sl]
-            _blend(self.templates, at, self._cut(p[where[at]]), r[sl])
-            self._tf[at], self._tnorm[at] = self._derive(self.templates[at])
-
-        self._parallel(job, idx.size, self._bytes())
+        self._blend_templates(idx, r, lambda at: p[where[at]])
 
     def state(self, empty: bool = False) -> dict[str, np.ndarray]:
         """The model as plain numpy arrays: parameters (0-d arrays) and ``templates``

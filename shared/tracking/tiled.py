@@ -248,10 +248,7 @@ class TileTracker:
             where, found = _lookup(np.asarray(ids, np.int64), obj.tracker.dyn.ids)
             if len(checkpoint) > 2 and checkpoint[2] is not None:  # blank rows: replicas
                 found &= np.asarray(checkpoint[2], bool).reshape(-1)[where]
-            mine = obj.tracker.model
-            for name in mine._ARRAYS:
-                arr = getattr(mine, name)
-                arr[np.flatnonzero(found)] = getattr(saved, name)[where[found]]
+            obj.tracker.model.assign(np.flatnonzero(found), saved, where[found])
             obj.restored = int(found.sum())
         obj._owned = obj.owns(obj.tracker.dyn.pos)
         return obj
@@ -412,13 +409,12 @@ class TileTracker:
         tile owned that now cross into another tile (their models go to their new owner:
         :meth:`handoff`)."""
         t = self.tracker
-        before = t.dyn.pos.copy()
         owned_before = self._owned
         at, found = _lookup(state["ids"], t.dyn.ids)
         if not found.all():
             keep = np.flatnonzero(found)
             t.select(keep)
-            at, before, owned_before = at[keep], before[keep], owned_before[keep]
+            at, owned_before = at[keep], owned_before[keep]
         t.dyn.load(_subset(state, at))
         self._owned = owned_before
         # only the owned targets' models are this tile's to learn (the replicas' live
@@ -498,10 +494,9 @@ class TileTracker:
         mine = np.isin(ids, list(wanted))
         got = mine & np.isin(ids, list(models))
         if got.any():  # entering this tile straight from outside its region
-            cls = KCF if self.config.appearance.model == "kcf" else NCC
             for i in ids[got]:
-                src, row = models[int(i)]
-                t.model.extend(cls.from_state(src).take([row]))
+                model, row = models[int(i)]
+                t.model.extend(model.take([row]))
             t.add(_subset(state, at[got]))
         lost = mine & ~got
         if lost.any():  # their owner's worker is gone: learn them from this tile's crop
@@ -509,31 +504,32 @@ class TileTracker:
         if (~mine).any():
             t.add_unmodelled(_subset(state, at[~mine]))
 
-    def _offered(self, handoffs, wanted: set[int]) -> dict[int, tuple[dict, int]]:
-        """id -> (model state, row) of every wanted target found in ``handoffs``."""
-        out: dict[int, tuple[dict, int]] = {}
-        for ids, model in handoffs:
-            if model is None or not len(ids):
+    def _offered(self, handoffs, wanted: set[int]) -> dict[int, tuple[KCF | NCC, int]]:
+        """id -> (model, row) of every wanted target found in ``handoffs`` (each hand-off
+        holding one made into a model once)."""
+        cls = KCF if self.config.appearance.model == "kcf" else NCC
+        out: dict[int, tuple[KCF | NCC, int]] = {}
+        for ids, state in handoffs:
+            if state is None or not len(ids):
                 continue
-            for row, i in enumerate(np.asarray(ids).reshape(-1).tolist()):
-                if i in wanted and i not in out:
-                    out[i] = (model, row)
+            rows = [(row, i) for row, i in enumerate(np.asarray(ids).reshape(-1).tolist())
+                    if i in wanted and i not in out]
+            if rows:
+                model = cls.from_state(state)
+                out.update((i, (model, row)) for row, i in rows)
         return out
 
-    def _take_models(self, rows: np.ndarray, models: dict[int, tuple[dict, int]]) -> None:
+    def _take_models(self, rows: np.ndarray, models: dict[int, tuple[KCF | NCC, int]]) -> None:
         """Give the targets at ``rows`` (replicas until now) their owners' models, or
         (their owners' workers gone) models learnt from the last crop."""
         t = self.tracker
-        cls = KCF if self.config.appearance.model == "kcf" else NCC
         relearn = np.zeros(len(t.dyn), bool)
         for r in rows.tolist():
             hit = models.get(int(t.dyn.ids[r]))
             if hit is None:
                 relearn[r] = True
-                continue
-            one = cls.from_state(hit[0]).take([hit[1]])
-            for name in t.model._ARRAYS:
-                getattr(t.model, name)[r] = getattr(one, name)[0]
+            else:
+                t.model.assign([r], hit[0], [hit[1]])
         t.learn_afresh(relearn)
 
     def modelled(self) -> np.ndarray:
@@ -589,18 +585,18 @@ def _replica_candidates(ids: np.ndarray, predicted: np.ndarray, ghosts
     sets = [g for g in ghosts if len(g.ids)]
     n = len(ids)
     if sets:
-        all_ids = np.concatenate([g.ids for g in sets])
-        sizes = np.concatenate([g.sizes for g in sets])
+        sizes = np.concatenate([g.sizes for g in sets]).astype(np.int64)
         pos = np.concatenate([g.pos for g in sets]).reshape(-1, 2)
         cost = np.concatenate([g.cost for g in sets])
         origin = np.concatenate([g.origin for g in sets]).reshape(-1, 2)
-        at, found = _lookup(all_ids, np.asarray(ids, np.int64))
+        at, found = _lookup(np.concatenate([g.ids for g in sets]), np.asarray(ids, np.int64))
+        k = np.where(found, sizes[at], 1)
     else:
-        all_ids = sizes = cost = np.zeros(0)
+        sizes, cost = np.zeros(0, np.int64), np.zeros(0)
         pos = origin = np.zeros((0, 2))
         at, found = np.zeros(n, np.int64), np.zeros(n, bool)
-    k = np.where(found, sizes[at] if len(sizes) else 1, 1).astype(np.int64)
-    starts = (np.cumsum(sizes) - sizes).astype(np.int64) if len(sizes) else sizes
+        k = np.ones(n, np.int64)
+    starts = np.cumsum(sizes) - sizes
     out_pos = np.empty((int(k.sum()), 2))
     out_cost = np.zeros(int(k.sum()))
     first = (np.cumsum(k) - k).astype(np.int64)

@@ -151,12 +151,13 @@ class Search:
     moving: np.ndarray | None
 
 
-def _assemble(n: int, rows: np.ndarray, local: Candidates, others: Candidates
+def _assemble(rows: np.ndarray, comp: np.ndarray, local: Candidates, others: Candidates
               ) -> tuple[Candidates, np.ndarray]:
-    """The candidates of ``n`` targets in row order: those of the targets at ``rows``
-    from ``local`` (in ``rows`` order), the others' from ``others`` (in row order).
-    Returns them and, for each of ``local``'s candidates, its index there."""
-    comp = np.setdiff1d(np.arange(n), rows)
+    """The candidates of every target in row order: those of the targets at ``rows``
+    from ``local`` (in ``rows`` order), those at ``comp`` (the other rows, ascending)
+    from ``others``. Returns them and, for each of ``local``'s candidates, its index
+    there."""
+    n = rows.size + comp.size
     if others.sizes.size != comp.size:
         raise ValueError(f"solve: candidates of {others.sizes.size} other targets for "
                          f"{comp.size}")
@@ -399,7 +400,7 @@ class Tracker:
         cut = self._cut(feats, origin_px, d.wh[at], off)
         response = self.model.respond(cut, keep=True, rows=None if rows is None else at)
         size = d.wh[at].mean(axis=1)
-        nb_pred = ((d.neighbour_prediction() if rows is None else d.neighbour_prediction(at))
+        nb_pred = (d.neighbour_prediction(None if rows is None else at)
                    if cfg.neighbourhood.enabled else None)
         c = cfg.candidates
         cand = candidates(
@@ -428,10 +429,10 @@ class Tracker:
             cand, full_of_local = s.cand, None
             self._origin = s.origin
         else:
-            cand, full_of_local = _assemble(n, s.rows, s.cand, others)
+            comp = np.setdiff1d(np.arange(n), s.rows)
+            cand, full_of_local = _assemble(s.rows, comp, s.cand, others)
             self._origin = np.empty((n, 2), np.int64)
-            self._origin[s.rows] = s.origin
-            self._origin[np.setdiff1d(np.arange(n), s.rows)] = others_origin
+            self._origin[s.rows], self._origin[comp] = s.origin, others_origin
         Q = self.pair_matrix(cand, s.step)
         sv = cfg.solver
         result = solve_bqp(Q, cand.cost, cand.sizes, method=sv.method, eps=sv.eps,
@@ -631,13 +632,13 @@ class Tracker:
         blank elsewhere (in the targets' order)."""
         feats, off = self._feats
         d = self.dyn
-        # none to learn: all learnt anyway (a blank model takes its shapes from a learnt one)
-        if learn.all() or not learn.any():
+        if learn.all():
             self.model.init(self._cut(feats, d.pos, d.wh, off))
             return
         rows = np.flatnonzero(learn)
-        self.model.init(self._cut(feats, d.pos[rows], d.wh[rows], off))
-        self.model.extend(self.model.blank_like(len(d) - rows.size))
+        if rows.size:
+            self.model.init(self._cut(feats, d.pos[rows], d.wh[rows], off))
+        self._extend_blank(len(d) - rows.size)
         # learnt rows first, then the blank ones: put each target's back in its place
         order = np.empty(len(d), np.int64)
         order[rows] = np.arange(rows.size)
@@ -664,8 +665,7 @@ class Tracker:
         new = make_model(self.config, self.window, self.size)
         new.init(self._cut(feats, self.dyn.pos[which], self.dyn.wh[which], off))
         rows = np.flatnonzero(which)
-        for name in self.model._ARRAYS:
-            getattr(self.model, name)[rows] = getattr(new, name)
+        self.model.assign(rows, new)
         self._origin[rows] = np.rint(self.dyn.pos[rows]).astype(np.int64)
 
     def _learn_new(self, xy: np.ndarray, wh: np.ndarray) -> None:
@@ -702,17 +702,18 @@ class Tracker:
         k = len(np.asarray(state["ids"]).reshape(-1))
         if not k:
             return
-        if len(self.model):
-            blank = self.model.blank_like(k)
-        else:
-            blank = make_model(self.config, self.window, self.size)
-            blank.init(np.zeros((k, self.window, self.window, len(feature_channels())),
-                                np.float32))
-        if len(self.model):
-            self.model.extend(blank)
-        else:
-            self.model = blank
+        self._extend_blank(k)
         self.add(state)
+
+    def _extend_blank(self, k: int) -> None:
+        """Append ``k`` blank models (zeros shaped as the model's; with no model yet to
+        take the shapes from, one trained on zero patches)."""
+        if len(self.model):
+            self.model.extend(self.model.blank_like(k))
+        elif k:
+            self.model = make_model(self.config, self.window, self.size)
+            self.model.init(np.zeros((k, self.window, self.window, len(feature_channels())),
+                                     np.float32))
 
     def learn_ahead(self, pos: np.ndarray) -> None:
         """Compute now the model updates :meth:`learn` would make if every target ended at
