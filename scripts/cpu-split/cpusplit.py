@@ -1,0 +1,179 @@
+"""A tracker worker's CPU split by function, measured inside the real services.
+
+Usage (any command that starts the services: crowdtrack run, crowdtrack bench scale):
+
+    CPUSPLIT_DIR=/tmp/split PYTHONPATH=scripts/cpu-split crowdtrack run ...
+    python scripts/cpu-split/cpusplit.py /tmp/split/A [/tmp/split/B]
+
+Each tracker process writes ``cpu-tracker-<pid>.txt`` at exit: its process CPU from its
+first frame on (start-up left out), and the exclusive thread CPU of the functions
+wrapped below (a function's time less that of the wrapped functions it calls; work
+on thread pools that is not wrapped is in the total only), plus the wall time spent
+waiting for the merger's state, the neighbours' ghosts and hand-offs. The report sums
+the workers of one folder, or compares two (e.g. 1 worker on 1x1 and 1 worker on 2x4:
+one process, so no contention between emulated hosts). docs/PIPELINE.md uses it.
+"""
+from __future__ import annotations
+
+import atexit
+import os
+import resource
+import sys
+import threading
+import time
+from collections import Counter
+
+_CPU: Counter = Counter()
+_WALL: Counter = Counter()
+_START: dict[str, float] = {}
+_LOCAL = threading.local()
+
+
+def _wrap(owner, name: str, label: str | None = None) -> None:
+    f = getattr(owner, name)
+    label = label or f"{getattr(owner, '__name__', owner)}.{name}"
+
+    def clocked(*a, **k):
+        if not _START:
+            return f(*a, **k)
+        stack = getattr(_LOCAL, "stack", None)
+        if stack is None:
+            stack = _LOCAL.stack = []
+        t0 = time.thread_time()
+        stack.append(0.0)
+        try:
+            return f(*a, **k)
+        finally:
+            dt = time.thread_time() - t0
+            _CPU[label] += dt - stack.pop()
+            if stack:
+                stack[-1] += dt
+
+    setattr(owner, name, clocked)
+
+
+def _wall(owner, name: str, label) -> None:
+    f = getattr(owner, name)
+
+    def timed(*a, **k):
+        t0 = time.perf_counter()
+        try:
+            return f(*a, **k)
+        finally:
+            if _START:
+                _WALL[label(a)] += time.perf_counter() - t0
+
+    setattr(owner, name, timed)
+
+
+def _install() -> None:
+    import crowdtrack.tracker.service as svc
+    from crowdtrack.tracking import appearance, dynamics, entries, tiled, tracker
+    from crowdtrack.wire import messages, pipeline
+
+    frame = svc._frame
+
+    def first_frame(*a, **k):
+        if not _START:
+            ru = resource.getrusage(resource.RUSAGE_SELF)
+            _START["cpu"] = ru.ru_utime + ru.ru_stime
+        return frame(*a, **k)
+
+    svc._frame = first_frame
+    _wrap(svc, "_frame", "service._frame")
+    for n in ("prepare", "finish", "apply", "admit", "learn_ahead", "handoff", "needs_models",
+              "sources"):
+        _wrap(tiled.TileTracker, n)
+    for n in ("search", "solve", "learn", "pair_matrix", "add_unmodelled", "birth",
+              "learn_afresh", "select", "learn_ahead"):
+        _wrap(tracker.Tracker, n)
+    _wrap(entries.MotionPeaks, "__call__")
+    _wrap(dynamics.Dynamics, "neighbour_prediction")
+    for n in ("respond", "prepare_update", "update_prepared"):
+        _wrap(appearance.KCF, n)
+    _wrap(svc, "features")
+    for n in ("pack_model", "unpack_model", "_wait_until"):
+        _wrap(svc, n, f"service.{n}")
+    _wrap(pipeline.State, "dynamics")
+    _wrap(pipeline.Ghosts, "of")
+    _wrap(messages.Message, "encode")
+    receive = svc._Inbox._receive
+
+    def received(self, sample, want):  # decoding, by the kind of message
+        t0 = time.thread_time()
+        out = receive(self, sample, want)
+        if _START:
+            dt = time.thread_time() - t0
+            _CPU["decode " + (type(out[0]).__name__ if out else "(dropped)")] += dt
+            stack = getattr(_LOCAL, "stack", None)
+            if stack:
+                stack[-1] += dt
+        return out
+
+    svc._Inbox._receive = received
+    _wall(svc, "_wait", lambda a: "waiting for the " + " ".join(str(a[2]).split()[:2]))
+    _wall(svc, "_neighbours_ghosts", lambda a: "waiting for the ghosts")
+    atexit.register(_report)
+
+
+def _report() -> None:
+    if not _START:
+        return
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    total = ru.ru_utime + ru.ru_stime - _START["cpu"]
+    path = os.path.join(os.environ["CPUSPLIT_DIR"], f"cpu-tracker-{os.getpid()}.txt")
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    with open(path, "w") as fh:
+        fh.write(f"total\t{total:.4f}\n")
+        for k, v in _CPU.most_common():
+            fh.write(f"cpu\t{k}\t{v:.4f}\n")
+        for k, v in _WALL.most_common():
+            fh.write(f"wall\t{k}\t{v:.4f}\n")
+
+
+def _load(folder: str) -> tuple[int, float, Counter, Counter]:
+    cpu, wall, total, n = Counter(), Counter(), 0.0, 0
+    for name in sorted(os.listdir(folder)):
+        if not name.startswith("cpu-tracker-"):
+            continue
+        n += 1
+        with open(os.path.join(folder, name)) as fh:
+            lines = fh.read().splitlines()
+        for line in lines:
+            part = line.split("\t")
+            if part[0] == "total":
+                total += float(part[1])
+            else:
+                (cpu if part[0] == "cpu" else wall)[part[1]] += float(part[2])
+    return n, total, cpu, wall
+
+
+def main(argv: list[str]) -> int:
+    if not 1 <= len(argv) <= 2:
+        print(__doc__, file=sys.stderr)
+        return 2
+    runs = [_load(d) for d in argv]
+    heads = [f"{d} ({n} workers)" for d, (n, *_) in zip(argv, runs, strict=True)]
+    print("CPU s (wall s for waits)\t" + "\t".join(heads) + ("\tdifference" if len(runs) == 2
+                                                           else ""))
+    rows = [("process CPU from frame 0 on", [r[1] for r in runs])]
+    wrapped = [sum(r[2].values()) for r in runs]
+    rows.append(("  of it in the functions below", wrapped))
+    rows.append(("  elsewhere (pools, zenoh, the interpreter)",
+                 [r[1] - w for r, w in zip(runs, wrapped, strict=True)]))
+    keys = sorted(set().union(*(r[2] for r in runs)), key=lambda k: -runs[-1][2][k])
+    rows += [(f"  {k}", [r[2][k] for r in runs]) for k in keys]
+    waits = sorted(set().union(*(r[3] for r in runs)))
+    rows += [(k, [r[3][k] for r in runs]) for k in waits]
+    for label, vals in rows:
+        if max(vals) < 0.01:
+            continue
+        diff = f"\t{vals[1] - vals[0]:+.2f}" if len(vals) == 2 else ""
+        print(label + "\t" + "\t".join(f"{v:.2f}" for v in vals) + diff)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
+else:
+    _install()

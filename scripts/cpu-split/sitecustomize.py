@@ -1,0 +1,7 @@
+"""Loaded by every Python process started with this folder on PYTHONPATH (see
+cpusplit.py): splits a tracker worker's or the merger's CPU by function when
+CPUSPLIT_DIR is set."""
+import os
+
+if os.environ.get("CPUSPLIT_DIR"):
+    import cpusplit  # noqa: F401  (installs the clocks)
