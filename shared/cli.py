@@ -32,6 +32,7 @@ _COMMAND_MODULES = (
     "crowdtrack.scenes.command",
     "crowdtrack.tracking.command",
     "crowdtrack.eval.command",
+    "crowdtrack.io.convert",
     "crowdtrack.bench.command",
     "crowdtrack.ingest.command",
     "crowdtrack.client.subscribe",

@@ -372,8 +372,8 @@ def _write(path, text):
 
 BAD_INPUT = [
     # (what, gt text, tracks text, words expected in the message)
-    ("missing column", "frame,id,x,y\n0,1,0,0\n", "frame,id,x,y,w,h\n0,1,0,0,9,9\n",
-     ["tracks.csv", "missing column", "score"]),
+    ("missing column", "frame,id,x,y\n0,1,0,0\n", "frame,id,x,y,score\n0,1,0,0,1\n",
+     ["tracks.csv", "missing columns", "'w'", "'h'"]),
     ("non-numeric", "frame,id,x,y\n0,1,0,zero\n", "frame,id,x,y,w,h,score\n0,1,0,0,9,9,1\n",
      ["gt.csv", "line 2", "not a number"]),
     ("empty file", "", "frame,id,x,y,w,h,score\n0,1,0,0,9,9,1\n", ["gt.csv", "empty"]),

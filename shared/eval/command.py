@@ -45,9 +45,16 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--gt", required=True, metavar="GT.csv",
-                   help="ground truth: frame,id,x,y (more columns allowed)")
+                   help="ground truth: frame,id,x,y (more columns allowed); or MOTChallenge "
+                        "gt.txt, or JSON lines (.jsonl)")
     p.add_argument("--tracks", required=True, metavar="TRACKS.csv",
-                   help="tracker output: frame,id,x,y,w,h,score")
+                   help="tracker output: frame,id,x,y,w,h[,score] (no score: all 1); or a "
+                        "MOTChallenge results .txt, or JSON lines (.jsonl)")
+    p.add_argument("--gt-format", choices=("csv", "mot", "jsonl"),
+                   help="the ground truth's format (default: told by its extension: .csv, "
+                        ".txt MOTChallenge, .jsonl; else by its first line)")
+    p.add_argument("--tracks-format", choices=("csv", "mot", "jsonl"),
+                   help="the tracks' format (default: as for --gt-format)")
     p.add_argument("--seeds", metavar="SEEDS.csv",
                    help="seeds id,x,y,w,h: their ids are the seeded targets "
                         "(default: the ids at frame 0 of the ground truth)")
@@ -71,11 +78,12 @@ def run(args: argparse.Namespace) -> int:
     from crowdtrack.eval.metrics import evaluate
     from crowdtrack.eval.plot import save_accuracy_plot
     from crowdtrack.eval.report import format_per_target, format_summary
-    from crowdtrack.io.tables import read_ground_truth, read_seeds, read_tracks
+    from crowdtrack.io.formats import read_ground_truth_file, read_tracks_file
+    from crowdtrack.io.tables import read_seeds
 
     check_threshold(args.threshold)
-    gt = read_ground_truth(args.gt)
-    tracks = read_tracks(args.tracks)
+    gt = read_ground_truth_file(args.gt, args.gt_format)
+    tracks = read_tracks_file(args.tracks, args.tracks_format)
     seeds = read_seeds(args.seeds) if args.seeds else None
     check_inputs(
         gt, tracks, gt_path=args.gt, tracks_path=args.tracks, threshold=args.threshold,

@@ -283,15 +283,17 @@ def read_ground_truth(path: str | Path) -> GroundTruth:
 
 
 def read_tracks(path: str | Path) -> Tracks:
-    """Read a tracks file ``frame,id,x,y,w,h,score`` (optional ``state``)."""
+    """Read a tracks file ``frame,id,x,y,w,h,score`` (optional ``state``; without a
+    ``score`` column every score is 1)."""
     path = Path(path)
-    cols, lines = _read_rows(path, ("frame", "id", "x", "y", "w", "h", "score"), ("state",))
+    cols, lines = _read_rows(path, ("frame", "id", "x", "y", "w", "h"), ("score", "state"))
     frame = _as_int(path, "frame", cols["frame"], lines)
     _check_nonnegative_frames(path, frame, lines)
     ids = _as_int(path, "id", cols["id"], lines)
     xy = np.stack([_as_float(path, c, cols[c], lines) for c in ("x", "y")], axis=1).reshape(-1, 2)
     wh = np.stack([_as_float(path, c, cols[c], lines) for c in ("w", "h")], axis=1).reshape(-1, 2)
-    score = _as_float(path, "score", cols["score"], lines)
+    score = (_as_float(path, "score", cols["score"], lines) if "score" in cols
+             else np.ones(len(lines)))
     state = None
     if "state" in cols:
         state = np.asarray(cols["state"], dtype=str)
