@@ -68,7 +68,7 @@ def _run(args: argparse.Namespace) -> int:
         from crowdtrack.tracking.config import TrackerConfig
 
         tracks, summary = run_tracker(str(scene_dir / s["video"]), seeds, TrackerConfig(),
-                                      progress=Progress("track"))
+                                      progress=Progress("track", lines=True))
         fps = summary["fps"]
         name = "BQP tracker (KCF, all terms, FW-SWAP), one process"
     else:
@@ -77,7 +77,8 @@ def _run(args: argparse.Namespace) -> int:
 
         summary = run_pipeline(str(scene_dir / s["video"]), str(scene_dir / "seeds.csv"),
                                str(tracks_path), workers=args.workers, tiles=args.tiles,
-                               log=lambda text: print(text))
+                               log=lambda text: print(text),
+                               progress=Progress("run", lines=True))
         tracks = read_tracks(tracks_path)
         fps = summary.get("fps", 0.0)
         n = summary["workers"]

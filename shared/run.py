@@ -11,6 +11,7 @@ merger writes the tracks file. Ctrl-C stops everything cleanly too.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
 import json
 import math
@@ -117,11 +118,13 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
                  config: str | None = None, frames: int | None = None,
                  births: str | None = None, stats: str | None = None,
                  verbose: bool = False, no_detect: bool = False, rate: float | None = None,
-                 balance: bool = False, log=None) -> dict:
+                 balance: bool = False, log=None, progress=None) -> dict:
     """Run the distributed pipeline on ``video``; returns the merger's stats. ``balance``:
     cut the tiles at the quantiles of the seeds' positions (:func:`~crowdtrack.tiling.
     balanced_tiling`). ``log``: where its lines go (default: stdout, flushed at once — a
-    pipe reading them sees each line when it is said, e.g. the children's pids)."""
+    pipe reading them sees each line when it is said, e.g. the children's pids).
+    ``progress``: a :class:`~crowdtrack.progress.Progress` told the frames the merger
+    has published (from its Status reports, about once a second)."""
     if log is None:
         log = functools.partial(print, flush=True)
     from crowdtrack.io.tables import read_seeds
@@ -188,6 +191,8 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
         children: list[_Child] = []
         t0 = time.monotonic()
         interrupted = False
+        stack = contextlib.ExitStack()
+        watch = None
         try:
             for name in names:
                 children.append(_Child(name, [*argv[name], *zenoh_args(name)], Path(tmp),
@@ -198,7 +203,13 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
                             for c in children))
             ingest = children[-1]
             restarts: dict[str, int] = {}
+            total = frames if info.frames is None else min(frames or info.frames, info.frames)
+            watch = (stack.enter_context(_MergerProgress(stream, ports["merger"], progress,
+                                                         total))
+                     if progress is not None and progress.enabled else None)
             while ingest.proc.poll() is None:
+                if watch is not None:
+                    watch.poll()
                 for k, c in enumerate(children[:-1]):
                     if c.proc.poll() is None:
                         continue
@@ -223,6 +234,9 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
         except KeyboardInterrupt:
             interrupted = True
         finally:
+            if watch is not None:
+                watch.poll()
+            stack.close()  # the progress session
             for c in children:
                 c.stop()
             # the merger writes the tracks file on its way out: give it time
@@ -242,6 +256,8 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
         said = re.findall(r"(\d+) frames published", ingest.log_path.read_text(errors="replace"))
         want = int(said[-1]) if said else None
         got = summary.get("frames", 0) + summary.get("skipped_frames", 0) + 1
+        if progress is not None:
+            progress.close(got, want if want is not None else got)
         if want is not None and got < want:
             raise CrowdtrackError(f"the merger published tracks for {got} of the {want} "
                                   f"frames; {out} is incomplete (run again with --verbose "
@@ -249,11 +265,69 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
         return summary
 
 
+class _MergerProgress:
+    """The merger's Status reports (``crowdtrack/<stream>/status/merger/*``) through a
+    session of this process's own, told to ``progress`` as frames published."""
+
+    def __init__(self, stream: str, merger_port: int, progress, total: int | None) -> None:
+        self.stream, self.port, self.progress, self.total = stream, merger_port, progress, total
+        self.done = 0
+        self.undecodable = 0  # status reports that did not parse (not shown)
+        self._stack = contextlib.ExitStack()
+
+    def __enter__(self) -> _MergerProgress:
+        self.sub = None
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stack.close()
+
+    def _open(self) -> bool:
+        """Subscribe once the merger listens (a session connecting to a port nobody
+        listens on yet would not try again soon)."""
+        import socket
+
+        from crowdtrack.net.options import ZenohOptions
+        from crowdtrack.net.qos import declare_subscriber
+        from crowdtrack.net.session import open_session
+        from crowdtrack.wire import keys
+
+        try:
+            socket.create_connection(("127.0.0.1", self.port), timeout=0.2).close()
+        except OSError:
+            return False
+        session = self._stack.enter_context(open_session(ZenohOptions(
+            mode="peer", connect=(f"tcp/127.0.0.1:{self.port}",))))
+        self.sub = self._stack.enter_context(declare_subscriber(
+            session, keys.status_any(self.stream, "merger"), capacity=16, keep_latest=True))
+        return True
+
+    def poll(self) -> None:
+        """Take what came; tell the progress."""
+        from crowdtrack.wire.codec import WireError
+        from crowdtrack.wire.messages import parse
+        from crowdtrack.wire.status import Status
+
+        if self.sub is None and not self._open():
+            return
+        while (sample := self.sub.try_recv()) is not None:
+            try:
+                msg = parse(sample.payload.to_bytes(), expect=Status)
+            except WireError:
+                self.undecodable += 1
+                continue
+            self.done = max(self.done, msg.frame + 1)
+        self.progress(self.done, self.total)
+
+
 def _run(args: argparse.Namespace) -> int:
+    from crowdtrack.progress import Progress
+
     s = run_pipeline(args.video, args.seeds, args.out, workers=args.workers, tiles=args.tiles,
                      config=args.config, frames=args.frames, births=args.births,
                      no_detect=args.no_detect, rate=args.rate, balance=args.balance,
-                     stats=args.stats, verbose=args.verbose)
+                     stats=args.stats, verbose=args.verbose,
+                     progress=Progress("run", lines=True))
     lat = s.get("latency_p50_ms")
     print(f"{args.out}: {s.get('frames', 0) + 1} frames through {s['workers']} worker"
           f"{'s' if s['workers'] > 1 else ''} on {s['tiles']} tiles, "

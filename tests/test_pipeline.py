@@ -7,6 +7,7 @@ here; garbage and wrong-version messages injected into a running pipeline.
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -78,6 +79,8 @@ def test_run_equals_track_on_a_generated_scene(tmp_path):
              "--workers", "2", "--tiles", "2x2")
     assert r.returncode == 0, r.stderr + r.stdout
     assert "frames/s" in r.stdout
+    # progress, not on a terminal: plain lines, the last one with every frame
+    assert re.search(r"^run: (\d+)/\1 frames, [\d.]+ frames/s$", r.stderr, re.M), r.stderr
     _assert_same(ref, out)
     # tiles cut where each holds about as many people: the same tracks again
     balanced = tmp_path / "balanced.csv"
