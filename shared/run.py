@@ -92,7 +92,8 @@ class _Child:
 def service_argv(video: str, seeds: str, out: str, *, stream: str, tiles: str, workers: int,
                  margin: int, stats: Path, config: str | None = None, no_detect: bool = False,
                  frames: int | None = None, rate: float | None = None,
-                 births: str | None = None) -> dict[str, list[str]]:
+                 births: str | None = None, counts: str | None = None
+                 ) -> dict[str, list[str]]:
     """The ``crowdtrack`` arguments of each service of one pipeline, zenoh flags left out:
     ``merger``, ``tracker0``..``tracker{workers-1}`` (tiles shared round robin) and
     ``ingest``. Also what ``crowdtrack bench scale`` starts on its emulated hosts."""
@@ -101,7 +102,8 @@ def service_argv(video: str, seeds: str, out: str, *, stream: str, tiles: str, w
     rows, cols = parse_tiles(tiles)
     conf = (["--config", config] if config else []) + (["--no-detect"] if no_detect else [])
     argv = {"merger": ["merger", "--stream", stream, "--tiles", tiles, "--out", str(out),
-                       "--stats", str(stats), *conf]}
+                       "--stats", str(stats), *conf,
+                       *(["--counts", str(counts)] if counts else [])]}
     for w, ts in enumerate(round_robin(workers, rows * cols)):
         argv[f"tracker{w}"] = ["tracker", "--stream", stream, "--tiles", tiles, *conf,
                                *[a for t in ts for a in ("--tile", str(t))]]
@@ -118,7 +120,8 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
                  config: str | None = None, frames: int | None = None,
                  births: str | None = None, stats: str | None = None,
                  verbose: bool = False, no_detect: bool = False, rate: float | None = None,
-                 balance: bool = False, log=None, progress=None) -> dict:
+                 balance: bool = False, log=None, progress=None,
+                 counts: str | None = None) -> dict:
     """Run the distributed pipeline on ``video``; returns the merger's stats. ``balance``:
     cut the tiles at the quantiles of the seeds' positions (:func:`~crowdtrack.tiling.
     balanced_tiling`). ``log``: where its lines go (default: stdout, flushed at once — a
@@ -143,6 +146,13 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
     tiling = parse_tiling(tiles)
     rows, cols = tiling.rows, tiling.cols
     cfg = load_config(config, no_detect=no_detect)
+    if counts is not None:
+        if not cfg.counting.enabled:
+            raise InputError(f"--counts {counts}: the configuration has no [counting] zones "
+                             "or lines to count (docs/COUNTING.md)")
+        from crowdtrack.analytics.counting import CrowdCounter
+
+        CrowdCounter(cfg.counting, 25.0)  # a bad homography fails here, not in the merger
     seed_table = read_seeds(seeds)
     from crowdtrack.tracking.entries import user_id_problem
 
@@ -187,7 +197,8 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
         stats_path = Path(stats) if stats else Path(tmp) / "merger.json"
         argv = service_argv(video, seeds, out, stream=stream, tiles=tiles, workers=workers,
                             margin=margin, stats=stats_path, config=config,
-                            no_detect=no_detect, frames=frames, rate=rate, births=births)
+                            no_detect=no_detect, frames=frames, rate=rate, births=births,
+                            counts=counts)
         children: list[_Child] = []
         t0 = time.monotonic()
         interrupted = False
@@ -326,7 +337,7 @@ def _run(args: argparse.Namespace) -> int:
     s = run_pipeline(args.video, args.seeds, args.out, workers=args.workers, tiles=args.tiles,
                      config=args.config, frames=args.frames, births=args.births,
                      no_detect=args.no_detect, rate=args.rate, balance=args.balance,
-                     stats=args.stats, verbose=args.verbose,
+                     stats=args.stats, verbose=args.verbose, counts=args.counts,
                      progress=Progress("run", lines=True))
     lat = s.get("latency_p50_ms")
     print(f"{args.out}: {s.get('frames', 0) + 1} frames through {s['workers']} worker"
@@ -367,5 +378,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "second (as ingest --rate: paced, nothing dropped; default as fast as the "
                    "pipeline goes)")
     p.add_argument("--stats", help="also write the merger's counters and latency as JSON")
+    p.add_argument("--counts", metavar="CSV", help="write the counts of the configuration's "
+                   "[counting] zones and lines, every frame, to this CSV (docs/COUNTING.md)")
     p.add_argument("--verbose", action="store_true", help="show the processes' logs")
     p.set_defaults(run=_run)

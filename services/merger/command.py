@@ -19,7 +19,7 @@ def _run(args: argparse.Namespace) -> int:
     config = load_config(args.config, no_detect=args.no_detect)
     with Shutdown() as sd:
         run_merger(args.stream, args.tiles, config, options_from_args(args), out=args.out,
-                   stats=args.stats, wait_timeout=args.wait_timeout,
+                   stats=args.stats, counts=args.counts, wait_timeout=args.wait_timeout,
                    tile_timeout=args.tile_timeout, checkpoint=args.checkpoint,
                    stop=lambda: sd.requested)
     return 0
@@ -45,6 +45,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", help="also write every frame's tracks to this CSV at the end "
                    "(frame,id,x,y,w,h,score,state)")
     p.add_argument("--stats", help="write counters, fps and latency as JSON at the end")
+    p.add_argument("--counts", metavar="CSV", help="write the [counting] zones' and lines' "
+                   "counts of every frame to this CSV at the end (they are published on "
+                   "crowdtrack/<stream>/counts in any case)")
     p.add_argument("--wait-timeout", type=float, metavar="S",
                    help="give up when a tile has no worker for S seconds at start "
                    "(default: [pipeline] wait_timeout, 120)")

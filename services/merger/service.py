@@ -48,7 +48,7 @@ from crowdtrack.tracking.tiled import TileAnswer, TileMerger, stream_size
 from crowdtrack.tracking.tracker import FrameTracks
 from crowdtrack.wire import keys
 from crowdtrack.wire.drops import Drops
-from crowdtrack.wire.messages import Seeds, Tracks, parse, state_codes
+from crowdtrack.wire.messages import Counts, Seeds, Tracks, parse, state_codes
 from crowdtrack.wire.pipeline import Assign, Handoff, Move, Proposals, Ready, State
 
 __all__ = ["MergerCounters", "run_merger"]
@@ -277,13 +277,44 @@ def _answer(p: Proposals) -> TileAnswer:
                       peaks=Peaks(p.peak_xy, p.peak_strength))
 
 
+class _Counting:
+    """The ``[counting]`` zones and lines over each merged frame: a Counts message on
+    ``crowdtrack/<stream>/counts``, and the rows of ``--counts`` (written at the end)."""
+
+    def __init__(self, session, stack: ExitStack, stream: str, config: TrackerConfig,
+                 out: str | Path | None) -> None:
+        from crowdtrack.analytics.counting import CrowdCounter
+
+        self.stream, self.out = stream, out
+        # dwell times from the frames' timestamps (fps only names the default)
+        self.counter = CrowdCounter(config.counting, fps=25.0)
+        self.pub = stack.enter_context(qos.declare_publisher(session, keys.counts(stream),
+                                                             qos.TRACKS_OFFLINE))
+        self.rows: list = []
+
+    def __call__(self, frame: int, ts: float, ft: FrameTracks) -> None:
+        c = self.counter.update(frame, ft.ids, ft.xy, ft.state, ts=ts)
+        self.pub.put(Counts.of(self.stream, ts, c).encode())
+        if self.out is not None:
+            self.rows.append(c)
+
+    def write(self, log) -> None:
+        if self.out is not None and self.rows:
+            from crowdtrack.analytics.counting import write_counts
+
+            write_counts(self.out, self.rows)
+            log(f"{self.out}: counts of {len(self.rows)} frames")
+
+
 def run_merger(stream: str, grid_text: str, config: TrackerConfig, zenoh: ZenohOptions, *,
                out: str | Path | None = None, stats: str | Path | None = None,
+               counts: str | Path | None = None,
                wait_timeout: float | None = None, tile_timeout: float | None = None,
                checkpoint: str | Path | None = None, log=_log,
                stop=lambda: False) -> MergerCounters:
     """Merge ``stream``'s tiles until ``stop()``; write ``out`` (tracks CSV) and ``stats``
-    (JSON) at the end.
+    (JSON) at the end. With ``[counting]`` zones or lines, publish each frame's counts
+    and write them to ``counts`` (CSV) at the end.
 
     ``checkpoint``: a file the merger rewrites after every frame (the frame's State and
     the ids used); a merger started with an existing one resumes after that frame
@@ -320,6 +351,10 @@ def run_merger(stream: str, grid_text: str, config: TrackerConfig, zenoh: ZenohO
         stack.enter_context(Health(session, stream, "merger", str(session.zid()),
                                    lambda: counters.report(inbox)))
         counters.state = "waiting"
+        counting = (_Counting(session, stack, stream, config, counts)
+                    if config.counting.enabled else None)
+        if counts is not None and counting is None:
+            log(f"{counts}: the configuration has no [counting] zones or lines: not written")
 
         def every_tile(live: set[str]) -> bool:
             return set(range(tiles)) <= {int(k.split("/")[-2]) for k in live}
@@ -351,7 +386,7 @@ def run_merger(stream: str, grid_text: str, config: TrackerConfig, zenoh: ZenohO
                                  trackers)
             _serve(session, stream, tiling, config, inbox, tracks_pub, state_pub,
                    counters, frames, tile_timeout, log, stop,
-                   Path(checkpoint) if checkpoint else None, failover)
+                   Path(checkpoint) if checkpoint else None, failover, counting)
         except KeyboardInterrupt:
             pass
         finally:
@@ -360,6 +395,8 @@ def run_merger(stream: str, grid_text: str, config: TrackerConfig, zenoh: ZenohO
             if out is not None and frames:  # kept in memory: --out is for offline jobs
                 write_tracks(out, tracks_table(frames))
                 log(f"{out}: {len(frames)} frames")
+            if counting is not None:
+                counting.write(log)
             if stats is not None:
                 Path(stats).write_text(json.dumps(counters.summary(), indent=2) + "\n")
             log(counters.line())
@@ -459,7 +496,7 @@ def _load_checkpoint(path: Path, config, tiling: Tiling, stream: str):
 
 def _serve(session, stream, tiling, config, inbox: _Inbox, tracks_pub, state_pub, counters,
            frames, tile_timeout, log, stop, checkpoint: Path | None = None,
-           failover: _Failover | None = None) -> None:
+           failover: _Failover | None = None, counting: _Counting | None = None) -> None:
     tiles = tiling.rows * tiling.cols
     merger = None
     last = 0
@@ -505,6 +542,8 @@ def _serve(session, stream, tiling, config, inbox: _Inbox, tracks_pub, state_pub
         if frames is not None:
             frames.append(first)
         tracks_pub.put(_tracks_msg(stream, 0, 0.0, first).encode())
+        if counting is not None:
+            counting(0, 0.0, first)
         log(f"{len(seeds.ids)} seeds; tracks of frame 0 published")
     t_start = time.monotonic()
     first_seen: dict[int, float] = {}
@@ -557,6 +596,8 @@ def _serve(session, stream, tiling, config, inbox: _Inbox, tracks_pub, state_pub
         state_payload = payload
         payload = _tracks_msg(stream, f, ts, ft, result.ended).encode()
         tracks_pub.put(payload)
+        if counting is not None:
+            counting(f, ts, ft)
         counters.tracks_bytes += len(payload)
         if checkpoint is not None:  # after the tracks: a restart resumes after this frame
             _save_checkpoint(checkpoint, f, state_payload, merger)

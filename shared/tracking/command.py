@@ -150,11 +150,16 @@ def _run(args: argparse.Namespace) -> int:
             "candidates": config.candidates.model_copy(update={"speedup": False})})
     if args.frames is not None and args.frames < 1:
         raise InputError(f"--frames: {args.frames} must be >= 1")
+    if args.counts and not config.counting.enabled:
+        raise InputError(f"--counts {args.counts}: the configuration has no [counting] zones "
+                         "or lines to count (docs/COUNTING.md)")
     seeds = read_seeds(args.seeds)
     births = read_births(args.births) if args.births else None
     tracks, s = run_tracker(args.video, seeds, config, frames=args.frames, births=births,
                             progress=Progress("track", enabled=None if not args.quiet else False))
     write_tracks(args.out, tracks)
+    if args.counts:
+        _write_counts(args.counts, tracks, config, args.video)
     print(
         f"{args.out}: {s['frames']} frames, {s['targets']} targets, {s['fps']:.1f} frames/s "
         f"({1e3 * s['seconds'] / max(s['frames'] * s['targets'], 1):.3f} ms per target-frame), "
@@ -162,6 +167,14 @@ def _run(args: argparse.Namespace) -> int:
         file=sys.stdout,
     )
     return 0
+
+
+def _write_counts(path: str, tracks, config: TrackerConfig, video: str) -> None:
+    """``--counts``: the [counting] zones' and lines' counts of every frame."""
+    from crowdtrack.analytics.counting import count_tracks, write_counts
+
+    info, _ = open_video(video)
+    write_counts(path, count_tracks(tracks, config.counting, info.fps))
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -181,6 +194,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--births", type=Path, help="targets appearing later: CSV frame,id,x,y,w,h "
                    "(each seen in its frame, tracked from the next; ids never reused)")
     p.add_argument("--config", type=Path, help="tracker configuration (TOML); see --print-config")
+    p.add_argument("--counts", type=Path, metavar="CSV", help="also write the counts of the "
+                   "configuration's [counting] zones and lines, every frame, to this CSV "
+                   "(docs/COUNTING.md)")
     p.add_argument("--no-detect", action="store_true", help=NO_DETECT_HELP)
     p.add_argument("--appearance", choices=["kcf", "ncc"], help="appearance model (default kcf)")
     p.add_argument("--terms", help=f"comma-separated terms to use, from {','.join(TERMS)} "

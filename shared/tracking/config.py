@@ -320,6 +320,71 @@ class PipelineConfig(_Model):
                              "state)")
 
 
+_NAME = r"^[A-Za-z0-9_.-]{1,64}$"
+
+
+class ZoneConfig(_Model):
+    """A counting zone: a polygon on the image (or on the ground, ``counting.units``)."""
+
+    name: str = Field(pattern=_NAME, description="the zone's name in counts and CSVs "
+                      "(letters, digits, _ . -)")
+    polygon: list[tuple[float, float]] = Field(min_length=3, max_length=256,
+                                               description="corners [x, y], in order")
+    alarm: float | None = Field(None, gt=0.0, le=100.0, description="density alarm for this "
+                                "zone, people/m2 (default: counting.alarm)")
+
+
+class LineConfig(_Model):
+    """A counting line: people crossing the segment a-b, by direction."""
+
+    name: str = Field(pattern=_NAME, description="the line's name in counts and CSVs")
+    a: tuple[float, float] = Field(description="one end [x, y]")
+    b: tuple[float, float] = Field(description="the other end [x, y]; 'forward' is crossing "
+                                   "from the left of a->b to its right, as seen on the image")
+
+
+class CountingConfig(_Model):
+    """Counts over the tracks (crowdtrack.analytics.counting): people per zone, dwell
+    time, density, crossings per line and direction. Active and lost targets count;
+    tentative ones (not confirmed yet) do not."""
+
+    zones: list[ZoneConfig] = Field(default_factory=list, max_length=64,
+                                    description="counting zones")
+    lines: list[LineConfig] = Field(default_factory=list, max_length=64,
+                                    description="counting lines")
+    homography: Path | None = Field(None, description="a 3x3 homography from image px to "
+                                    "ground metres: a JSON file, {\"homog\": [[...], [...], "
+                                    "[...]]} (grand-central's H.json) or a bare 3x3 list; "
+                                    "densities in people/m2 need it")
+    units: Literal["px", "m"] = Field("px", description="the units of the zones' and lines' "
+                                      "coordinates: image px, or ground metres (mapped into "
+                                      "the image by the homography)")
+    alarm: float = Field(0.0, ge=0.0, le=100.0, description="a zone whose density is above "
+                         "this many people/m2 is in alarm (0: no alarm)")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> CountingConfig:
+        names = [z.name for z in self.zones] + [ln.name for ln in self.lines]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f"counting: the name {dup[0]!r} is used twice (zones and lines "
+                             "need names of their own)")
+        if self.units == "m" and self.homography is None:
+            raise ValueError("counting.units = 'm' needs counting.homography (image px to "
+                             "metres)")
+        if (self.alarm or any(z.alarm for z in self.zones)) and self.homography is None:
+            raise ValueError("a density alarm (people/m2) needs counting.homography")
+        for ln in self.lines:
+            if ln.a == ln.b:
+                raise ValueError(f"counting line {ln.name!r}: its ends are the same point")
+        return self
+
+    @property
+    def enabled(self) -> bool:
+        """Anything to count."""
+        return bool(self.zones or self.lines)
+
+
 class TrackerConfig(_Model):
     """Everything the tracker needs; TOML sections are the field names."""
 
@@ -342,6 +407,8 @@ class TrackerConfig(_Model):
                                    description="threads (speed only, same tracks)")
     pipeline: PipelineConfig = Field(default_factory=PipelineConfig,
                                      description="the workers' and merger's waits and bounds")
+    counting: CountingConfig = Field(default_factory=CountingConfig,
+                                     description="counting zones and lines over the tracks")
 
     @model_validator(mode="after")
     def _merge_within_history(self) -> TrackerConfig:
@@ -375,17 +442,26 @@ class TrackerConfig(_Model):
             lines.append(f"[{section}]  # {field.description}")
             for name, f in type(sub).model_fields.items():
                 v = getattr(sub, name)
-                if isinstance(v, bool):
-                    text = "true" if v else "false"
-                elif isinstance(v, str):
-                    text = f'"{v}"'
-                elif isinstance(v, list | tuple):
-                    text = json.dumps(v)
-                else:
-                    text = repr(v)
-                lines.append(f"{name} = {text}  # {f.description}")
+                if v is None:  # TOML has no null: unset, shown as a comment
+                    lines.append(f"# {name} =  # {f.description} (unset)")
+                    continue
+                lines.append(f"{name} = {_toml_value(v)}  # {f.description}")
             lines.append("")
         return "\n".join(lines)
+
+
+def _toml_value(v) -> str:
+    """``v`` as a TOML value (inline tables for models, their unset fields left out)."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str | Path):
+        return json.dumps(str(v))
+    if isinstance(v, BaseModel):
+        items = [f"{k} = {_toml_value(x)}" for k, x in v if x is not None]
+        return "{" + ", ".join(items) + "}"
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return repr(v)
 
 
 def load_config(path: str | Path | None, *, no_detect: bool = False) -> TrackerConfig:

@@ -120,6 +120,11 @@ def handoff_any(stream: str) -> str:
     return f"{ROOT}/{check_stream(stream)}/handoff/*"
 
 
+def counts(stream: str) -> str:
+    """The counts per zone and line (one Counts message per frame, from the merger)."""
+    return f"{ROOT}/{check_stream(stream)}/counts"
+
+
 def ghosts(stream: str, tile: int) -> str:
     """A tile's candidates of its targets in other tiles' regions, each frame, to the
     workers of those tiles."""

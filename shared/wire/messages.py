@@ -33,6 +33,7 @@ __all__ = [
     "MESSAGES",
     "SCHEMA_VERSION",
     "STATES",
+    "Counts",
     "Fields",
     "Frame",
     "Message",
@@ -498,6 +499,81 @@ class Tracks(Message):
                           f"not one of 0..{len(STATES) - 1} ({', '.join(STATES)})")
         return cls(stream=f.stream(), frame=f.frame(), ts=f.float("ts"),
                    published=f.float("published"), **cols)
+
+
+@register
+@dataclass(frozen=True, eq=False)
+class Counts(Message):
+    """The counts of one frame (merger -> subscribers, ``crowdtrack/<stream>/counts``):
+    :class:`crowdtrack.analytics.counting.FrameCounts` on the wire.
+
+    Attributes:
+        stream, frame, ts: as the frame's Tracks.
+        zones: ``Z`` zone names; ``inside``, ``entered`` ``(Z,)`` int64 people now and
+            since the start; ``density`` ``(Z,)`` float64 people/m2, absent without a
+            homography; ``dwell_mean``, ``dwell_max`` ``(Z,)`` float64 s; ``alarm``
+            ``(Z,)`` bool.
+        lines: ``L`` line names; ``forward``, ``backward`` ``(L,)`` int64 crossings since
+            the start.
+    """
+
+    kind: ClassVar[str] = "counts"
+    stream: str
+    frame: int
+    ts: float
+    zones: tuple[str, ...]
+    inside: np.ndarray
+    entered: np.ndarray
+    density: np.ndarray | None
+    dwell_mean: np.ndarray
+    dwell_max: np.ndarray
+    alarm: np.ndarray
+    lines: tuple[str, ...]
+    forward: np.ndarray
+    backward: np.ndarray
+
+    _ZONE: ClassVar[tuple] = (("inside", "<i8"), ("entered", "<i8"), ("dwell_mean", "<f8"),
+                              ("dwell_max", "<f8"), ("alarm", "|b1"))
+    _LINE: ClassVar[tuple] = (("forward", "<i8"), ("backward", "<i8"))
+
+    @classmethod
+    def of(cls, stream: str, ts: float, c) -> Counts:
+        """The message of a :class:`~crowdtrack.analytics.counting.FrameCounts`."""
+        density = None if np.isnan(c.density).any() else c.density
+        return cls(stream=stream, frame=c.frame, ts=ts, zones=tuple(c.zones),
+                   inside=c.inside, entered=c.entered, density=density,
+                   dwell_mean=c.dwell_mean, dwell_max=c.dwell_max, alarm=c.alarm,
+                   lines=tuple(c.lines), forward=c.forward, backward=c.backward)
+
+    def to_wire(self) -> dict[str, Any]:
+        out = {**self._head(), "stream": self.stream, "frame": self.frame, "ts": self.ts,
+               "zones": list(self.zones), "lines": list(self.lines)}
+        for name, dtype in (*self._ZONE, *self._LINE):
+            out[name] = np.asarray(getattr(self, name), dtype)
+        if self.density is not None:
+            out["density"] = np.asarray(self.density, "<f8")
+        return out
+
+    @classmethod
+    def from_wire(cls, wire: dict[str, Any]) -> Counts:
+        f = Fields(cls.kind, wire)
+        names = {}
+        for group in ("zones", "lines"):
+            v = f.get(group)
+            if not isinstance(v, list) or not all(isinstance(n, str) and n for n in v):
+                raise f.error(group, "expected a list of names")
+            names[group] = tuple(v)
+        zone = {n: f.array(n, d) for n, d in cls._ZONE}
+        if "density" in wire:
+            zone["density"] = f.array("density", "<f8")
+        line = {n: f.array(n, d) for n, d in cls._LINE}
+        for group, arrays in (("zones", zone), ("lines", line)):
+            n = len(names[group])
+            bad = [k for k, a in arrays.items() if len(a) != n]
+            if bad:
+                raise f.error(bad[0], f"{len(arrays[bad[0]])} values for {n} {group}")
+        return cls(stream=f.stream(), frame=f.frame(), ts=f.float("ts"), zones=names["zones"],
+                   lines=names["lines"], density=zone.pop("density", None), **zone, **line)
 
 
 # --------------------------------------------------------------------------- parsing

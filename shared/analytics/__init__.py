@@ -1,0 +1,1 @@
+"""What operators read off the tracks: counts per zone and line, dwell, density."""
