@@ -33,6 +33,7 @@ _COMMAND_MODULES = (
     "crowdtrack.tracking.command",
     "crowdtrack.eval.command",
     "crowdtrack.io.convert",
+    "crowdtrack.annotate",
     "crowdtrack.bench.command",
     "crowdtrack.ingest.command",
     "crowdtrack.client.subscribe",
