@@ -38,6 +38,7 @@ _COMMAND_MODULES = (
     "crowdtrack.ingest.command",
     "crowdtrack.client.subscribe",
     "crowdtrack.client.status",
+    "crowdtrack.client.view",
     "crowdtrack.net.router",
     "crowdtrack.tracker.command",
     "crowdtrack.merger.command",

@@ -67,6 +67,17 @@ def _scale(args: argparse.Namespace) -> int:
     return run_scale(args)
 
 
+def _view(args: argparse.Namespace) -> int:
+    from crowdtrack.bench.view import run_view_bench
+    from crowdtrack.errors import InputError
+
+    if not 0.5 <= args.rate <= 60:
+        raise InputError(f"--rate {args.rate:g}: give 0.5-60 updates a second")
+    if not 1 <= args.seconds <= 600:
+        raise InputError(f"--seconds {args.seconds:g}: give 1-600")
+    return run_view_bench(args)
+
+
 def _wire(args: argparse.Namespace) -> int:
     from crowdtrack.bench.wire import run_wire
 
@@ -249,6 +260,22 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     pl.add_argument("--seed", type=int, default=0, help="scene seed (default 0)")
     pl.add_argument("--json", help="also write the results as JSON to this path")
     pl.set_defaults(run=_pipeline)
+    vw = targets.add_parser(
+        "view",
+        help="the live web page under load: updates received and drawn a second, draw time "
+        "(headless Chromium)",
+        description="Publish Tracks of N people at --rate a second, serve them with "
+        "crowdtrack view and load the page in headless Chromium (Debian's chromium): the "
+        "updates it received and drew a second, its draw time per update and the bytes a "
+        "second (docs/VIEW.md).")
+    vw.add_argument("--people", type=parse_targets, default=(2500,),
+                    help="people per run (default 2500)")
+    vw.add_argument("--rate", type=float, default=10.0, help="updates a second (default 10)")
+    vw.add_argument("--seconds", type=float, default=10.0, help="seconds measured, after 2 "
+                    "of warm-up (default 10)")
+    vw.add_argument("--json", help="also write the results as JSON to this path")
+    vw.add_argument("--screenshot", help="save the page of the last run as this PNG")
+    vw.set_defaults(run=_view)
     sc = targets.add_parser(
         "scale",
         help="the pipeline on emulated hosts (network namespaces, shaped links, CPU quotas): "
