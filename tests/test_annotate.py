@@ -3,13 +3,10 @@ marked, the ground-truth panel, the heatmap, and a real video written and read b
 
 from __future__ import annotations
 
-import importlib.util
-
 import cv2
 import numpy as np
 import pytest
 
-from crowdtrack import cli
 from crowdtrack.annotate import _GT, _LOST, _PALETTE, _TENTATIVE, Annotator
 from crowdtrack.io.tables import GroundTruth, Tracks, write_ground_truth, write_tracks
 
@@ -71,17 +68,6 @@ def _video(path, frames=6) -> None:
     w.release()
 
 
-@pytest.fixture
-def run_cli(monkeypatch, capsys):
-    present = tuple(m for m in cli._COMMAND_MODULES if importlib.util.find_spec(m) is not None)
-    monkeypatch.setattr(cli, "_COMMAND_MODULES", present)
-
-    def run(*argv):
-        code = cli.main([str(a) for a in argv])
-        out, err = capsys.readouterr()
-        return code, out, err
-
-    return run
 
 
 def test_draw_writes_a_video_that_reads_back(tmp_path, run_cli):

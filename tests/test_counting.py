@@ -156,6 +156,29 @@ def test_counts_on_the_wire_round_trip_and_bad_ones_are_refused(tmp_path):
         parse(encode(wire), expect=Counts)
 
 
+def test_a_restored_counter_goes_on_as_if_it_never_stopped():
+    kw = {"zones": [{"name": "z", "polygon": SQUARE}, {"name": "y", "polygon": [
+        [0, 0], [120, 0], [120, 120], [0, 120]]}],
+        "lines": [{"name": "l", "a": [150, 0], "b": [150, 300]}]}
+    rng = np.random.default_rng(5)
+    steps = [(np.arange(30), rng.uniform(0, 300, (30, 2)))]
+    for _ in range(9):
+        steps.append((steps[-1][0], steps[-1][1] + rng.normal(0, 20, (30, 2))))
+    whole, first = _counter(**kw), _counter(**kw)
+    for f, (ids, xy) in enumerate(steps[:5]):
+        whole.update(f, ids, xy)
+        first.update(f, ids, xy)
+    again = _counter(**kw)
+    again.restore(first.state())
+    for f, (ids, xy) in enumerate(steps[5:], 5):
+        a, b = whole.update(f, ids, xy), again.update(f, ids, xy)
+        for k in ("inside", "entered", "forward", "backward", "dwell_mean", "dwell_max"):
+            assert np.array_equal(getattr(a, k), getattr(b, k)), (f, k)
+    other = _counter(zones=[{"name": "z", "polygon": SQUARE}])
+    with pytest.raises(ValueError, match="other zones or lines"):
+        other.restore(first.state())
+
+
 def test_count_tracks_counts_a_table_frame_by_frame():
     frame = np.array([0, 0, 1, 1, 2])
     ids = np.array([1, 2, 1, 2, 1])

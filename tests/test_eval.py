@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 
@@ -307,19 +306,6 @@ def test_plot_image_has_curve_and_axes():
 # --------------------------------------------------------------------------- command line
 
 
-@pytest.fixture
-def run_cli(monkeypatch, capsys):
-    """``crowdtrack.cli.main`` (subcommands of other modules not yet present are left out)."""
-    present = tuple(m for m in cli._COMMAND_MODULES if importlib.util.find_spec(m) is not None)
-    assert "crowdtrack.eval.command" in present
-    monkeypatch.setattr(cli, "_COMMAND_MODULES", present)
-
-    def run(*argv):
-        code = cli.main([str(a) for a in argv])
-        out, err = capsys.readouterr()
-        return code, out, err
-
-    return run
 
 
 @pytest.fixture

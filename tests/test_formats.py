@@ -3,13 +3,11 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 
 import numpy as np
 import pytest
 
-from crowdtrack import cli
 from crowdtrack.io.formats import (
     file_format,
     read_ground_truth_file,
@@ -18,19 +16,6 @@ from crowdtrack.io.formats import (
     write_tracks_file,
 )
 from crowdtrack.io.tables import GroundTruth, Tracks, read_tracks, write_ground_truth, write_tracks
-
-
-@pytest.fixture
-def run_cli(monkeypatch, capsys):
-    present = tuple(m for m in cli._COMMAND_MODULES if importlib.util.find_spec(m) is not None)
-    monkeypatch.setattr(cli, "_COMMAND_MODULES", present)
-
-    def run(*argv):
-        code = cli.main([str(a) for a in argv])
-        out, err = capsys.readouterr()
-        return code, out, err
-
-    return run
 
 
 def _tracks(rng, people=6, frames=5, states=True) -> Tracks:

@@ -100,6 +100,7 @@ def test_the_page_shows_the_tracks_the_counts_and_recovers_from_a_merger_restart
             b.screenshot(tmp_path / "view.png")
             # the merger dies and comes back with its checkpoint: the page goes on
             killed_at = b.js("window.viewState.frame")
+            entered = b.js("window.viewState.counts.entered[0]")
             live.procs["merger"].kill()
             live.procs["merger"].wait(10)
             live.start("merger", merger)
@@ -108,6 +109,8 @@ def test_the_page_shows_the_tracks_the_counts_and_recovers_from_a_merger_restart
             assert probe["checked"] >= 20 and probe["hit"] >= 0.9 * probe["checked"], probe
             assert b.js("window.viewState.reconnects") == 0  # the page's socket held
             b.wait(f"window.viewState.countsFrame > {killed_at + 8}", 30)
+            # counted on from the checkpoint, not from zero
+            assert b.js("window.viewState.counts.entered[0]") >= entered
         assert ingest.wait(120) == 0, live.log("ingest")
     assert "resuming from" in live.log("merger")
     # the test's own session saw the same stream

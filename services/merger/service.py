@@ -460,9 +460,11 @@ class _Failover:
 _EVER: dict[int, np.ndarray] = {}  # len(ever) -> its sorted array: re-sorted on change only
 
 
-def _save_checkpoint(path: Path, frame: int, state_payload: bytes, merger: TileMerger) -> None:
+def _save_checkpoint(path: Path, frame: int, state_payload: bytes, merger: TileMerger,
+                     counting: _Counting | None = None) -> None:
     """Atomically: the frame, its State message, the users' ids used, the detector's next
-    id, the grid and size."""
+    id, the grid and size, and the counts so far (``count_*``: a restarted merger goes on
+    counting)."""
     ever = _EVER.get(len(merger.ever))
     if ever is None:
         _EVER.clear()
@@ -472,23 +474,35 @@ def _save_checkpoint(path: Path, frame: int, state_payload: bytes, merger: TileM
         np.savez(fh, frame=np.int64(frame), state=np.frombuffer(state_payload, np.uint8),
                  ever=ever, next_id=np.int64(merger.next_id),
                  grid=np.array([merger.grid.width, merger.grid.height], np.int64),
-                 size=np.float64(merger.size))
+                 size=np.float64(merger.size),
+                 **({f"count_{k}": v for k, v in counting.counter.state().items()}
+                    if counting is not None else {}))
     os.replace(tmp, path)
 
 
-def _load_checkpoint(path: Path, config, tiling: Tiling, stream: str):
-    """``(frame, State payload, TileMerger)`` from a checkpoint; InputError if unreadable."""
+def _load_checkpoint(path: Path, config, tiling: Tiling, stream: str,
+                     counting: _Counting | None = None):
+    """``(frame, State payload, TileMerger)`` from a checkpoint; InputError if unreadable.
+    ``counting`` goes on from the counts saved (if any, and of the same zones and lines)."""
     try:
         with np.load(path) as z:
             frame, payload = int(z["frame"]), z["state"].tobytes()
             ever, (width, height), size = z["ever"], z["grid"].tolist(), float(z["size"])
             next_id = int(z["next_id"]) if "next_id" in z.files else None  # older: derived
+            counts = {k[6:]: z[k] for k in z.files if k.startswith("count_")}
         st = parse(payload, expect=State)
     except (OSError, KeyError, ValueError) as exc:
         raise InputError(f"{path}: not a merger checkpoint ({exc}); remove it to start "
                          "afresh") from None
     if st.stream != stream:
         raise InputError(f"{path}: a checkpoint of stream {st.stream!r}, not {stream!r}")
+    if counting is not None and counts:
+        try:
+            counting.counter.restore(counts)
+        except (ValueError, KeyError):
+            raise InputError(f"{path}: its counts are of other [counting] zones or lines; "
+                             "remove it to start afresh, or use the configuration it was "
+                             "made with") from None
     grid = tiling.grid(int(width), int(height))
     return frame, payload, TileMerger.restored(st.dynamics(), config, grid, size, ever,
                                                next_id)
@@ -501,7 +515,7 @@ def _serve(session, stream, tiling, config, inbox: _Inbox, tracks_pub, state_pub
     merger = None
     last = 0
     if checkpoint is not None and checkpoint.is_file():
-        last, payload, merger = _load_checkpoint(checkpoint, config, tiling, stream)
+        last, payload, merger = _load_checkpoint(checkpoint, config, tiling, stream, counting)
         inbox.last = last
         if failover is not None:  # hand-overs in flight when the last merger stopped
             failover.restore(parse(payload, expect=State).moves, last)
@@ -600,7 +614,7 @@ def _serve(session, stream, tiling, config, inbox: _Inbox, tracks_pub, state_pub
             counting(f, ts, ft)
         counters.tracks_bytes += len(payload)
         if checkpoint is not None:  # after the tracks: a restart resumes after this frame
-            _save_checkpoint(checkpoint, f, state_payload, merger)
+            _save_checkpoint(checkpoint, f, state_payload, merger, counting)
         published = min(p.frame_published for p in got.values())
         counters.latency.append(time.time() - published)
         counters.frames += 1

@@ -157,6 +157,34 @@ class CrowdCounter:
         self._in = [(np.zeros(0, np.int64), np.zeros(0)) for _ in range(z)]  # ids, since (s)
         self._prev = (np.zeros(0, np.int64), np.zeros((0, 2)))  # ids (sorted), positions
 
+    def state(self) -> dict[str, np.ndarray]:
+        """What :meth:`restore` needs to go on counting (a merger's checkpoint): the
+        cumulative counts, who is in each zone since when, the last positions."""
+        inside = [ids for ids, _ in self._in]
+        return {"entered": self.entered.copy(), "forward": self.forward.copy(),
+                "backward": self.backward.copy(),
+                "in_ids": np.concatenate([np.zeros(0, np.int64), *inside]),
+                "in_since": np.concatenate([np.zeros(0), *(t for _, t in self._in)]),
+                "in_sizes": np.array([len(i) for i in inside], np.int64),
+                "prev_ids": self._prev[0], "prev_xy": self._prev[1]}
+
+    def restore(self, state) -> None:
+        """Go on from :meth:`state` (of a counter of the same zones and lines);
+        ValueError when it does not fit them."""
+        sizes = np.asarray(state["in_sizes"], np.int64)
+        if (len(sizes) != len(self.polygons) or len(state["forward"]) != len(self.segments)
+                or len(state["entered"]) != len(self.polygons)):
+            raise ValueError("the saved counts are of other zones or lines")
+        self.entered = np.asarray(state["entered"], np.int64).copy()
+        self.forward = np.asarray(state["forward"], np.int64).copy()
+        self.backward = np.asarray(state["backward"], np.int64).copy()
+        cut = np.cumsum(sizes)[:-1]
+        self._in = list(zip(np.split(np.asarray(state["in_ids"], np.int64), cut),
+                            np.split(np.asarray(state["in_since"], np.float64), cut),
+                            strict=True))
+        self._prev = (np.asarray(state["prev_ids"], np.int64),
+                      np.asarray(state["prev_xy"], np.float64).reshape(-1, 2))
+
     def update(self, frame: int, ids: np.ndarray, xy: np.ndarray,
                state: np.ndarray | None = None, ts: float | None = None) -> FrameCounts:
         """The counts after ``frame``, whose live targets are ``ids`` ``(N,)`` at ``xy``

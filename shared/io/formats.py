@@ -138,18 +138,22 @@ def read_ground_truth_file(path: str | Path, fmt: str | None = None) -> GroundTr
                        xy=np.column_stack([rows["x"], rows["y"]]), wh=wh)
 
 
-def _read_mot(path: Path, columns: int) -> tuple[np.ndarray, np.ndarray]:
-    """``(rows (M, k) float64, their line numbers (M,))`` of a MOTChallenge file, at
-    least ``columns`` numbers a line."""
+def _read_text(path: Path, what: str) -> str:
+    """The text of ``path`` (``what`` it should be, for the error)."""
     try:
-        text = path.read_text(encoding="utf-8")
+        return path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise InputError(f"{path}: no such file") from None
     except IsADirectoryError:
-        raise InputError(f"{path}: is a directory, expected a MOTChallenge text file") from None
+        raise InputError(f"{path}: is a directory, expected {what}") from None
     except UnicodeDecodeError:
         raise InputError(f"{path}: not a text file (cannot decode as UTF-8)") from None
-    lines = text.splitlines()
+
+
+def _read_mot(path: Path, columns: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(rows (M, k) float64, their line numbers (M,))`` of a MOTChallenge file, at
+    least ``columns`` numbers a line."""
+    lines = _read_text(path, "a MOTChallenge text file").splitlines()
     keep = [i for i, ln in enumerate(lines) if ln.strip()]
     if not keep:
         return np.zeros((0, columns)), np.zeros(0, np.int64)
@@ -207,14 +211,7 @@ def _mot_boxes(path: Path, a: np.ndarray, lines: np.ndarray):
 def _read_jsonl(path: Path, required: tuple[str, ...], optional: tuple[str, ...]) -> dict:
     """Columns of a JSON-lines file: ``required`` keys in every object, ``optional``
     ones in all or none (None when absent)."""
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise InputError(f"{path}: is a directory, expected a JSON-lines file") from None
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not a text file (cannot decode as UTF-8)") from None
+    text = _read_text(path, "a JSON-lines file")
     cols: dict[str, list] = {k: [] for k in (*required, *optional)}
     seen_optional: dict[str, int] = {}
     n = 0
