@@ -98,6 +98,9 @@ def test_the_page_shows_the_tracks_the_counts_and_recovers_from_a_merger_restart
             assert b.wait("document.querySelector('#services tbody').textContent"
                           ".includes('merger')", 10)
             b.screenshot(tmp_path / "view.png")
+            # hostile bytes on what the view reads are dropped and counted, nothing breaks
+            for tail in ("tracks", "counts", "frames/0", "status/merger/x"):
+                live.session.put(f"crowdtrack/viewtest/{tail}", b"\x00 not a message")
             # the merger dies and comes back with its checkpoint: the page goes on
             killed_at = b.js("window.viewState.frame")
             entered = b.js("window.viewState.counts.entered[0]")
@@ -113,6 +116,8 @@ def test_the_page_shows_the_tracks_the_counts_and_recovers_from_a_merger_restart
             assert b.js("window.viewState.counts.entered[0]") >= entered
         assert ingest.wait(120) == 0, live.log("ingest")
     assert "resuming from" in live.log("merger")
+    assert "dropped a message on crowdtrack/viewtest" in live.log("view")
+    assert "undecodable" in live.log("view")  # the summary at the end
     # the test's own session saw the same stream
     assert max(live.got) == 89
 

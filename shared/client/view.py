@@ -71,11 +71,13 @@ class _Feeds:
 
     def __init__(self, session, stream: str, log) -> None:
         from crowdtrack.net.qos import declare_subscriber
+        from crowdtrack.tracking.config import PipelineConfig
         from crowdtrack.wire import keys
         from crowdtrack.wire.drops import Drops
 
         self.stream, self.log = stream, log
-        self.drops = Drops(f"crowdtrack/{stream}/...", log)
+        self.drops = Drops(f"crowdtrack/{stream}/...", log,
+                           max_bytes=int(PipelineConfig().max_message_mb * 1e6))
         self.subs = {
             "tracks": declare_subscriber(session, keys.tracks(stream), capacity=4,
                                          keep_latest=True),
@@ -96,14 +98,9 @@ class _Feeds:
             s.undeclare()
 
     def _parse(self, sample, kind):
-        from crowdtrack.wire.codec import WireError
-        from crowdtrack.wire.messages import parse
-
-        try:
-            return parse(sample.payload.to_bytes(), expect=kind)
-        except WireError as exc:
-            self.drops.drop(exc.category, f"{sample.key_expr}: {exc}")
-            return None
+        """The message (of ``kind``, of this stream, not too large), or None: counted and
+        the first of its kind logged."""
+        return self.drops.accept(sample.payload, sample.key_expr, self.stream, (kind,))
 
     def newest(self, name: str, kind):
         """The newest parsed message of feed ``name`` since the last call, or None."""
@@ -153,12 +150,17 @@ class _Feeds:
                 continue
             if px.ndim == 2:
                 px = cv2.cvtColor(px, cv2.COLOR_GRAY2BGR)
-            if self.canvas is None or self.size != (msg.width, msg.height):
-                self.size = (msg.width, msg.height)
-                self.canvas = np.zeros((msg.height, msg.width, 3), np.uint8)
             x0, y0 = msg.origin
             h = min(px.shape[0], msg.height - y0)
             w = min(px.shape[1], msg.width - x0)
+            if px.ndim != 3 or px.shape[2] != 3 or h <= 0 or w <= 0 or x0 < 0 or y0 < 0:
+                self.drops.drop("bad image", f"{sample.key_expr}: frame {msg.frame}: a "
+                                f"{px.shape} crop at {tuple(msg.origin)} does not fit its "
+                                f"{msg.width}x{msg.height} image")
+                continue
+            if self.canvas is None or self.size != (msg.width, msg.height):
+                self.size = (msg.width, msg.height)
+                self.canvas = np.zeros((msg.height, msg.width, 3), np.uint8)
             self.canvas[y0:y0 + h, x0:x0 + w] = px[:h, :w]
             newest = max(newest, msg.frame)
         if newest < 0:
