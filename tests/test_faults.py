@@ -270,7 +270,11 @@ def test_run_goes_on_when_a_worker_is_paused_and_resumed(tmp_path):
     the stream (it deadlocked: rc 1 at 33 of 80 frames). The run ends with every frame."""
     import time
 
-    frames = 40
+    # 64 frames: at 8 frames/s about 6 s of stream are left after the resume. zenoh
+    # re-opens each link of the woken peer on its own backoff (up to 4 s): with 40 frames
+    # the stream once ended before the link from ingest was back, and the woken worker,
+    # with no crop after frame 10, never got to let its tile go (session 12)
+    frames = 64
     r = _faulted_run(tmp_path, frames, lambda f: f.at(10, "pause", "tracker1")
                      .at(10, lambda: time.sleep(12.0)).at(10, "resume", "tracker1"))
     assert r.faults.done[0][2] <= 15, f"paused at frame {r.faults.done[0][2]}: joined late"
