@@ -270,10 +270,12 @@ def test_run_goes_on_when_a_worker_is_paused_and_resumed(tmp_path):
     the stream (it deadlocked: rc 1 at 33 of 80 frames). The run ends with every frame."""
     import time
 
-    # 64 frames: at 8 frames/s about 6 s of stream are left after the resume. zenoh
-    # re-opens each link of the woken peer on its own backoff (up to 4 s): with 40 frames
-    # the stream once ended before the link from ingest was back, and the woken worker,
-    # with no crop after frame 10, never got to let its tile go (session 12)
+    # 64 frames: at 8 frames/s about 6 s of stream are left after the resume (zenoh
+    # re-opens each link of the woken peer on its own backoff, up to 4 s: with 40 frames
+    # the stream once ended before the link from ingest was back). This scene also has a
+    # person crossing from tile 1 into tile 0 after frame 10, so the other worker waits
+    # for tile 1's hand-off when tile 1 pauses: it waited for ever before session 12 (a
+    # sender dying during the wait was not noticed); now it learns the model from its crop
     frames = 64
     r = _faulted_run(tmp_path, frames, lambda f: f.at(10, "pause", "tracker1")
                      .at(10, lambda: time.sleep(12.0)).at(10, "resume", "tracker1"))

@@ -932,13 +932,21 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
                 got.update(int(i) for i in h.ids)
             return want <= got
 
+        def settled() -> bool:  # the models are in, or a tile died while they were waited for
+            return have() or bool(ctx.hosting.unserved(ctx.links.dead_tiles(ctx.grid.tiles),
+                                                       moving))
+
         # a dead tile's worker sends nothing: wait briefly, then learn those from the crop
         relearn = False
         if want and dead:
             relearn = not _wait_until(inbox, have, ctx.config.pipeline.relearn_wait, ctx.stop)
-        elif want and not _wait(inbox, have, f"models of entering targets {sorted(want)[:5]} after "
-                                f"frame {prev}", ctx.wait_timeout, ctx.stop):
-            return False
+        elif want:
+            if not _wait(inbox, settled, f"models of entering targets {sorted(want)[:5]} "
+                         f"after frame {prev}", ctx.wait_timeout, ctx.stop):
+                return False
+            if not have():  # their sender died meanwhile (paused, cut off): as for a dead one
+                relearn = not _wait_until(inbox, have, ctx.config.pipeline.relearn_wait,
+                                          ctx.stop)
         received = list(inbox.handoffs.get(prev, {}).values())
         offers = [(h.ids, unpack_model(h.model) if h.model is not None else None)
                   for h in received]
