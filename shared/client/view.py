@@ -179,6 +179,9 @@ async def _pump(feeds: _Feeds, clients: set, args) -> None:
     next_image = next_status = 0.0
     while True:
         t0 = time.monotonic()
+        if not clients:  # nobody looking: nothing decoded or encoded (the rings keep the newest)
+            await asyncio.sleep(tick)
+            continue
         out: list = []
         tracks = feeds.newest("tracks", Tracks)
         if tracks is not None:
