@@ -266,10 +266,9 @@ def write_counts(path: str | Path, counts) -> None:
     """Write :class:`FrameCounts` (an iterable, frame order) as CSV: a row per zone
     (``kind`` zone: inside, entered, density, dwell, alarm) and per line (``kind`` line:
     forward, backward) each frame; empty fields where a value does not apply."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".part")
-    with tmp.open("w", encoding="utf-8", newline="\n") as fh:
+    from crowdtrack.io.tables import atomic_text
+
+    with atomic_text(path) as fh:
         fh.write(_HEADER + "\n")
         for c in counts:
             for k, name in enumerate(c.zones):
@@ -278,4 +277,3 @@ def write_counts(path: str | Path, counts) -> None:
                          f"{c.dwell_mean[k]:.3f},{c.dwell_max[k]:.3f},{int(c.alarm[k])},,\n")
             for k, name in enumerate(c.lines):
                 fh.write(f"{c.frame},line,{name},,,,,,,{c.forward[k]},{c.backward[k]}\n")
-    tmp.replace(path)

@@ -32,6 +32,9 @@ from crowdtrack.io.tables import (
     TRACK_STATES,
     GroundTruth,
     Tracks,
+    _check_unique,
+    _write,
+    atomic_text,
     read_ground_truth,
     read_tracks,
     write_ground_truth,
@@ -214,7 +217,7 @@ def _read_jsonl(path: Path, required: tuple[str, ...], optional: tuple[str, ...]
     text = _read_text(path, "a JSON-lines file")
     cols: dict[str, list] = {k: [] for k in (*required, *optional)}
     seen_optional: dict[str, int] = {}
-    n = 0
+    lines: list[int] = []  # the line of each row
     for i, line in enumerate(text.splitlines(), 1):
         if not line.strip():
             continue
@@ -249,7 +252,7 @@ def _read_jsonl(path: Path, required: tuple[str, ...], optional: tuple[str, ...]
                       or not math.isfinite(v)):
                     raise InputError(f"{path}: line {i}: {k} {v!r} is not a finite number")
                 cols[k].append(v)
-        n += 1
+        lines.append(i)
     out: dict = {}
     for k, v in cols.items():
         if k in optional and not seen_optional.get(k):
@@ -260,9 +263,7 @@ def _read_jsonl(path: Path, required: tuple[str, ...], optional: tuple[str, ...]
             out[k] = np.asarray(v, np.int64).reshape(-1)
         else:
             out[k] = np.asarray(v, np.float64).reshape(-1)
-    key = np.stack([out["frame"], out["id"]], axis=1) if n else np.zeros((0, 2), np.int64)
-    if n and len(np.unique(key, axis=0)) != n:
-        raise InputError(f"{path}: an id appears twice in one frame")
+    _check_unique(path, np.stack([out["frame"], out["id"]], axis=1), lines, "(frame, id)")
     return out
 
 
@@ -279,10 +280,8 @@ def write_tracks_file(path: str | Path, tracks: Tracks, fmt: str | None = None) 
     if fmt == "mot":
         left = tracks.xy - tracks.wh / 2
         rows = np.column_stack([tracks.frame + 1, tracks.ids, left, tracks.wh,
-                                tracks.score])[order]
-        _write_text(Path(path), "".join(
-            f"{int(r[0])},{int(r[1])},{r[2]:.3f},{r[3]:.3f},{r[4]:.2f},{r[5]:.2f},"
-            f"{r[6]:.4f},-1,-1,-1\n" for r in rows))
+                                tracks.score])[order].astype(np.float64)
+        _write(Path(path), None, rows, "%d,%d,%.3f,%.3f,%.2f,%.2f,%.4f,-1,-1,-1")
         return
     lines = []
     for i in order:
@@ -293,7 +292,8 @@ def write_tracks_file(path: str | Path, tracks: Tracks, fmt: str | None = None) 
         if tracks.state is not None:
             obj["state"] = str(tracks.state[i])
         lines.append(json.dumps(obj) + "\n")
-    _write_text(Path(path), "".join(lines))
+    with atomic_text(path) as fh:
+        fh.writelines(lines)
 
 
 def write_ground_truth_file(path: str | Path, gt: GroundTruth, fmt: str | None = None, *,
@@ -314,10 +314,8 @@ def write_ground_truth_file(path: str | Path, gt: GroundTruth, fmt: str | None =
                                  "and MOTChallenge needs one: give a box size (--box WxH)")
             wh[none] = box
         left = gt.xy - wh / 2
-        rows = np.column_stack([gt.frame + 1, gt.ids, left, wh])[order]
-        _write_text(Path(path), "".join(
-            f"{int(r[0])},{int(r[1])},{r[2]:.3f},{r[3]:.3f},{r[4]:.2f},{r[5]:.2f},1,1,1\n"
-            for r in rows))
+        rows = np.column_stack([gt.frame + 1, gt.ids, left, wh])[order].astype(np.float64)
+        _write(Path(path), None, rows, "%d,%d,%.3f,%.3f,%.2f,%.2f,1,1,1")
         return
     boxed = ~np.isnan(gt.wh).any(axis=1)
     if boxed.any() and not boxed.all():
@@ -330,12 +328,5 @@ def write_ground_truth_file(path: str | Path, gt: GroundTruth, fmt: str | None =
         if not np.isnan(gt.wh[i]).any():
             obj.update(w=round(float(gt.wh[i, 0]), 2), h=round(float(gt.wh[i, 1]), 2))
         lines.append(json.dumps(obj) + "\n")
-    _write_text(Path(path), "".join(lines))
-
-
-def _write_text(path: Path, text: str) -> None:
-    """``text`` to ``path`` atomically (a temp file renamed)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".part")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(path)
+    with atomic_text(path) as fh:
+        fh.writelines(lines)

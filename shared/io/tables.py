@@ -9,9 +9,11 @@ the line and the problem. Extra columns are allowed and ignored.
 from __future__ import annotations
 
 import csv
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 
@@ -22,6 +24,7 @@ __all__ = [
     "GroundTruth",
     "Seeds",
     "Tracks",
+    "atomic_text",
     "read_births",
     "read_ground_truth",
     "read_seeds",
@@ -318,20 +321,35 @@ def _check_nonnegative_frames(path: Path, frame: np.ndarray, lines: list[int]) -
 # --------------------------------------------------------------------------- writing
 
 
-def _write(
-    path: Path, header: str, rows: np.ndarray, fmt: str, extra: Sequence[str] | None = None
-) -> None:
-    """Write ``rows`` (``(M, k)`` float64) with a printf ``fmt``; atomic via a temp file."""
+@contextmanager
+def atomic_text(path: str | Path) -> Iterator[TextIO]:
+    """A text file to write ``path`` through: a temp file beside it, renamed over
+    ``path`` when the block ends without an error (removed when it fails)."""
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".part")
-    with tmp.open("w", encoding="utf-8", newline="\n") as fh:
-        fh.write(header + "\n")
+    try:
+        with tmp.open("w", encoding="utf-8", newline="\n") as fh:
+            yield fh
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _write(
+    path: Path, header: str | None, rows: np.ndarray, fmt: str,
+    extra: Sequence[str] | None = None
+) -> None:
+    """Write ``rows`` (``(M, k)`` float64) with a printf ``fmt`` under ``header`` (None:
+    no header row); atomic via a temp file."""
+    with atomic_text(path) as fh:
+        if header is not None:
+            fh.write(header + "\n")
         if extra is not None:
             for row, tail in zip(rows, extra, strict=True):
                 fh.write(fmt % tuple(row) + "," + tail + "\n")
         elif rows.shape[0]:
             np.savetxt(fh, rows, fmt=fmt, delimiter=",")
-    tmp.replace(path)
 
 
 def write_seeds(path: str | Path, seeds: Seeds) -> None:
