@@ -202,7 +202,6 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
         children: list[_Child] = []
         t0 = time.monotonic()
         interrupted = False
-        stack = contextlib.ExitStack()
         watch = None
         try:
             for name in names:
@@ -215,9 +214,8 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
             ingest = children[-1]
             restarts: dict[str, int] = {}
             total = frames if info.frames is None else min(frames or info.frames, info.frames)
-            watch = (stack.enter_context(_MergerProgress(stream, ports["merger"], progress,
-                                                         total))
-                     if progress is not None and progress.enabled else None)
+            if progress is not None and progress.enabled:
+                watch = _MergerProgress(stream, ports["merger"], progress, total)
             while ingest.proc.poll() is None:
                 if watch is not None:
                     watch.poll()
@@ -245,9 +243,8 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
         except KeyboardInterrupt:
             interrupted = True
         finally:
-            if watch is not None:
-                watch.poll()
-            stack.close()  # the progress session
+            if watch is not None:  # the progress session
+                watch.close()
             for c in children:
                 c.stop()
             # the merger writes the tracks file on its way out: give it time
@@ -283,14 +280,10 @@ class _MergerProgress:
     def __init__(self, stream: str, merger_port: int, progress, total: int | None) -> None:
         self.stream, self.port, self.progress, self.total = stream, merger_port, progress, total
         self.done = 0
-        self.undecodable = 0  # status reports that did not parse (not shown)
+        self.sub = None  # subscribed once the merger listens
         self._stack = contextlib.ExitStack()
 
-    def __enter__(self) -> _MergerProgress:
-        self.sub = None
-        return self
-
-    def __exit__(self, *exc) -> None:
+    def close(self) -> None:
         self._stack.close()
 
     def _open(self) -> bool:
@@ -324,8 +317,7 @@ class _MergerProgress:
         while (sample := self.sub.try_recv()) is not None:
             try:
                 msg = parse(sample.payload.to_bytes(), expect=Status)
-            except WireError:
-                self.undecodable += 1
+            except WireError:  # a bad report only misses its place in the progress line
                 continue
             self.done = max(self.done, msg.frame + 1)
         self.progress(self.done, self.total)
