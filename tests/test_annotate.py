@@ -7,8 +7,8 @@ import cv2
 import numpy as np
 import pytest
 
-from crowdtrack.annotate import _GT, _LOST, _PALETTE, _TENTATIVE, Annotator
 from crowdtrack.io.tables import GroundTruth, Tracks, write_ground_truth, write_tracks
+from crowdtrack.overlay import _GT, _LOST, _PALETTE, _TENTATIVE, Annotator
 
 W, H = 200, 150
 
