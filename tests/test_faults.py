@@ -122,7 +122,7 @@ def test_hostile_well_formed_messages_crash_nothing_and_change_nothing(tmp_path)
             "age": np.ones(n, np.int64), "history": np.zeros((n, 10, 2)),
             "learn": np.ones(n, bool), "edges": np.zeros((0, 2), np.int64),
             "edge_len": np.zeros(0), "ended": np.zeros(0, np.int64)})
-        bad.put("state", forge(st, pos=np.zeros((n, 7)), frame=now))
+        bad.put("state/0", forge(st, pos=np.zeros((n, 7)), frame=now, tile=0))
         bad.put("proposals/1", forge(p, frame=10**9, tile=1))
         for k in range(5):  # births far ahead (they stayed in the merger forever)
             bad.put("seeds", Seeds("hostile", 10**9 + k, [500 + k], [10.0], [10.0], [SIZE],

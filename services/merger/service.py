@@ -44,7 +44,7 @@ from crowdtrack.tiling import Tiling, parse_tiling
 from crowdtrack.tracking.command import tracks_table
 from crowdtrack.tracking.config import PipelineConfig, TrackerConfig
 from crowdtrack.tracking.entries import Peaks
-from crowdtrack.tracking.tiled import TileAnswer, TileMerger, stream_size
+from crowdtrack.tracking.tiled import TileAnswer, TileMerger, halo_width, stream_size, tile_parts
 from crowdtrack.tracking.tracker import FrameTracks
 from crowdtrack.wire import keys
 from crowdtrack.wire.drops import Drops
@@ -77,7 +77,7 @@ class MergerCounters:
     latency: deque = field(default_factory=lambda: deque(maxlen=100_000))
     seconds: float = 0.0
     bytes_in: Counter = field(default_factory=Counter)  # per tile, proposals bytes
-    state_bytes: int = 0  # State messages published (each worker receives every one)
+    state_bytes: int = 0  # State parts published (each worker receives its tiles')
     tracks_bytes: int = 0
     frame: int = -1  # the last frame merged
     newest: int = -1  # the newest frame some tile has answered
@@ -345,8 +345,7 @@ def run_merger(stream: str, grid_text: str, config: TrackerConfig, zenoh: ZenohO
         stack.enter_context(session.declare_subscriber(keys.seeds(stream), answers))
         tracks_pub = stack.enter_context(qos.declare_publisher(session, keys.tracks(stream),
                                                                qos.TRACKS_OFFLINE))
-        state_pub = stack.enter_context(qos.declare_publisher(session, keys.state(stream),
-                                                              qos.PIPELINE))
+        state_pub = _StatePublisher(session, stack, stream, tiles, config)
         workers = stack.enter_context(Presence(session, keys.tile_alive_any(stream)))
         stack.enter_context(Health(session, stream, "merger", str(session.zid()),
                                    lambda: counters.report(inbox)))
@@ -460,6 +459,31 @@ class _Failover:
 _EVER: dict[int, np.ndarray] = {}  # len(ever) -> its sorted array: re-sorted on change only
 
 
+class _StatePublisher:
+    """Each tile's part of the merged state (:func:`tile_parts`), on ``state/<tile>``: a
+    worker receives its tiles' regions only, not every target once per worker (8
+    workers took 8 copies of the whole state through the router, 6 MB a frame at 2,700
+    people)."""
+
+    def __init__(self, session, stack: ExitStack, stream: str, tiles: int,
+                 config: TrackerConfig) -> None:
+        self.stream, self.config = stream, config
+        self.pubs = [stack.enter_context(qos.declare_publisher(
+            session, keys.tile_state(stream, t), qos.PIPELINE)) for t in range(tiles)]
+
+    def put(self, st: State, merger: TileMerger) -> int:
+        """Publish ``st`` (a whole State) cut into ``merger``'s tiles' parts; the bytes
+        sent."""
+        halo = halo_width(self.config, merger.size)
+        sent = 0
+        for t, arrays in tile_parts(st.arrays, merger.grid, halo).items():
+            payload = State(stream=st.stream, frame=st.frame, ts=st.ts, arrays=arrays,
+                            moves=st.moves, owners=st.owners, tile=t).encode()
+            self.pubs[t].put(payload)
+            sent += len(payload)
+        return sent
+
+
 def _save_checkpoint(path: Path, frame: int, state_payload: bytes, merger: TileMerger,
                      counting: _Counting | None = None) -> None:
     """Atomically: the frame, its State message, the users' ids used, the detector's next
@@ -519,7 +543,8 @@ def _serve(session, stream, tiling, config, inbox: _Inbox, tracks_pub, state_pub
         inbox.last = last
         if failover is not None:  # hand-overs in flight when the last merger stopped
             failover.restore(parse(payload, expect=State).moves, last)
-        state_pub.put(payload)  # for workers that wait for it; applied state is ignored
+        # for workers that wait for it; a state applied already is ignored
+        state_pub.put(parse(payload, expect=State), merger)
         log(f"resuming from {checkpoint} after frame {last} ({len(merger.dyn)} targets)")
         seeds = None
         # births put while no merger ran (or held by the one that died): ingest keeps
@@ -598,23 +623,21 @@ def _serve(session, stream, tiling, config, inbox: _Inbox, tracks_pub, state_pub
         born = _births_for(inbox, merger, f, counters, log)
         result = merger.merge({t: _answer(p) for t, p in got.items()}, frame=f, births=born)
         ts = next(iter(got.values())).ts
-        payload = State(stream=stream, frame=f, ts=ts,
-                        arrays={**result.state, "ended": result.tracks.ended},
-                        moves=failover.moves() if failover is not None else (),
-                        owners=failover.owner_list() if failover is not None else ()).encode()
-        state_pub.put(payload)
-        counters.state_bytes += len(payload)
+        st = State(stream=stream, frame=f, ts=ts,
+                   arrays={**result.state, "ended": result.tracks.ended},
+                   moves=failover.moves() if failover is not None else (),
+                   owners=failover.owner_list() if failover is not None else ())
+        counters.state_bytes += state_pub.put(st, merger)
         ft = result.tracks
         if frames is not None:
             frames.append(ft)
-        state_payload = payload
         payload = _tracks_msg(stream, f, ts, ft, result.ended).encode()
         tracks_pub.put(payload)
         if counting is not None:
             counting(f, ts, ft)
         counters.tracks_bytes += len(payload)
         if checkpoint is not None:  # after the tracks: a restart resumes after this frame
-            _save_checkpoint(checkpoint, f, state_payload, merger, counting)
+            _save_checkpoint(checkpoint, f, st.encode(), merger, counting)
         published = min(p.frame_published for p in got.values())
         counters.latency.append(time.time() - published)
         counters.frames += 1

@@ -43,6 +43,7 @@ from crowdtrack.net.options import ZenohOptions
 from crowdtrack.net.presence import Presence, declare_token
 from crowdtrack.net.session import open_session
 from crowdtrack.tiling import Grid, Tiling
+from crowdtrack.tracking.camera import window_anchor
 from crowdtrack.tracking.config import PipelineConfig, TrackerConfig
 from crowdtrack.tracking.patches import features
 from crowdtrack.tracking.tiled import (
@@ -133,7 +134,8 @@ class _Inbox:
         self.model_check = None  # (ids, model state) -> problem or None, once models exist
         self.frames: dict[tuple[int, int], Frame] = {}
         self.pixels: dict[tuple[int, int], np.ndarray] = {}  # decoded, same keys
-        self.states: dict[int, State] = {}
+        # frame -> tile -> the tile's part of the merger's state (None: a whole state)
+        self.states: dict[int, dict[int | None, State]] = {}
         self.handoffs: dict[int, dict[int, Handoff]] = {}
         self.ghosts: dict[int, dict[int, Ghosts]] = {}  # frame -> tile -> its ghosts
         self.seeds: Seeds | None = None
@@ -291,7 +293,7 @@ class _Inbox:
             self.pixels[(msg.tile, msg.frame)] = pixels
             self.first_crop.setdefault(msg.tile, msg.frame)
         elif isinstance(msg, State):
-            self.states[msg.frame] = msg
+            self.states.setdefault(msg.frame, {})[msg.tile] = msg
             self.newest_state = max(self.newest_state, msg.frame)
         elif isinstance(msg, Handoff) and "/checkpoint/" in key:
             old = self.checkpoints.get(msg.tile)
@@ -329,6 +331,18 @@ class _Inbox:
             else:
                 del self.frames[k], self.pixels[k]
         self.alternates.clear()
+
+    def state_of(self, frame: int, tile: int) -> State | None:
+        """The merger's state after ``frame`` for ``tile`` (its part, or a whole state),
+        None if not in."""
+        parts = self.states.get(frame, {})
+        return parts.get(tile, parts.get(None))
+
+    def has_states(self, frame: int, tiles) -> bool:
+        """Whether the state after ``frame`` of every one of ``tiles`` is in (some state
+        of the frame, for no tiles)."""
+        return (all(self.state_of(frame, t) is not None for t in tiles) if tiles
+                else frame in self.states)
 
     def newest(self) -> int:
         """The newest frame of which some crop has arrived (-1: none)."""
@@ -395,8 +409,6 @@ def run_worker(stream: str, tiles: list[int], grid_text: str, config: TrackerCon
         links = _Links(session, stack, stream, worker, inbox)
         for t in tiles:
             links.listen(t)
-        stack.enter_context(session.declare_subscriber(keys.state(stream),
-                                                       inbox.callback(State)))
         stack.enter_context(session.declare_subscriber(keys.handoff_any(stream),
                                                        inbox.callback(Handoff)))
         # every tile's (a tile adopted or taken must not miss its neighbours' first ones)
@@ -444,6 +456,7 @@ class _Links:
         self.ready: dict[int, object] = {}
         self.ghost_pubs: dict[int, object] = {}
         self.subs: dict[int, list] = {}  # tile -> its frames (and checkpoint) subscribers
+        self.state_subs: dict[int, object] = {}  # tile -> its part of the merger's state
         self.tokens: dict[int, object] = {}
         self.tiles_live: Presence | None = None
         self.workers: Presence | None = None  # every live worker's alive/tracker token
@@ -454,6 +467,8 @@ class _Links:
         s, st = self.session, self.stream
         if t not in self.subs:
             self.inbox.listening.add(t)
+            self.state_subs[t] = s.declare_subscriber(keys.tile_state(st, t),
+                                                      self.inbox.callback(State))
             self.subs[t] = [s.declare_subscriber(keys.frames(st, t),
                                                  self.inbox.callback(Frame))]
             if checkpoints:
@@ -475,7 +490,7 @@ class _Links:
 
     def unlisten(self, t: int) -> None:
         """Stop receiving the tile's frames (its publishers stay declared)."""
-        for sub in self.subs.pop(t, []):
+        for sub in [*self.subs.pop(t, []), *filter(None, [self.state_subs.pop(t, None)])]:
             sub.undeclare()
         self.inbox.listening.discard(t)
         self.inbox.first_crop.pop(t, None)
@@ -503,6 +518,8 @@ class _Links:
         for t in list(self.subs):
             for sub in self.subs.pop(t):
                 sub.undeclare()
+        for t in list(self.state_subs):
+            self.state_subs.pop(t).undeclare()
 
     def alive(self, worker: str) -> bool:
         """Whether ``worker``'s process is up (its alive/tracker token)."""
@@ -713,6 +730,13 @@ class _Context:
         return self.tiling.rows, self.tiling.cols
 
     @property
+    def anchor(self) -> float:
+        """The stream's window anchor, as its tiles started with: decided from its seeds
+        (for a tile taken over, whose state holds only its region)."""
+        seeds = _seed_table(self.inbox.seeds)
+        return window_anchor(self.config, seeds.xy, seeds.wh, self.grid.height)
+
+    @property
     def trackers(self) -> dict:
         """Tile -> its tracker, for the tiles served."""
         return self.hosting.serving
@@ -764,12 +788,15 @@ def _checkpoint_msg(ctx: _Context, t: int, frame: int) -> tuple[bytes, int]:
                    modelled=tt.modelled()).encode(), len(ids)
 
 
-def _adopt(ctx: _Context, f: int, st) -> None:
-    """Take over the pending tiles whose crop of frame ``f`` is in: state from the merger's
-    last ``st``, models from the tile's checkpoint (the others learnt from the crop)."""
-    if st is None:
+def _adopt(ctx: _Context, f: int, prev: int) -> None:
+    """Take over the pending tiles whose crop of frame ``f`` and state after ``prev`` are
+    in: targets from that state, models from the tile's checkpoint (the others learnt
+    from the crop)."""
+    if prev < 1:
         return
-    for t, a in ctx.hosting.adoptable(lambda t: (t, f) in ctx.inbox.frames):
+    inbox = ctx.inbox
+    for t, a in ctx.hosting.adoptable(lambda t: (t, f) in inbox.frames
+                                      and inbox.state_of(prev, t) is not None):
         fr = ctx.inbox.frames[(t, f)]
         ck = None
         if a.checkpoint:
@@ -781,8 +808,9 @@ def _adopt(ctx: _Context, f: int, st) -> None:
                 ck = (h.ids, unpack_model(h.model) if h.model is not None else None, h.modelled)
             except WireError as exc:  # the tile is still taken over: models from the crop
                 ctx.inbox.drops.drop(exc.category, f"checkpoint of tile {t}: {exc}")
-        tt = TileTracker.resume(t, ctx.grid, ctx.config, st, ctx.inbox.pixels[(t, f)],
-                                tuple(fr.origin), ctx.size, ctx.halo, ck)
+        tt = TileTracker.resume(t, ctx.grid, ctx.config, inbox.state_of(prev, t).dynamics(),
+                                inbox.pixels[(t, f)], tuple(fr.origin), ctx.size, ctx.halo, ck,
+                                anchor=ctx.anchor)
         ctx.hosting.serve(t, tt)
         ctx.inbox.expect[t] = (fr.width, fr.height, tuple(fr.rect))
         ctx.links.announce(t)
@@ -821,19 +849,21 @@ def _release(ctx: _Context, f: int, prev: int, moves) -> None:
                 f"answers from frame {m.first} ({n} models in the hand-over checkpoint)")
 
 
-def _take(ctx: _Context, f: int, prev: int, st, moves) -> bool:
+def _take(ctx: _Context, f: int, prev: int, moves) -> bool:
     """Tiles the State of ``prev`` moves here from a frame <= ``f``: adopt them from that
     state and the hand-over checkpoint their last worker published after ``prev`` (if it
     died first: its latest checkpoint, the others learnt from the crop). False if stopped."""
     inbox = ctx.inbox
-    if st is None:
+    if prev < 1:
         return True
     for m in ctx.hosting.takes(moves, f):
         t = m.tile
         incoming = ctx.hosting.incoming[t].assign
         source = incoming.source
-        if not _wait(inbox, lambda t=t: (t, f) in inbox.frames, f"crop of frame {f} of tile {t} "
-                     "(moving here)", ctx.wait_timeout, ctx.stop):
+        if not _wait(inbox, lambda t=t: (t, f) in inbox.frames
+                     and inbox.state_of(prev, t) is not None,
+                     f"crop of frame {f} and state after frame {prev} of tile {t} (moving "
+                     "here)", ctx.wait_timeout, ctx.stop):
             return False
 
         def checkpoint_in(t=t) -> bool:
@@ -858,8 +888,9 @@ def _take(ctx: _Context, f: int, prev: int, st, moves) -> bool:
         ck = ((h.ids, unpack_model(h.model) if h.model is not None else None, h.modelled)
               if h else None)
         fr = inbox.frames[(t, f)]
-        tt = TileTracker.resume(t, ctx.grid, ctx.config, st, inbox.pixels[(t, f)],
-                                tuple(fr.origin), ctx.size, ctx.halo, ck)
+        tt = TileTracker.resume(t, ctx.grid, ctx.config, inbox.state_of(prev, t).dynamics(),
+                                inbox.pixels[(t, f)], tuple(fr.origin), ctx.size, ctx.halo, ck,
+                                anchor=ctx.anchor)
         ctx.hosting.serve(t, tt)
         inbox.expect[t] = (fr.width, fr.height, tuple(fr.rect))
         for sub in ctx.links.subs.get(t, [])[1:]:  # its checkpoints: this worker's own now
@@ -878,7 +909,6 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
     """Track frame ``f`` (the last one tracked was ``prev``) on every tile served; False
     when stopped while waiting."""
     inbox, trackers, counters, stream = ctx.inbox, ctx.trackers, ctx.counters, ctx.stream
-    st = None
     moves = ()
     moving: set[int] = set()
     # the crops' features are computed on a thread while the merger's state comes in and
@@ -889,17 +919,19 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
         def state_in() -> bool:
             ctx.resend()  # a new merger (restarted) gets the answers again
             ctx.take_assignments()  # a tile given here: its crops from now on
-            return prev in inbox.states or left_behind(inbox.states, prev)
+            return (inbox.has_states(prev, ctx.hosting.waited())
+                    or left_behind(inbox.states, prev))
 
         if not _wait(inbox, state_in, f"state of frame {prev} from the merger", ctx.wait_timeout,
                      ctx.stop):
             return False
-        if prev not in inbox.states:  # merged without us (paused, cut off): tiles moved on
+        if not inbox.has_states(prev, ctx.hosting.waited()):  # merged without us (paused...)
             _let_go(ctx, list(trackers), f"the merger is past frame {prev} without this "
                     "worker's answers")
             return True
-        moves = inbox.states[prev].moves
-        owners = dict(inbox.states[prev].owners)
+        some = next(iter(inbox.states[prev].values()))  # every part says the same of these
+        moves = some.moves
+        owners = dict(some.owners)
         taken = ctx.hosting.given_away(owners.items(), moves)
         if taken:
             _let_go(ctx, taken, "given to worker(s) "
@@ -907,17 +939,18 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
                     + " while this one was away")
             if not trackers:
                 return True
-        st = inbox.states[prev].dynamics()
+        # each tile's part of the state: its region's targets
+        st = {t: inbox.state_of(prev, t).dynamics() for t in trackers}
         for t, tt in trackers.items():
-            ids, model = tt.handoff(tt.apply(st))
+            ids, model = tt.handoff(tt.apply(st[t]))
             ctx.links.hands[t].put(Handoff(stream=stream, frame=prev, tile=t, ids=ids,
                                            model=pack_model(model) if model is not None
                                            else None).encode())
             counters.handoffs_sent += 1
             counters.models_sent += len(ids)
         want = set()
-        for tt in trackers.values():
-            want.update(int(i) for i in tt.needs_models(st))
+        for t, tt in trackers.items():
+            want.update(int(i) for i in tt.needs_models(st[t]))
         moving = {m.tile for m in moves if ctx.links.alive(m.worker)}  # handed over, not dead
         # tiles nobody serves send no hand-offs: a dead worker's, and one given to this
         # worker that it has not adopted yet (no crop of it in: it missed the frames ingest
@@ -950,14 +983,14 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
         received = list(inbox.handoffs.get(prev, {}).values())
         offers = [(h.ids, unpack_model(h.model) if h.model is not None else None)
                   for h in received]
-        for tt in trackers.values():
-            tt.admit(st, offers, relearn=relearn)
+        for t, tt in trackers.items():
+            tt.admit(st[t], offers, relearn=relearn)
         if prev % ctx.config.pipeline.checkpoint_every == 0:
             for t in trackers:  # the region's models, for a worker taking over
                 ctx.links.ckpts[t].put(_checkpoint_msg(ctx, t, prev)[0])
         _release(ctx, f, prev, moves)
-    _adopt(ctx, f, st)
-    if not _take(ctx, f, prev, st, moves):
+    _adopt(ctx, f, prev)
+    if not _take(ctx, f, prev, moves):
         return False
     counters.last_solve = 0.0
     spent = {}

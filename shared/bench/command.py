@@ -306,6 +306,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     "where each holds about as many seeded people, as run --balance)")
     sc.add_argument("--cpu", default="0.2", help="CPU quota of each worker host, cores "
                     "(default 0.2; none: no cap)")
+    sc.add_argument("--cpu-period-ms", type=float, default=100.0, help="period of the CPU "
+                    "quotas, ms (1-1000; default 100, the kernel's): a host capped at q "
+                    "cores runs q x this, then waits for the next period")
     sc.add_argument("--service-cpu", default="none", help="CPU quota of the router, ingest "
                     "and merger hosts, cores (default none: no cap, their use is reported)")
     sc.add_argument("--delay-ms", type=float, default=0.5, help="one-way delay of each link "

@@ -43,7 +43,8 @@ __all__ = ["EmulatedHosts", "Link", "remove_stale", "unavailable"]
 
 _PREFIX = "ctb"
 _CGROUP = Path("/sys/fs/cgroup")
-_PERIOD_US = 100_000
+#: the CPU quotas' period by default, ms (the kernel's own default)
+PERIOD_MS = 100.0
 
 
 @dataclass(frozen=True)
@@ -197,12 +198,15 @@ class EmulatedHosts:
             None or a missing name: no cap).
         link: every host's link (:class:`Link`).
         net: the second byte of the addresses, ``10.<net>.0.<k>``.
+        period_ms: the quotas' period, ms (1-1000): a host capped at q cores runs q x
+            this in each period, then waits for the next one.
 
     Use as a context manager; :meth:`popen` starts a process on a host.
     """
 
     def __init__(self, names: Sequence[str], *, cpu: float | Mapping[str, float | None] | None
-                 = None, link: Link | None = None, net: int = 213) -> None:
+                 = None, link: Link | None = None, net: int = 213,
+                 period_ms: float = PERIOD_MS) -> None:
         if not names or len(names) > 200 or len(set(names)) != len(names):
             raise CrowdtrackError("EmulatedHosts: names must be 1-200 distinct host names")
         for n in names:
@@ -215,6 +219,9 @@ class EmulatedHosts:
         for n, q in self.cpu.items():
             if q is not None and not 0.01 <= q <= 1024:
                 raise CrowdtrackError(f"EmulatedHosts: cpu of {n} is {q}: give 0.01-1024 cores")
+        if not 1.0 <= period_ms <= 1000.0:
+            raise CrowdtrackError(f"EmulatedHosts: period_ms {period_ms}: give 1-1000 ms")
+        self.period_us = round(period_ms * 1000)
         self.link = link or Link()
         self.net = int(net)
         self.tag = f"{_PREFIX}{os.getpid()}"
@@ -299,16 +306,15 @@ class EmulatedHosts:
              *self.link.tbf())
 
     def _set_quota(self, name: str) -> None:
-        q = self.cpu[name]
+        q, period = self.cpu[name], self.period_us
+        quota = None if q is None else max(1000, round(q * period))  # the kernel's least: 1 ms
         dirs = _cgroup_dirs(self._kind, self.netns(name))
         if self._kind == "v2":
-            (dirs[0] / "cpu.max").write_text(
-                "max" if q is None else f"{round(q * _PERIOD_US)} {_PERIOD_US}")
+            (dirs[0] / "cpu.max").write_text("max" if quota is None else f"{quota} {period}")
         else:
             cpu = dirs[0]
-            (cpu / "cpu.cfs_period_us").write_text(str(_PERIOD_US))
-            (cpu / "cpu.cfs_quota_us").write_text("-1" if q is None else
-                                                  str(round(q * _PERIOD_US)))
+            (cpu / "cpu.cfs_period_us").write_text(str(period))
+            (cpu / "cpu.cfs_quota_us").write_text("-1" if quota is None else str(quota))
 
     # ------------------------------------------------------------------ use
 

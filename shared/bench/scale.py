@@ -107,7 +107,7 @@ def _one_run(link, scene, ref, gt, workers: int, args, tmp: Path,
     zconf = tmp / "zenoh-host.json5"
     zconf.write_text('{ transport: { shared_memory: { enabled: false } }, '
                      'scouting: { multicast: { enabled: false } } }\n')
-    with EmulatedHosts(names, cpu=cpu, link=link) as hosts:
+    with EmulatedHosts(names, cpu=cpu, link=link, period_ms=args.cpu_period_ms) as hosts:
         router = f"tcp/{hosts.address('router')}:{_PORT}"
         py = [sys.executable, "-P", "-m", "crowdtrack"]
         logs = {n: (tmp / f"{n}-{tag}.log").open("w") for n in names}
@@ -264,14 +264,16 @@ def run_scale(args: argparse.Namespace) -> int:
         print(f"each count run {args.repeat} times, rounds interleaved: the row is the run of "
               "median frames/s; worker CPU vs 1 host compares medians")
     print(f"hosts: workers capped at {args.cpu or 'no cap'} cores each, merger/ingest/router "
-          f"at {args.service_cpu or 'no cap'}; links {link.rate_mbit:g} Mbit/s"
+          f"at {args.service_cpu or 'no cap'} (quota period {args.cpu_period_ms:g} ms); "
+          f"links {link.rate_mbit:g} Mbit/s"
           + (f", {link.delay_ms:g} ms each way (netem)" if shaping == "netem"
              else " (tbf; this kernel has no netem, so no delay)")
           + f"; {os.cpu_count()} real cores")
     if args.json:
         write_json(Path(args.json), {
             "benchmark": "scale", "frames": args.frames, "cpu": args.cpu,
-            "service_cpu": args.service_cpu, "delay_ms": link.delay_ms,
+            "service_cpu": args.service_cpu, "cpu_period_ms": args.cpu_period_ms,
+            "delay_ms": link.delay_ms,
             "rate_mbit": link.rate_mbit, "shaping": shaping, "paced": args.paced,
             "tiles_per_worker": args.tiles_per_worker, "even": args.even,
             "repeat": args.repeat,

@@ -49,7 +49,7 @@ from crowdtrack.tracking.patches import feature_channels, fft_size
 from crowdtrack.tracking.tracker import FrameTracks, Tracker, detector_pool, make_model
 
 __all__ = ["GhostSet", "MergeResult", "TileAnswer", "TileMerger", "TileTracker", "crop_margin",
-           "halo_width", "propose_tiles", "stream_size"]
+           "halo_width", "propose_tiles", "stream_size", "tile_parts"]
 
 
 def stream_size(seeds: Seeds) -> float:
@@ -210,7 +210,8 @@ class TileTracker:
     @classmethod
     def resume(cls, tile: int, grid: Grid, config: TrackerConfig,
                state: Mapping[str, np.ndarray], crop: np.ndarray, crop_origin: tuple[int, int],
-               size: float, halo: float, checkpoint: tuple | None = None) -> TileTracker:
+               size: float, halo: float, checkpoint: tuple | None = None,
+               anchor: float | None = None) -> TileTracker:
         """Take over ``tile`` mid-stream (its worker died): the region's targets with
         everything from the merger's ``state``, appearance models from the tile's last
         ``checkpoint`` ``(ids, model state[, modelled (K,) bool])`` where it has them
@@ -220,7 +221,12 @@ class TileTracker:
 
         The targets the checkpoint holds come first, in its order: from a checkpoint the
         last worker took after applying ``state`` (a planned hand-over) the tile is then
-        the same problem, target for target, as that worker's, and solves alike."""
+        the same problem, target for target, as that worker's, and solves alike.
+
+        ``state`` needs to hold only the region's targets (the tile's part of the merged
+        state, :func:`tile_parts`); ``anchor`` is the stream's window anchor
+        (:func:`~crowdtrack.tracking.camera.window_anchor` of its seeds, as the tiles
+        started with; default: decided from ``state``'s targets)."""
         obj = cls.__new__(cls)
         obj.tile, obj.grid, obj.config, obj.halo = int(tile), grid, config, float(halo)
         at = np.flatnonzero(obj.region(state["pos"]))
@@ -231,10 +237,10 @@ class TileTracker:
             at = at[np.argsort(np.asarray(key), kind="stable")]
         sub = _subset(state, at)
         seeds = Seeds(ids=sub["ids"], xy=sub["pos"].reshape(-1, 2), wh=sub["wh"].reshape(-1, 2))
-        # "auto" anchor: decided from every target of the merged state (the stream's
-        # seeds decided it at the start; the two agree but for a handful of targets)
-        anchor = window_anchor(config, np.asarray(state["pos"]).reshape(-1, 2),
-                               np.asarray(state["wh"]).reshape(-1, 2), grid.height)
+        if anchor is None:  # "auto": from the state's targets (the seeds decided it at
+            # the start; over the whole state the two agree but for a handful of targets)
+            anchor = window_anchor(config, np.asarray(state["pos"]).reshape(-1, 2),
+                                   np.asarray(state["wh"]).reshape(-1, 2), grid.height)
         obj.tracker = Tracker(seeds, crop, config, origin=crop_origin,
                               image_size=(grid.width, grid.height), size=size, detector=False,
                               resumed=True, anchor=anchor, learn=obj.owns(seeds.xy))
@@ -623,6 +629,32 @@ def propose_tiles(trackers: Mapping[int, TileTracker], crops: Mapping[int, tuple
     then solves with every other tile's ghosts."""
     ghosts = [tt.prepare(*crops[t], frame) for t, tt in trackers.items()]
     return {t: tt.finish(ghosts) for t, tt in trackers.items()}
+
+
+def tile_parts(state: Mapping[str, np.ndarray], grid: Grid, halo: float
+               ) -> dict[int, dict[str, np.ndarray]]:
+    """Each tile's part of a merged ``state`` (:attr:`MergeResult.state`): the targets
+    whose centre is in the tile's region (:meth:`TileTracker.region`, grown by 1 px so
+    that rounding cannot leave one out) in the state's order, the group edges with both
+    ends among them, and ``ended`` whole. A tile's worker needs no other target: it
+    applies, hands off and admits only its region's (:meth:`TileTracker.apply`,
+    :meth:`TileTracker.admit`), and a tile taken over starts from its region
+    (:meth:`TileTracker.resume`). Returns tile -> arrays."""
+    pos = np.asarray(state["pos"], float).reshape(-1, 2)
+    ids = np.asarray(state["ids"], np.int64)
+    edges = np.asarray(state["edges"], np.int64).reshape(-1, 2)
+    edge_len = np.asarray(state["edge_len"], float).reshape(-1)
+    per_target = [k for k in state if k not in ("edges", "edge_len", "ended", "frame")]
+    out = {}
+    for t in range(grid.tiles):
+        at = np.flatnonzero(_in_region(grid, t, halo + 1.0, pos))
+        part = {k: np.asarray(state[k])[at] for k in per_target}
+        both = np.isin(edges, ids[at]).all(axis=1) if edges.size else np.zeros(0, bool)
+        part.update(edges=edges[both], edge_len=edge_len[both])
+        if "ended" in state:
+            part["ended"] = np.asarray(state["ended"])
+        out[t] = part
+    return out
 
 
 def _subset(state: Mapping[str, np.ndarray], at: np.ndarray) -> dict[str, np.ndarray]:

@@ -105,9 +105,10 @@ def proposals_any(stream: str) -> str:
     return f"{ROOT}/{check_stream(stream)}/proposals/*"
 
 
-def state(stream: str) -> str:
-    """The merger's global tracker state after each frame, to the tile workers."""
-    return f"{ROOT}/{check_stream(stream)}/state"
+def tile_state(stream: str, tile: int) -> str:
+    """The part of the merger's state after each frame that ``tile``'s worker needs
+    (its region's targets), to that worker."""
+    return f"{ROOT}/{check_stream(stream)}/state/{_tile(tile)}"
 
 
 def handoff(stream: str, tile: int) -> str:

@@ -203,10 +203,14 @@ def _owners(f: Fields) -> tuple[tuple[int, str], ...]:
 @register
 @dataclass(frozen=True, eq=False)
 class State(Message):
-    """The global tracker state after frame ``frame`` (merger -> tile workers).
+    """The tracker state after frame ``frame`` (merger -> tile workers): the whole of
+    it, or (``tile`` set) the part one tile's worker needs — the targets of that tile's
+    region and the group edges between them — on ``state/<tile>``.
 
     Attributes:
         stream, frame: which state.
+        tile: the tile whose region's targets these are; None: every target (the
+            merger's checkpoint; optional field, absent means the whole state).
         ts: the frame's source timestamp, s.
         arrays: ``ids`` ``(N,)``, ``pos`` ``(N, 2)`` px, ``wh`` ``(N, 2)`` px, ``vel``
             ``(N, 2)`` px/frame, ``low`` ``(N,)``, ``score`` ``(N,)``, ``age`` ``(N,)``,
@@ -230,9 +234,12 @@ class State(Message):
     arrays: dict[str, np.ndarray]
     moves: tuple[Move, ...] = ()
     owners: tuple[tuple[int, str], ...] = ()
+    tile: int | None = None
 
     def to_wire(self) -> dict[str, Any]:
         out = {**self._head(), "stream": self.stream, "frame": self.frame, "ts": self.ts}
+        if self.tile is not None:
+            out["tile"] = int(self.tile)
         if self.moves:
             out["moves"] = [[m.tile, m.first, m.worker] for m in self.moves]
         if self.owners:
@@ -257,7 +264,8 @@ class State(Message):
         f.same_length({k: arrays[k] for k in ("edges", "edge_len")})
         f.unique("ids", arrays["ids"])
         return cls(stream=f.stream(), frame=f.frame(), ts=f.float("ts"),
-                   arrays=arrays, moves=_moves(f), owners=_owners(f))
+                   arrays=arrays, moves=_moves(f), owners=_owners(f),
+                   tile=f.int("tile", lo=0) if "tile" in wire else None)
 
     def dynamics(self) -> dict[str, np.ndarray]:
         """The arrays as :meth:`Dynamics.load` and the tile trackers take them."""
