@@ -51,6 +51,7 @@ from crowdtrack.tracking.tiled import (
     crop_margin,
     halo_width,
     model_check,
+    neighbours,
     stream_size,
 )
 from crowdtrack.wire import keys
@@ -409,11 +410,7 @@ def run_worker(stream: str, tiles: list[int], grid_text: str, config: TrackerCon
         links = _Links(session, stack, stream, worker, inbox)
         for t in tiles:
             links.listen(t)
-        stack.enter_context(session.declare_subscriber(keys.handoff_any(stream),
-                                                       inbox.callback(Handoff)))
-        # every tile's (a tile adopted or taken must not miss its neighbours' first ones)
-        stack.enter_context(session.declare_subscriber(keys.ghosts_any(stream),
-                                                       inbox.callback(Ghosts)))
+        links.follow(None)  # every tile's ghosts and hand-offs until the grid is known
         stack.enter_context(session.declare_subscriber(keys.seeds(stream),
                                                        inbox.callback(Seeds)))
         stack.enter_context(session.declare_subscriber(keys.assign(stream),
@@ -458,6 +455,9 @@ class _Links:
         self.subs: dict[int, list] = {}  # tile -> its frames (and checkpoint) subscribers
         self.state_subs: dict[int, object] = {}  # tile -> its part of the merger's state
         self.tokens: dict[int, object] = {}
+        # tile (None: every tile) -> its ghosts' and hand-offs' subscribers
+        self.near: dict[int | None, tuple] = {}
+        self.following: set[int] | None | bool = False  # what near follows (False: nothing)
         self.tiles_live: Presence | None = None
         self.workers: Presence | None = None  # every live worker's alive/tracker token
 
@@ -487,6 +487,24 @@ class _Links:
         self.ghost_pubs[t] = self.stack.enter_context(qos.declare_publisher(
             s, keys.ghosts(st, t), qos.PIPELINE))
 
+
+    def follow(self, tiles: set[int] | None) -> None:
+        """Receive the ghosts and hand-offs of ``tiles`` only (None: of every tile): a
+        worker needs those of its tiles' neighbours, not every tile's (each costs its
+        decoding and, through a router, a copy on the worker's link)."""
+        if tiles == self.following:
+            return
+        s, st, cb = self.session, self.stream, self.inbox.callback
+        keys_of = ({None: (keys.ghosts_any(st), keys.handoff_any(st))} if tiles is None else
+                   {u: (keys.ghosts(st, u), keys.handoff(st, u)) for u in tiles})
+        new = {u: self.near.get(u) or (s.declare_subscriber(g, cb(Ghosts)),
+                                       s.declare_subscriber(h, cb(Handoff)))
+               for u, (g, h) in keys_of.items()}
+        for u, subs in self.near.items():  # the new ones first: nothing missed between
+            if u not in new:
+                for sub in subs:
+                    sub.undeclare()
+        self.near, self.following = new, tiles
 
     def unlisten(self, t: int) -> None:
         """Stop receiving the tile's frames (its publishers stay declared)."""
@@ -520,6 +538,10 @@ class _Links:
                 sub.undeclare()
         for t in list(self.state_subs):
             self.state_subs.pop(t).undeclare()
+        for subs in self.near.values():
+            for sub in subs:
+                sub.undeclare()
+        self.near = {}
 
     def alive(self, worker: str) -> bool:
         """Whether ``worker``'s process is up (its alive/tracker token)."""
@@ -753,6 +775,19 @@ class _Context:
                     self.links.listen(step.tile, checkpoints=step.checkpoints)
                 else:
                     self.links.unlisten(step.tile)
+        if assigns:
+            self.follow_neighbours()
+
+    def follow_neighbours(self) -> None:
+        """Receive the ghosts and hand-offs of the served tiles' neighbours only; of
+        every tile while a tile is coming here (its neighbours' first ones must not be
+        missed while the subscriptions spread) or the grid is not known yet."""
+        h = self.hosting
+        if self.grid is None or h.pending or h.incoming or not h.serving:
+            self.links.follow(None)
+        else:
+            self.links.follow(set().union(*(neighbours(self.grid, t, self.halo)
+                                            for t in h.serving)))
 
     def send_ready(self) -> None:
         """Tell the merger, for every tile moving here, from which frame on this worker
@@ -980,9 +1015,10 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
             if not have():  # their sender died meanwhile (paused, cut off): as for a dead one
                 relearn = not _wait_until(inbox, have, ctx.config.pipeline.relearn_wait,
                                           ctx.stop)
-        received = list(inbox.handoffs.get(prev, {}).values())
-        offers = [(h.ids, unpack_model(h.model) if h.model is not None else None)
-                  for h in received]
+        # only the hand-offs holding a model wanted here are unpacked
+        received = [h for h in inbox.handoffs.get(prev, {}).values()
+                    if h.model is not None and want.intersection(h.ids.tolist())]
+        offers = [(h.ids, unpack_model(h.model)) for h in received]
         for t, tt in trackers.items():
             tt.admit(st[t], offers, relearn=relearn)
         if prev % ctx.config.pipeline.checkpoint_every == 0:
@@ -1028,6 +1064,7 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
         counters.proposals += 1
     for tt in trackers.values():  # while the merger merges: what apply will learn
         tt.learn_ahead()
+    ctx.follow_neighbours()  # the tiles served may have changed in this frame
     return True
 
 

@@ -49,7 +49,7 @@ from crowdtrack.tracking.patches import feature_channels, fft_size
 from crowdtrack.tracking.tracker import FrameTracks, Tracker, detector_pool, make_model
 
 __all__ = ["GhostSet", "MergeResult", "TileAnswer", "TileMerger", "TileTracker", "crop_margin",
-           "halo_width", "propose_tiles", "stream_size", "tile_parts"]
+           "halo_width", "neighbours", "propose_tiles", "stream_size", "tile_parts"]
 
 
 def stream_size(seeds: Seeds) -> float:
@@ -94,6 +94,14 @@ def _in_region(grid: Grid, tile: int, halo: float, xy: np.ndarray) -> np.ndarray
     x0, y0, x1, y1 = grid.rect(tile)
     x, y = xy[:, 0], xy[:, 1]
     return (x >= x0 - halo) & (x < x1 + halo) & (y >= y0 - halo) & (y < y1 + halo)
+
+
+def neighbours(grid: Grid, tile: int, halo: float) -> list[int]:
+    """The other tiles whose regions (tiles grown by ``halo`` px) overlap ``tile``'s: the
+    tiles whose targets can be replicas of it, and whose ghosts and hand-offs it needs."""
+    mine = grid.rect(tile)
+    return [u for u in range(grid.tiles)
+            if u != tile and _overlap(mine, grid.rect(u), 2 * halo)]
 
 
 def _overlap(a, b, gap: float) -> bool:
@@ -280,9 +288,7 @@ class TileTracker:
     def _neighbours(self) -> list[int]:
         """The other tiles whose regions overlap this one's."""
         if self._near is None:
-            mine = self.grid.rect(self.tile)
-            self._near = [u for u in range(self.grid.tiles) if u != self.tile
-                          and _overlap(mine, self.grid.rect(u), 2 * self.halo)]
+            self._near = neighbours(self.grid, self.tile, self.halo)
         return self._near
 
     @property
