@@ -108,7 +108,7 @@ def test_hostile_well_formed_messages_crash_nothing_and_change_nothing(tmp_path)
                       frame_published=0.0, width=W, height=H, grid=(1, 2), worker="x",
                       ids=np.array([0]), pos=np.zeros((1, 2)), score=np.ones(1))
         bad.put("proposals/0", forge(p, pos=np.zeros((1, 3))))
-        bad.put("handoff/9", forge(Handoff(stream="hostile", frame=4, tile=0,
+        bad.put("handoff/1", forge(Handoff(stream="hostile", frame=4, tile=0,
                                            ids=np.array([0])), tile=9,
                                    model={"kind": "kcf"}))
         wrong = _model_of(1)
