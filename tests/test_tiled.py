@@ -9,6 +9,7 @@ from drawn import people_frame
 
 from crowdtrack.io.tables import Seeds
 from crowdtrack.tiling import Grid
+from crowdtrack.tracking.camera import window_anchor
 from crowdtrack.tracking.config import TrackerConfig
 from crowdtrack.tracking.tiled import (
     GhostSet,
@@ -19,6 +20,7 @@ from crowdtrack.tracking.tiled import (
     halo_width,
     propose_tiles,
     stream_size,
+    tile_parts,
 )
 from crowdtrack.tracking.tracker import Tracker
 from crowdtrack.wire.codec import WireError
@@ -51,13 +53,15 @@ def _crowd(frames=14, n=40, seed=0):
 
 
 def _tiled_run(truth, grid, config, births=None, seeded=None, moves=None, ahead=True,
-               wh=None, draw=None):
+               wh=None, draw=None, parts=True):
     """``truth`` ``(F, N, 2)``; the first ``seeded`` targets are seeds, the others are born
     at the frames ``births`` gives (target index -> frame). ``moves`` (tile -> frame F):
     that tile is handed over before frame F — rebuilt with :meth:`TileTracker.resume`
     from the merged state of F - 1 and a checkpoint of its region after F - 1, as a
     worker taking it over does. ``ahead``: every tile learns ahead at its proposals
     while the merger merges, as a worker does. ``wh``: the seeds' boxes (default SIZE).
+    ``parts``: each tile gets its part of the merged state (:func:`tile_parts`), as a
+    worker does; else the whole state.
     ``draw(points, frame)``: the frames (default :func:`_frame`)."""
     draw = draw or _frame
     n = truth.shape[1] if seeded is None else seeded
@@ -83,8 +87,9 @@ def _tiled_run(truth, grid, config, births=None, seeded=None, moves=None, ahead=
             ids, model = tiles[t].handoff(tiles[t].ids)  # the hand-over checkpoint
             modelled = tiles[t].modelled()
             ck = (ids, unpack_model(pack_model(model)), modelled)
-            tiles[t] = TileTracker.resume(t, grid, config, out[-1].state, *crop(img, t), size,
-                                          halo, ck)
+            state = tile_parts(out[-1].state, grid, halo)[t] if parts else out[-1].state
+            tiles[t] = TileTracker.resume(t, grid, config, state, *crop(img, t), size, halo, ck,
+                                          anchor=window_anchor(config, seeds.xy, seeds.wh, H))
             assert tiles[t].restored == int(modelled.sum())
         answers = propose_tiles({tt.tile: tt for tt in tiles},
                                 {tt.tile: crop(img, tt.tile) for tt in tiles}, f)
@@ -94,13 +99,15 @@ def _tiled_run(truth, grid, config, births=None, seeded=None, moves=None, ahead=
         new = [i for i, b in births.items() if b == f]
         born = (np.array(new, np.int64) + 100, truth[f, new], np.full((len(new), 2), SIZE))
         m = merger.merge(answers, births=born)
+        states = (tile_parts(m.state, grid, halo) if parts
+                  else {tt.tile: m.state for tt in tiles})
         offers = []
         for tt in tiles:
-            ids, model = tt.handoff(tt.apply(m.state))
+            ids, model = tt.handoff(tt.apply(states[tt.tile]))
             handed += len(ids)
             offers.append((ids, unpack_model(pack_model(model)) if model is not None else None))
         for tt in tiles:
-            tt.admit(m.state, offers)
+            tt.admit(states[tt.tile], offers)
         out.append(m)
     return seeds, out, handed
 
@@ -239,6 +246,36 @@ def test_a_tile_handed_over_from_state_and_a_fresh_checkpoint_changes_nothing():
         np.testing.assert_array_equal(a.tracks.ids, b.tracks.ids)
         np.testing.assert_array_equal(a.tracks.xy, b.tracks.xy)
         np.testing.assert_array_equal(a.state["vel"], b.state["vel"])
+
+
+def test_each_tile_on_its_part_of_the_state_tracks_as_on_the_whole_state():
+    """Workers get only their tiles' parts of the merged state (tile_parts: the region's
+    targets and the group edges between them): the tracks, velocities and every tile's
+    targets are those of tiles given the whole state, bit for bit — hand-overs from a
+    checkpoint (and the stream's anchor) and births included."""
+    truth = _crowd(frames=12, n=40, seed=5)
+    births = {i: 6 for i in range(34, 40)}
+    config = TrackerConfig.model_validate({"appearance": {"anchor": "auto"}})
+    runs = [_tiled_run(truth, Grid(W, H, 2, 2), config, births=births, seeded=34,
+                       moves={1: 4, 2: 7}, parts=parts)[1] for parts in (False, True)]
+    for a, b in zip(*runs, strict=True):
+        np.testing.assert_array_equal(a.tracks.ids, b.tracks.ids)
+        np.testing.assert_array_equal(a.tracks.xy, b.tracks.xy)
+        np.testing.assert_array_equal(a.state["vel"], b.state["vel"])
+    last = runs[1][-1].state
+    parts = tile_parts(last, Grid(W, H, 2, 2), halo_width(config, SIZE))
+    for t, part in parts.items():  # each part: its region's targets, in the state's order
+        inside = np.flatnonzero(_region(Grid(W, H, 2, 2), t, halo_width(config, SIZE) + 1,
+                                        last["pos"]))
+        np.testing.assert_array_equal(part["ids"], last["ids"][inside])
+        both = np.isin(last["edges"], part["ids"]).all(axis=1)
+        np.testing.assert_array_equal(part["edges"], last["edges"][both])
+
+
+def _region(grid, t, halo, xy):
+    x0, y0, x1, y1 = grid.rect(t)
+    return (xy[:, 0] >= x0 - halo) & (xy[:, 0] < x1 + halo) & (xy[:, 1] >= y0 - halo) & (
+        xy[:, 1] < y1 + halo)
 
 
 def _two_tiles_one_spot():

@@ -642,9 +642,10 @@ def tile_parts(state: Mapping[str, np.ndarray], grid: Grid, halo: float
     """Each tile's part of a merged ``state`` (:attr:`MergeResult.state`): the targets
     whose centre is in the tile's region (:meth:`TileTracker.region`, grown by 1 px so
     that rounding cannot leave one out) in the state's order, the group edges with both
-    ends among them, and ``ended`` whole. A tile's worker needs no other target: it
-    applies, hands off and admits only its region's (:meth:`TileTracker.apply`,
-    :meth:`TileTracker.admit`), and a tile taken over starts from its region
+    ends among them, and ``ended`` and ``frame`` as they are. A tile's worker needs no
+    other target: it applies, hands off and admits only its region's
+    (:meth:`TileTracker.apply`, :meth:`TileTracker.admit`), its problem's group terms
+    join targets of the region only, and a tile taken over starts from its region
     (:meth:`TileTracker.resume`). Returns tile -> arrays."""
     pos = np.asarray(state["pos"], float).reshape(-1, 2)
     ids = np.asarray(state["ids"], np.int64)
@@ -657,8 +658,7 @@ def tile_parts(state: Mapping[str, np.ndarray], grid: Grid, halo: float
         part = {k: np.asarray(state[k])[at] for k in per_target}
         both = np.isin(edges, ids[at]).all(axis=1) if edges.size else np.zeros(0, bool)
         part.update(edges=edges[both], edge_len=edge_len[both])
-        if "ended" in state:
-            part["ended"] = np.asarray(state["ended"])
+        part.update({k: state[k] for k in ("ended", "frame") if k in state})
         out[t] = part
     return out
 
