@@ -53,7 +53,7 @@ def _crowd(frames=14, n=40, seed=0):
 
 
 def _tiled_run(truth, grid, config, births=None, seeded=None, moves=None, ahead=True,
-               wh=None, draw=None, parts=True):
+               wh=None, draw=None, parts=True, on_ghosts=None):
     """``truth`` ``(F, N, 2)``; the first ``seeded`` targets are seeds, the others are born
     at the frames ``births`` gives (target index -> frame). ``moves`` (tile -> frame F):
     that tile is handed over before frame F — rebuilt with :meth:`TileTracker.resume`
@@ -61,7 +61,9 @@ def _tiled_run(truth, grid, config, births=None, seeded=None, moves=None, ahead=
     worker taking it over does. ``ahead``: every tile learns ahead at its proposals
     while the merger merges, as a worker does. ``wh``: the seeds' boxes (default SIZE).
     ``parts``: each tile gets its part of the merged state (:func:`tile_parts`), as a
-    worker does; else the whole state.
+    worker does; else the whole state. ``on_ghosts(tile, ghosts, searched)``: the tiles
+    send their ghosts early, as a worker does (``searched``: whether the tile's search had
+    ended by then).
     ``draw(points, frame)``: the frames (default :func:`_frame`)."""
     draw = draw or _frame
     n = truth.shape[1] if seeded is None else seeded
@@ -91,8 +93,19 @@ def _tiled_run(truth, grid, config, births=None, seeded=None, moves=None, ahead=
             tiles[t] = TileTracker.resume(t, grid, config, state, *crop(img, t), size, halo, ck,
                                           anchor=window_anchor(config, seeds.xy, seeds.wh, H))
             assert tiles[t].restored == int(modelled.sum())
-        answers = propose_tiles({tt.tile: tt for tt in tiles},
-                                {tt.tile: crop(img, tt.tile) for tt in tiles}, f)
+        if on_ghosts is None:
+            answers = propose_tiles({tt.tile: tt for tt in tiles},
+                                    {tt.tile: crop(img, tt.tile) for tt in tiles}, f)
+        else:
+            sets = []  # what the tiles sent: the only ghosts a worker's neighbours see
+
+            def send(tt, g):
+                sets.append(g)
+                on_ghosts(tt.tile, g, tt._search is not None)
+
+            for tt in tiles:
+                tt.prepare(*crop(img, tt.tile), f, on_ghosts=lambda g, tt=tt: send(tt, g))
+            answers = {tt.tile: tt.finish(sets) for tt in tiles}
         if ahead:
             for tt in tiles:
                 tt.learn_ahead()
@@ -246,6 +259,31 @@ def test_a_tile_handed_over_from_state_and_a_fresh_checkpoint_changes_nothing():
         np.testing.assert_array_equal(a.tracks.ids, b.tracks.ids)
         np.testing.assert_array_equal(a.tracks.xy, b.tracks.xy)
         np.testing.assert_array_equal(a.state["vel"], b.state["vel"])
+
+
+def test_ghosts_sent_before_the_rest_of_the_search_change_no_bit():
+    """A tile searches the targets its neighbours need first and sends their ghosts
+    before searching the others: what it sends is what it returns, and the tracks are
+    those of tiles that search everything first, bit for bit (also with NCC models, with
+    windows cut at each target's size, and with the static-background test)."""
+    truth = _crowd(frames=10, n=40, seed=4)
+    n = truth.shape[1]
+    sizes = np.repeat(np.where(np.arange(n) % 2, 1.5 * SIZE, SIZE)[:, None], 2, axis=1)
+    for changes in ({}, {"appearance": {"model": "ncc"}},
+                    {"appearance": {"scale": True, "anchor": 0.0, "static_after": 2}}):
+        config = TrackerConfig.model_validate(changes)
+        wh = sizes if config.appearance.scale else None
+        sent = []
+        _, plain, _ = _tiled_run(truth, Grid(W, H, 2, 2), config, wh=wh)
+        _, early, _ = _tiled_run(truth, Grid(W, H, 2, 2), config, wh=wh,
+                                 on_ghosts=lambda t, g, done: sent.append((t, g, done)))
+        for a, b in zip(plain, early, strict=True):
+            np.testing.assert_array_equal(a.tracks.ids, b.tracks.ids)
+            np.testing.assert_array_equal(a.tracks.xy, b.tracks.xy)
+            np.testing.assert_array_equal(a.tracks.score, b.tracks.score)
+        assert len(sent) == 4 * 9  # once per tile and frame
+        assert any(len(g.ids) for _, g, _ in sent)
+        assert not any(done for *_, done in sent)  # each before its tile's search returned
 
 
 def test_each_tile_on_its_part_of_the_state_tracks_as_on_the_whole_state():

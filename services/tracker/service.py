@@ -1034,9 +1034,11 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
     for t, tt in trackers.items():  # each tile searches its own targets, tells neighbours
         fr = inbox.frames[(t, f)]
         t0 = time.perf_counter()
+        # the ghosts go out as soon as they are searched, before the tile's other targets
         g = tt.prepare(inbox.pixels[(t, f)], tuple(fr.origin), f,
-                       feats=feats[t].result() if t in feats else None)
-        ctx.links.ghost_pubs[t].put(Ghosts.of(stream, g).encode())
+                       feats=feats[t].result() if t in feats else None,
+                       on_ghosts=lambda g, t=t: ctx.links.ghost_pubs[t].put(
+                           Ghosts.of(stream, g).encode()))
         local.append(g)
         spent[t] = time.perf_counter() - t0
     ghosts = _neighbours_ghosts(ctx, f, local, moving)

@@ -146,6 +146,11 @@ def _as_index(index, n: int) -> np.ndarray:
     return idx
 
 
+def _cut_all(patches) -> np.ndarray:
+    """The patches as an array (a :class:`Cut` cut whole)."""
+    return patches[np.arange(len(patches))] if isinstance(patches, Cut) else patches
+
+
 def _check_rows(rows, n: int, what: str) -> np.ndarray | None:
     """``rows`` as distinct int64 target indices below ``n`` (None stays None)."""
     if rows is None:
@@ -591,18 +596,22 @@ class KCF(_Batched):
         self._parallel(job, n, self._bytes())
 
     def respond(self, patches: np.ndarray, keep: bool = False,
-                rows: np.ndarray | None = None) -> np.ndarray:
+                rows: np.ndarray | None = None, more: bool = False) -> np.ndarray:
         """Response maps ``(N, W, W)`` float32 on search patches ``(N, W, W, C)``;
         index ``(W // 2, W // 2)`` is zero displacement. ``keep``: keep the patches'
         spectra for :meth:`update_from_last`. ``rows`` ``(K,)``: only those targets
         answer, on ``(K, W, W, C)`` patches, and the result is ``(K, W, W)`` (what is
-        kept then serves only those rows)."""
+        kept then serves only those rows; ``more``: those and the other rows the last
+        ``respond(keep=True)`` kept, a frame searched in two parts)."""
         rows = _check_rows(rows, len(self), "KCF.respond")
         p = self._check(patches, "KCF.respond", rows)
         n, w = p.shape[0], self.window
         out = np.empty((n, w, w), np.float32)
-        zfs = np.empty_like(self._xfc) if keep else None
-        zzs = np.zeros(len(self), np.float32) if keep else None
+        if keep and more and rows is not None and self._last is not None:
+            zfs, zzs = self._last["zf"], self._last["zz"]
+        else:
+            zfs = np.empty_like(self._xfc) if keep else None
+            zzs = np.zeros(len(self), np.float32) if keep else None
 
         def job(sl: slice) -> None:
             z, zz = self._prepare(p, sl)
@@ -845,16 +854,20 @@ class NCC(_Batched):
         self._refresh_all()
 
     def respond(self, patches: np.ndarray, keep: bool = False,
-                rows: np.ndarray | None = None) -> np.ndarray:
+                rows: np.ndarray | None = None, more: bool = False) -> np.ndarray:
         """Correlation coefficients ``(N, W, W)`` float32 in [-1, 1] on search patches
         ``(N, W, W, C)``; 1 where the window equals the template up to gain and offset.
         ``keep``: keep the patches for :meth:`update_from_last`. ``rows`` ``(K,)``: only
-        those targets answer, on ``(K, W, W, C)`` patches (as :meth:`KCF.respond`)."""
+        those targets answer, on ``(K, W, W, C)`` patches (as :meth:`KCF.respond`, also
+        ``more``)."""
         rows = _check_rows(rows, len(self), "NCC.respond")
         p = self._check(patches, "NCC.respond", rows)
-        self._last = None
+        last, self._last = self._last, None
         if keep:
             self._last = {"patches": p} if rows is None else {"patches": p, "rows": rows}
+            if more and rows is not None and last is not None and "rows" in last:
+                self._last = {"patches": np.concatenate([_cut_all(last["patches"]), _cut_all(p)]),
+                              "rows": np.concatenate([last["rows"], rows])}
         n, w, s = p.shape[0], self.window, self.size
         m, lo = w - s + 1, s // 2
         out = np.full((n, w, w), _INVALID, np.float32)

@@ -29,7 +29,7 @@ has held an exact replica since the target entered its halo.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -46,7 +46,7 @@ from crowdtrack.tracking.entries import MotionPeaks, Peaks, detect, head_climb, 
 from crowdtrack.tracking.flow import FlowMoves
 from crowdtrack.tracking.pairwise import pair_matrix, proximity_pairs
 from crowdtrack.tracking.patches import feature_channels, fft_size
-from crowdtrack.tracking.tracker import FrameTracks, Tracker, detector_pool, make_model
+from crowdtrack.tracking.tracker import FrameTracks, Search, Tracker, detector_pool, make_model
 
 __all__ = ["GhostSet", "MergeResult", "TileAnswer", "TileMerger", "TileTracker", "crop_margin",
            "halo_width", "neighbours", "propose_tiles", "stream_size", "tile_parts"]
@@ -299,43 +299,62 @@ class TileTracker:
     # ------------------------------------------------------------------ a frame
 
     def prepare(self, crop: np.ndarray, origin: tuple[int, int], frame: int, *,
-                feats: np.ndarray | None = None) -> GhostSet:
+                feats: np.ndarray | None = None,
+                on_ghosts: Callable[[GhostSet], None] | None = None) -> GhostSet:
         """Frame ``frame``'s first half: search this tile's own targets on its crop
-        (responses and candidates, :meth:`Tracker.search`) and start the detector's
-        pixel stage on a thread (in turn with ``compute.threads = 1``). Returns the
+        (responses and candidates, :meth:`Tracker.search`) and run the detector's pixel
+        stage (on a thread; after the search with ``compute.threads = 1``). Returns the
         candidates of the owned targets that lie in another tile's region: those tiles'
         problems need them (their ghosts). ``feats``: the crop's
-        :func:`~crowdtrack.tracking.patches.features`, if already computed."""
+        :func:`~crowdtrack.tracking.patches.features`, if already computed.
+        ``on_ghosts``: called once with the ghosts as soon as they are known — those
+        targets are searched first, so the neighbours waiting for them need not wait
+        for the rest of the search."""
         d = self.tracker.dyn
         own = self.owns(d.pos)
         self._owned = own
         self._frame = int(frame)
         self._peaks, self._job = Peaks.empty(), None
-        if self.detector is not None:
-            fp = d.footprints(self.config.detector.gap)
-            if self.config.compute.threads == 1:
-                self._peaks = self.detector(crop, origin, *fp)
-            else:
-                self._job = detector_pool().submit(self.detector, crop, origin, *fp)
+        fp = d.footprints(self.config.detector.gap) if self.detector is not None else None
+        if fp is not None and self.config.compute.threads != 1:
+            self._job = detector_pool().submit(self.detector, crop, origin, *fp)
         self._search = None
+        sent = []
+
+        def send(g: GhostSet) -> None:
+            if on_ghosts is not None and not sent:
+                sent.append(True)
+                on_ghosts(g)
+
         try:
             if own.any():
-                self._search = self.tracker.search(crop, origin, feats=feats,
-                                                   rows=np.flatnonzero(own))
+                rows = np.flatnonzero(own)
+                early = self._in_other_region(d.pos[rows])
+                if not early.any():
+                    send(GhostSet.empty(self.tile, self._frame))
+                self._search = self.tracker.search(
+                    crop, origin, feats=feats, rows=rows,
+                    early=early if on_ghosts is not None else None,
+                    on_early=lambda s: send(self._ghosts(s)))
             else:
                 self.tracker.keep_features(crop, origin, feats=feats)
+            if fp is not None and self.config.compute.threads == 1:
+                self._peaks = self.detector(crop, origin, *fp)
         except BaseException:
             self._peaks = self._detected()
             raise
-        return self._ghosts()
+        ghosts = self._ghosts(self._search)
+        send(ghosts)
+        return ghosts
 
     def _detected(self) -> Peaks:
         job, self._job = self._job, None
         return self._peaks if job is None else job.result()
 
-    def _ghosts(self) -> GhostSet:
-        """The owned targets in another tile's region, with their candidates."""
-        d, s = self.tracker.dyn, self._search
+    def _ghosts(self, s: Search | None) -> GhostSet:
+        """The owned targets of search ``s`` in another tile's region, with their
+        candidates."""
+        d = self.tracker.dyn
         if s is None:
             return GhostSet.empty(self.tile, self._frame)
         k = np.flatnonzero(self._in_other_region(d.pos[s.rows]))

@@ -151,6 +151,33 @@ class Search:
     moving: np.ndarray | None
 
 
+def _joined(a: Search, b: Search) -> Search:
+    """The Search of the targets of ``a`` and ``b`` (disjoint rows), in row order."""
+    rows = np.concatenate([a.rows, b.rows])
+    order = np.argsort(rows, kind="stable")
+    sizes = np.concatenate([a.cand.sizes, b.cand.sizes])
+    starts = np.cumsum(sizes) - sizes
+    k = sizes[order]
+    pick = (np.repeat(starts[order] - (np.cumsum(k) - k), k)
+            + np.arange(int(k.sum()))).astype(np.int64)  # candidates, block after block
+
+    def cat(x, y, at):
+        return np.concatenate([x, y])[at]
+
+    cand = Candidates(offset=cat(a.cand.offset, b.cand.offset, pick).reshape(-1, 2),
+                      pos=cat(a.cand.pos, b.cand.pos, pick).reshape(-1, 2),
+                      cost=cat(a.cand.cost, b.cand.cost, pick),
+                      score=cat(a.cand.score, b.cand.score, pick), sizes=k)
+    return Search(rows=rows[order], all=False, cand=cand,
+                  response=cat(a.response, b.response, order),
+                  origin=cat(a.origin, b.origin, order).reshape(-1, 2),
+                  predicted=cat(a.predicted, b.predicted, order).reshape(-1, 2),
+                  step=a.step,
+                  # both parts hold targets: the static test gave both arrays, or neither
+                  static=None if a.static is None else cat(a.static, b.static, pick),
+                  moving=None if a.moving is None else a.moving | b.moving)
+
+
 def _assemble(rows: np.ndarray, comp: np.ndarray, local: Candidates, others: Candidates
               ) -> tuple[Candidates, np.ndarray]:
     """The candidates of every target in row order: those of the targets at ``rows``
@@ -369,11 +396,18 @@ class Tracker:
         return self.solve(self.search(frame_bgr, origin, feats=feats))
 
     def search(self, frame_bgr: np.ndarray, origin: tuple[int, int] = (0, 0), *,
-               feats: np.ndarray | None = None, rows: np.ndarray | None = None) -> Search:
+               feats: np.ndarray | None = None, rows: np.ndarray | None = None,
+               early: np.ndarray | None = None,
+               on_early: Callable[[Search], None] | None = None) -> Search:
         """Steps 1-3 on the next frame (or its crop at ``origin``): the appearance
         responses and the candidates, with their linear costs, of the targets at ``rows``
         ``(K,)`` (default: all). A tile searches its own targets and takes its replicas'
-        candidates from their owners (:meth:`solve`'s ``others``)."""
+        candidates from their owners (:meth:`solve`'s ``others``).
+
+        ``early`` ``(K,)`` bool over ``rows``: search those targets first and give their
+        :class:`Search` to ``on_early`` before the others are searched (a tile sends its
+        neighbours the candidates they wait for as soon as it has them). Each target's
+        search is its own, so the Search returned is the same, bit for bit."""
         cfg, d = self.config, self.dyn
         off = np.asarray(origin, np.int64)
         feats = features(frame_bgr) if feats is None else feats
@@ -394,13 +428,36 @@ class Tracker:
                                        known == 0 if cfg.motion.flow == "first" else None)
             predicted = np.where(ok[:, None], d.pos[at] + move, predicted)
             known = np.maximum(known, ok)
-        origin_px = np.rint(predicted).astype(np.int64)
         step_all = self.steps(d.wh)  # image px per window px (None: 1)
+        if early is None or rows is None:
+            return self._search_rows(feats, off, at, predicted, known, step_all, rows is None)
+        early = np.asarray(early, bool).reshape(-1)
+        if not early.any() or early.all():  # one part: no split (on_early: all or none)
+            out = self._search_rows(feats, off, at, predicted, known, step_all, False)
+            if on_early is not None and early.any():
+                on_early(out)
+            return out
+        first = self._search_rows(feats, off, at[early], predicted[early], known[early],
+                                  step_all, False)
+        if on_early is not None:
+            on_early(first)
+        rest = self._search_rows(feats, off, at[~early], predicted[~early], known[~early],
+                                 step_all, False, more=True)
+        return _joined(first, rest)
+
+    def _search_rows(self, feats: np.ndarray, off: np.ndarray, at: np.ndarray,
+                     predicted: np.ndarray, known: np.ndarray, step_all: np.ndarray | None,
+                     every: bool, more: bool = False) -> Search:
+        """The responses and candidates of the targets at ``at`` (``every``: all of them,
+        in order), predicted at ``predicted`` with motion ``known``; ``more``: the
+        appearance model keeps these windows beside those it kept this frame already."""
+        cfg, d = self.config, self.dyn
+        origin_px = np.rint(predicted).astype(np.int64)
         step = None if step_all is None else step_all[at]
         cut = self._cut(feats, origin_px, d.wh[at], off)
-        response = self.model.respond(cut, keep=True, rows=None if rows is None else at)
+        response = self.model.respond(cut, keep=True, rows=None if every else at, more=more)
         size = d.wh[at].mean(axis=1)
-        nb_pred = (d.neighbour_prediction(None if rows is None else at)
+        nb_pred = (d.neighbour_prediction(None if every else at)
                    if cfg.neighbourhood.enabled else None)
         c = cfg.candidates
         cand = candidates(
@@ -414,7 +471,7 @@ class Tracker:
         static, moving = self._static(cand, off, at)
         if static is not None:  # no evidence of a walking person: it scores 0
             cand = replace(cand, score=np.where(static, 0.0, cand.score))
-        return Search(rows=at, all=rows is None, cand=cand, response=response,
+        return Search(rows=at, all=every, cand=cand, response=response,
                       origin=origin_px, predicted=predicted, step=step_all, static=static,
                       moving=moving)
 
