@@ -99,7 +99,7 @@ def _tiled_run(truth, grid, config, births=None, seeded=None, moves=None, ahead=
         else:
             sets = []  # what the tiles sent: the only ghosts a worker's neighbours see
 
-            def send(tt, g):
+            def send(tt, g, sets=sets):
                 sets.append(g)
                 on_ghosts(tt.tile, g, tt._search is not None)
 
@@ -276,7 +276,7 @@ def test_ghosts_sent_before_the_rest_of_the_search_change_no_bit():
         sent = []
         _, plain, _ = _tiled_run(truth, Grid(W, H, 2, 2), config, wh=wh)
         _, early, _ = _tiled_run(truth, Grid(W, H, 2, 2), config, wh=wh,
-                                 on_ghosts=lambda t, g, done: sent.append((t, g, done)))
+                                 on_ghosts=lambda t, g, done, sent=sent: sent.append((t, g, done)))
         for a, b in zip(plain, early, strict=True):
             np.testing.assert_array_equal(a.tracks.ids, b.tracks.ids)
             np.testing.assert_array_equal(a.tracks.xy, b.tracks.xy)
