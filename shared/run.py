@@ -136,7 +136,7 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
     from crowdtrack.tiling import balanced_tiling, parse_tiling
     from crowdtrack.tracking.command import check_seeds
     from crowdtrack.tracking.config import load_config
-    from crowdtrack.tracking.tiled import crop_margin, stream_size
+    from crowdtrack.tracking.tiled import crop_margin, halo_width, stream_size
 
     if workers < 1:
         raise InputError(f"--workers {workers}: need at least one worker")
@@ -172,7 +172,8 @@ def run_pipeline(video: str, seeds: str, out: str, *, workers: int = 1,
         if tiling.xs or tiling.ys:
             raise InputError(f"--balance with --tiles {tiles}: give either the cuts or "
                              "--balance, not both")
-        tiling = balanced_tiling(seed_table.xy, rows, cols, info.width, info.height)
+        tiling = balanced_tiling(seed_table.xy, rows, cols, info.width, info.height,
+                                 halo=halo_width(cfg, stream_size(seed_table)))
         tiles = str(tiling)
     tiling.grid(info.width, info.height)  # the tiles fit the image
     size = stream_size(seed_table)
@@ -358,9 +359,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tiles", metavar="RxC", help="tiling (default: 1x1 for one worker, "
                    "else the squarest grid with two tiles a worker, e.g. 2x2 for 2); cuts "
                    "may be given in px: 2x4@x=540,1036,1358@y=648")
-    p.add_argument("--balance", action="store_true", help="cut the tiles where each holds "
-                   "about as many seeded people (at the quantiles of their positions) "
-                   "rather than evenly: the busiest tile sets the pace")
+    p.add_argument("--balance", action="store_true", help="cut the tiles where each has "
+                   "about as much work (its seeded people, and at 0.3 of the weight "
+                   "those it holds as replicas) rather than evenly: the busiest tile sets "
+                   "the pace")
     p.add_argument("--config", help="tracker configuration (TOML, as for crowdtrack track)")
     p.add_argument("--no-detect", action="store_true", help=NO_DETECT_HELP)
     p.add_argument("--frames", type=int, help="stop after this many frames")

@@ -8,9 +8,9 @@ and cover the image exactly, without overlap. A worker receives its tile's
 :meth:`Grid.tile_of` puts in its tile.
 
 The cuts are even unless a tiling says where they go (``"2x4@x=540,1036,1358@y=648"``,
-:func:`parse_tiling`): :func:`balanced_tiling` puts them at the quantiles of the
-people's positions, so that every tile holds about as many (a crowd is rarely even,
-and the busiest tile sets the pace of the frame).
+:func:`parse_tiling`): :func:`balanced_tiling` puts them where every tile has about
+as much work — as many people, counting those it holds as replicas at their share — (a
+crowd is rarely even, and the busiest tile sets the pace of the frame).
 """
 
 from __future__ import annotations
@@ -22,7 +22,8 @@ import numpy as np
 
 from crowdtrack.errors import InputError
 
-__all__ = ["Grid", "Tiling", "balanced_tiling", "parse_tiles", "parse_tiling", "round_robin"]
+__all__ = ["REPLICA_SHARE", "Grid", "Tiling", "balanced_tiling", "parse_tiles", "parse_tiling",
+           "round_robin"]
 
 Rect = tuple[int, int, int, int]
 
@@ -96,22 +97,51 @@ def parse_tiling(text: str) -> Tiling:
     return Tiling(rows, cols, xs, ys)
 
 
-def balanced_tiling(xy: np.ndarray, rows: int, cols: int, width: int, height: int) -> Tiling:
-    """``rows x cols`` tiles of a ``width x height`` image cut at the quantiles of the
-    points ``xy`` ``(N, 2)`` px (the seeds): rows hold about as many points each, and
-    so do columns (even cuts where there are too few points to say)."""
+#: a replica's share of an owned target's work in a tile: it joins the tile's problem
+#: (pairs, solve) but is searched and learnt by its owner (docs/PIPELINE.md, session 13)
+REPLICA_SHARE = 0.3
+
+
+def balanced_tiling(xy: np.ndarray, rows: int, cols: int, width: int, height: int,
+                    halo: float = 0.0, replica_share: float = REPLICA_SHARE) -> Tiling:
+    """``rows x cols`` tiles of a ``width x height`` image cut where each row, and each
+    column, has about as much work: the points ``xy`` ``(N, 2)`` px (the seeds) it holds
+    and, ``halo`` px beyond its inner cuts, ``replica_share`` of each it holds as a
+    replica. With ``halo`` 0 the cuts are at the points' quantiles. A middle column has
+    replicas on both sides and an outer one on one: it gets fewer people of its own.
+    Even cuts where there are too few points to say."""
     xy = np.asarray(xy, np.float64).reshape(-1, 2)
+    share = float(replica_share) if halo > 0 else 0.0
 
     def cuts(v: np.ndarray, n: int, size: int) -> tuple[int, ...]:
         if n < 2 or len(v) < 2 * n:
             return ()  # even
-        q = np.clip(np.rint(np.quantile(v, np.arange(1, n) / n)).astype(int), 1, size - 1)
-        if np.any(np.diff(q) < 1):  # many people on one line: even cuts
+        v = np.sort(v)
+        q = np.quantile(v, np.arange(1, n) / n)
+        for _ in range(50 if share else 0):  # move each cut toward its lighter side
+            load = _loads(v, q, halo, share)
+            rank = np.searchsorted(v, q) - 0.5 * (load[:-1] - load[1:])
+            q = np.interp(np.clip(rank, 0, len(v) - 1), np.arange(len(v)), v)
+            q = np.maximum.accumulate(q)
+        c = np.clip(np.rint(q).astype(int), 1, size - 1)
+        if np.any(np.diff(c) < 1):  # many people on one line: even cuts
             return ()
-        return tuple(int(c) for c in q)
+        return tuple(int(x) for x in c)
 
     ok = np.isfinite(xy).all(axis=1)
     return Tiling(rows, cols, cuts(xy[ok, 0], cols, width), cuts(xy[ok, 1], rows, height))
+
+
+def _loads(v: np.ndarray, cuts: np.ndarray, halo: float, share: float) -> np.ndarray:
+    """The work of each part of the sorted points ``v`` between ``cuts``: its points, and
+    ``share`` of those within ``halo`` beyond each inner cut."""
+    edges = np.concatenate([[-np.inf], cuts, [np.inf]])
+    count = np.diff(np.searchsorted(v, edges)).astype(np.float64)
+    below = np.searchsorted(v, cuts) - np.searchsorted(v, cuts - halo)  # left of a cut
+    above = np.searchsorted(v, cuts + halo) - np.searchsorted(v, cuts)  # right of it
+    count[1:] += share * below  # the part right of a cut holds those as replicas
+    count[:-1] += share * above
+    return count
 
 
 @dataclass(frozen=True)

@@ -148,6 +148,26 @@ def test_balanced_tiling_gives_every_tile_about_as_many_people():
     assert balanced_tiling(xy[:3], 2, 4, 1920, 1080).grid(1920, 1080) == even
 
 
+def test_cuts_with_a_halo_give_the_middle_columns_fewer_people_and_even_work():
+    """With a halo, a column's work counts its replicas (the people within the halo
+    beyond its inner cuts) at their share: on an even crowd the middle columns, with
+    replicas on both sides, get fewer people of their own, and the works come out equal
+    where the people's quantiles leave them 4 % apart."""
+    from crowdtrack.tiling import REPLICA_SHARE, _loads
+
+    rng = np.random.default_rng(0)
+    xy = rng.uniform([0, 0], [1920, 1080], (2700, 2))
+    plain = balanced_tiling(xy, 2, 4, 1920, 1080)
+    tiled = balanced_tiling(xy, 2, 4, 1920, 1080, halo=57.0)
+    v = np.sort(xy[:, 0])
+    before = _loads(v, np.array(plain.xs, float), 57.0, REPLICA_SHARE)
+    after = _loads(v, np.array(tiled.xs, float), 57.0, REPLICA_SHARE)
+    assert np.ptp(before) > 0.03 * before.mean() and np.ptp(after) < 0.01 * after.mean()
+    own = np.diff(np.searchsorted(v, [0, *tiled.xs, 1920]))
+    assert own[1:3].max() < own[[0, 3]].min()  # the middle ones hold fewer of their own
+    assert tiled.ys == plain.ys  # two rows: one cut, replicas on one side of each
+
+
 def test_a_worker_refuses_crops_cut_for_other_cuts_naming_the_way_out():
     from crowdtrack.tracker.service import _check_crop
     from crowdtrack.tracking.config import TrackerConfig

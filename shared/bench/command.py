@@ -303,7 +303,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     help="run each host count N times, rounds interleaved, and report the "
                     "run of median frames/s (default 1; these machines are noisy)")
     sc.add_argument("--even", action="store_true", help="cut the tiles evenly (default: "
-                    "where each holds about as many seeded people, as run --balance)")
+                    "where each has about as much work, as run --balance)")
     sc.add_argument("--cpu", default="0.2", help="CPU quota of each worker host, cores "
                     "(default 0.2; none: no cap)")
     sc.add_argument("--cpu-period-ms", type=float, default=100.0, help="period of the CPU "

@@ -84,14 +84,15 @@ def _one_run(link, scene, ref, gt, workers: int, args, tmp: Path,
     from crowdtrack.run import service_argv
     from crowdtrack.tiling import balanced_tiling, parse_tiles
     from crowdtrack.tracking.config import TrackerConfig
-    from crowdtrack.tracking.tiled import crop_margin, stream_size
+    from crowdtrack.tracking.tiled import crop_margin, halo_width, stream_size
 
     tiles = balanced_tiles(workers, args.tiles_per_worker)
-    if not args.even:  # cut where each tile holds about as many people
-        rows, cols = parse_tiles(tiles)
-        tiles = str(balanced_tiling(scene["seeds"].xy, rows, cols, *scene["size"]))
     cfg = TrackerConfig()
     size = stream_size(scene["seeds"])
+    if not args.even:  # cut where each tile has about as much work
+        rows, cols = parse_tiles(tiles)
+        tiles = str(balanced_tiling(scene["seeds"].xy, rows, cols, *scene["size"],
+                                    halo=halo_width(cfg, size)))
     margin = crop_margin(cfg, size)
     tag = f"{workers}{'p' if rate else ''}"
     out, stats = tmp / f"tracks-{tag}.csv", tmp / f"merger-{tag}.json"
