@@ -117,12 +117,8 @@ def balanced_tiling(xy: np.ndarray, rows: int, cols: int, width: int, height: in
         if n < 2 or len(v) < 2 * n:
             return ()  # even
         v = np.sort(v)
-        q = np.quantile(v, np.arange(1, n) / n)
-        for _ in range(50 if share else 0):  # move each cut toward its lighter side
-            load = _loads(v, q, halo, share)
-            rank = np.searchsorted(v, q) - 0.5 * (load[:-1] - load[1:])
-            q = np.interp(np.clip(rank, 0, len(v) - 1), np.arange(len(v)), v)
-            q = np.maximum.accumulate(q)
+        q = (_even_work(v, n, halo, share) if share else
+             np.quantile(v, np.arange(1, n) / n))
         c = np.clip(np.rint(q).astype(int), 1, size - 1)
         if np.any(np.diff(c) < 1):  # many people on one line: even cuts
             return ()
@@ -142,6 +138,37 @@ def _loads(v: np.ndarray, cuts: np.ndarray, halo: float, share: float) -> np.nda
     count[1:] += share * below  # the part right of a cut holds those as replicas
     count[:-1] += share * above
     return count
+
+
+def _even_work(v: np.ndarray, n: int, halo: float, share: float) -> np.ndarray:
+    """The ``n - 1`` cuts of the sorted points ``v`` that give every part the same
+    :func:`_loads`: for a trial work, each cut in turn where its part reaches it (the
+    part's work grows with its cut), and the trial work bisected until the last part
+    gets it too."""
+    lo_v, hi_v = float(v[0]), float(v[-1]) + 1.0
+
+    def sweep(work: float) -> tuple[np.ndarray, float]:
+        out, prev = [], -np.inf
+        for _ in range(n - 1):
+            lo, hi = (lo_v if prev == -np.inf else prev), hi_v
+            for _ in range(40):
+                mid = 0.5 * (lo + hi)
+                if _loads(v, np.array([*out, mid]), halo, share)[len(out)] < work:
+                    lo = mid
+                else:
+                    hi = mid
+            out.append(hi)
+            prev = hi
+        return np.array(out), _loads(v, np.array(out), halo, share)[-1]
+
+    lo_w, hi_w = 0.0, float(len(v)) * (1.0 + 2.0 * share)
+    for _ in range(40):
+        work = 0.5 * (lo_w + hi_w)
+        if sweep(work)[1] > work:  # the last part is left too much: every part takes more
+            lo_w = work
+        else:
+            hi_w = work
+    return sweep(0.5 * (lo_w + hi_w))[0]
 
 
 @dataclass(frozen=True)
