@@ -457,7 +457,7 @@ class _Links:
         self.tokens: dict[int, object] = {}
         # tile (None: every tile) -> its ghosts' and hand-offs' subscribers
         self.near: dict[int | None, tuple] = {}
-        self.following: set[int] | None | bool = False  # what near follows (False: nothing)
+        self.following: frozenset[int] | None = frozenset()  # what near follows
         self.tiles_live: Presence | None = None
         self.workers: Presence | None = None  # every live worker's alive/tracker token
 
@@ -492,6 +492,7 @@ class _Links:
         """Receive the ghosts and hand-offs of ``tiles`` only (None: of every tile): a
         worker needs those of its tiles' neighbours, not every tile's (each costs its
         decoding and, through a router, a copy on the worker's link)."""
+        tiles = None if tiles is None else frozenset(tiles)
         if tiles == self.following:
             return
         s, st, cb = self.session, self.stream, self.inbox.callback
@@ -508,8 +509,10 @@ class _Links:
 
     def unlisten(self, t: int) -> None:
         """Stop receiving the tile's frames (its publishers stay declared)."""
-        for sub in [*self.subs.pop(t, []), *filter(None, [self.state_subs.pop(t, None)])]:
+        for sub in self.subs.pop(t, []):
             sub.undeclare()
+        if t in self.state_subs:
+            self.state_subs.pop(t).undeclare()
         self.inbox.listening.discard(t)
         self.inbox.first_crop.pop(t, None)
         self.inbox.checkpoints.pop(t, None)
