@@ -833,6 +833,10 @@ def _adopt(ctx: _Context, f: int, prev: int) -> None:
     if prev < 1:
         return
     inbox = ctx.inbox
+    crops = [t for t, _ in ctx.hosting.adoptable(lambda t: (t, f) in inbox.frames)]
+    if crops:  # their parts of the state come with this worker's own, a moment apart
+        _wait_until(inbox, lambda: all(inbox.state_of(prev, t) is not None for t in crops),
+                    ctx.config.pipeline.relearn_wait, ctx.stop)
     for t, a in ctx.hosting.adoptable(lambda t: (t, f) in inbox.frames
                                       and inbox.state_of(prev, t) is not None):
         fr = ctx.inbox.frames[(t, f)]
