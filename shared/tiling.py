@@ -148,9 +148,9 @@ def _even_work(v: np.ndarray, n: int, halo: float, share: float) -> np.ndarray:
     lo_v, hi_v = float(v[0]), float(v[-1]) + 1.0
 
     def sweep(work: float) -> tuple[np.ndarray, float]:
-        out, prev = [], -np.inf
+        out = []
         for _ in range(n - 1):
-            lo, hi = (lo_v if prev == -np.inf else prev), hi_v
+            lo, hi = (out[-1] if out else lo_v), hi_v
             for _ in range(40):
                 mid = 0.5 * (lo + hi)
                 if _loads(v, np.array([*out, mid]), halo, share)[len(out)] < work:
@@ -158,7 +158,6 @@ def _even_work(v: np.ndarray, n: int, halo: float, share: float) -> np.ndarray:
                 else:
                     hi = mid
             out.append(hi)
-            prev = hi
         return np.array(out), _loads(v, np.array(out), halo, share)[-1]
 
     lo_w, hi_w = 0.0, float(len(v)) * (1.0 + 2.0 * share)

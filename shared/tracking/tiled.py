@@ -184,6 +184,8 @@ class TileTracker:
     """
 
     _proposed: np.ndarray | None = None  # the last proposal's positions, for learn_ahead
+    # the owned targets in another tile's region, between prepare and finish (rows)
+    _border = np.zeros(0, np.int64)
     _search = None  # the own targets' search between prepare and finish
     _job = None  # the detector's pixel stage on its thread, between prepare and finish
     _peaks = Peaks.empty()
@@ -319,23 +321,25 @@ class TileTracker:
         if fp is not None and self.config.compute.threads != 1:
             self._job = detector_pool().submit(self.detector, crop, origin, *fp)
         self._search = None
-        sent = []
+        rows = np.flatnonzero(own)
+        early = self._in_other_region(d.pos[rows])  # their candidates are ghosts
+        self._border = rows[early]
+        sent = False
 
         def send(g: GhostSet) -> None:
+            nonlocal sent
             if on_ghosts is not None and not sent:
-                sent.append(True)
+                sent = True
                 on_ghosts(g)
 
         try:
-            if own.any():
-                rows = np.flatnonzero(own)
-                early = self._in_other_region(d.pos[rows])
+            if rows.size:
                 if not early.any():
                     send(GhostSet.empty(self.tile, self._frame))
                 self._search = self.tracker.search(
                     crop, origin, feats=feats, rows=rows,
                     early=early if on_ghosts is not None else None,
-                    on_early=lambda s: send(self._ghosts(s)))
+                    on_early=lambda s: send(self._ghosts(s, np.arange(len(s.rows)))))
             else:
                 self.tracker.keep_features(crop, origin, feats=feats)
             if fp is not None and self.config.compute.threads == 1:
@@ -343,7 +347,7 @@ class TileTracker:
         except BaseException:
             self._peaks = self._detected()
             raise
-        ghosts = self._ghosts(self._search)
+        ghosts = self._ghosts(self._search, np.flatnonzero(early))
         send(ghosts)
         return ghosts
 
@@ -351,13 +355,12 @@ class TileTracker:
         job, self._job = self._job, None
         return self._peaks if job is None else job.result()
 
-    def _ghosts(self, s: Search | None) -> GhostSet:
-        """The owned targets of search ``s`` in another tile's region, with their
-        candidates."""
+    def _ghosts(self, s: Search | None, k: np.ndarray) -> GhostSet:
+        """The targets ``k`` (indices into ``s.rows``) of search ``s`` — owned targets in
+        another tile's region — with their candidates."""
         d = self.tracker.dyn
         if s is None:
             return GhostSet.empty(self.tile, self._frame)
-        k = np.flatnonzero(self._in_other_region(d.pos[s.rows]))
         rows = _block_rows(s.cand.starts, s.cand.sizes, k)
         return GhostSet(tile=self.tile, frame=self._frame, ids=d.ids[s.rows[k]].copy(),
                         origin=s.origin[k].copy(), sizes=s.cand.sizes[k].copy(),
@@ -391,10 +394,9 @@ class TileTracker:
         p = self.tracker.solve(s, others, others_origin)
         self._proposed = p.pos
         own = self._owned
-        border = own & self._in_other_region(d.pos)
         cand = p.candidates
-        if border.any():
-            b = np.flatnonzero(border)
+        b = self._border  # own & in another tile's region, as prepare found them
+        if b.size:
             sizes = cand.sizes[b]
             rows = _block_rows(cand.starts, cand.sizes, b)
             refined = cand.pos[rows].astype(np.float64)
