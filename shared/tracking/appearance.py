@@ -62,6 +62,7 @@ GIL, so the threads use every core.
 
 from __future__ import annotations
 
+import functools
 import os
 from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
@@ -425,6 +426,30 @@ class _Batched:
         raise NotImplementedError
 
 
+@functools.lru_cache(maxsize=64)
+def _kcf_constants(w: int, padding: float | None, target_size: float, label_sigma: float
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A KCF's Hann window ``(W, W)``, label spectrum ``(W, W // 2 + 1)`` and Parseval
+    weights ``(W // 2 + 1,)``, all float32 and read-only: made once for every model of
+    these parameters (a tile makes models every frame: hand-offs, births, blanks)."""
+    if padding is None:
+        h = np.hanning(w)
+    else:
+        span = int(min(w, max(3, round((1.0 + padding) * target_size))))
+        h = np.zeros(w)
+        start = w // 2 - span // 2
+        h[start:start + span] = np.hanning(span)
+    cos_window = np.outer(h, h).astype(np.float32)
+    r = np.arange(w, dtype=np.float64) - w // 2
+    y = np.exp(-(r[:, None] ** 2 + r[None, :] ** 2) / (2.0 * label_sigma**2))
+    yf = np.ascontiguousarray(sfft.rfft2(y).real, dtype=np.float32)
+    weight = np.full(w // 2 + 1, 2.0 / (w * w), np.float32)
+    weight[0] = weight[-1] = 1.0 / (w * w)  # W even: the Nyquist column appears once
+    for a in (cos_window, yf, weight):
+        a.flags.writeable = False
+    return cos_window, yf, weight
+
+
 class KCF(_Batched):
     """Kernelised correlation filters (Gaussian kernel) for N targets, batched.
 
@@ -497,29 +522,13 @@ class KCF(_Batched):
         self._xfc: np.ndarray | None = None  # (N, C, W, W//2+1) complex64, conj(x^)
         self.alphaf: np.ndarray | None = None  # (N, W, W//2+1) float32
         self._xx: np.ndarray | None = None  # (N,) float32 |x|^2 of the model
-        w = self.window
-        self.cos_window = self._hann(w, self.padding)
-        r = np.arange(w, dtype=np.float64) - w // 2
-        y = np.exp(-(r[:, None] ** 2 + r[None, :] ** 2) / (2.0 * self.label_sigma**2))
-        self.yf = np.ascontiguousarray(sfft.rfft2(y).real, dtype=np.float32)
-        weight = np.full(w // 2 + 1, 2.0 / (w * w), np.float32)
-        weight[0] = weight[-1] = 1.0 / (w * w)  # W even: the Nyquist column appears once
-        self._parseval = weight
+        self.cos_window, self.yf, self._parseval = _kcf_constants(
+            self.window, self.padding, self.target_size, self.label_sigma)
 
     @property
     def xf(self) -> np.ndarray | None:
         """``(N, C, W, W // 2 + 1)`` complex64 model spectrum x^."""
         return None if self._xfc is None else self._xfc.conj()
-
-    def _hann(self, w: int, padding: float | None) -> np.ndarray:
-        if padding is None:
-            h = np.hanning(w)
-        else:
-            span = int(min(w, max(3, round((1.0 + padding) * self.target_size))))
-            h = np.zeros(w)
-            start = w // 2 - span // 2
-            h[start:start + span] = np.hanning(span)
-        return np.outer(h, h).astype(np.float32)
 
     # ------------------------------------------------------------------ internals
 

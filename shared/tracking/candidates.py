@@ -230,12 +230,15 @@ def select_candidates(
                       sizes=first.sum(axis=1).astype(np.int64))
 
 
-def subpixel_shift(response: np.ndarray, offset: np.ndarray) -> np.ndarray:
-    """``(N, 2)`` parabolic sub-pixel shift of the response peak at ``offset`` (col, row)."""
-    n, w, _ = response.shape
+def subpixel_shift(response: np.ndarray, offset: np.ndarray,
+                   which: np.ndarray | None = None) -> np.ndarray:
+    """``(N, 2)`` parabolic sub-pixel shift of the response peak at ``offset`` ``(N, 2)``
+    (col, row) of each response window ``(N, W, W)``; or, with ``which`` ``(N,)``, of
+    window ``which[k]`` of ``response`` ``(R, W, W)`` for offset k (no window copied)."""
+    w = response.shape[1]
     col = np.clip(offset[:, 0], 1, w - 2)
     row = np.clip(offset[:, 1], 1, w - 2)
-    i = np.arange(n)
+    i = np.arange(len(offset)) if which is None else np.asarray(which, np.int64)
     centre = response[i, row, col]
 
     def shift(lo, hi):

@@ -48,6 +48,9 @@ class StaticAge:
         self.age: np.ndarray | None = None
         self._ref: np.ndarray | None = None
         self._origin: tuple[int, int] | None = None
+        # (after, integral image of age > after) for this frame: share() is asked
+        # twice a frame when a tile searches in two parts
+        self._total: tuple[int, np.ndarray] | None = None
 
     def update(self, grey: np.ndarray, origin: tuple[int, int] = (0, 0)) -> np.ndarray:
         """Count one more frame: ``grey`` ``(H, W)`` uint8, its top-left pixel at
@@ -55,6 +58,7 @@ class StaticAge:
         moved) starts the count again. Returns :attr:`age`."""
         g = np.ascontiguousarray(grey, np.uint8)
         origin = (int(origin[0]), int(origin[1]))
+        self._total = None
         if self.age is None or self.age.shape != g.shape or self._origin != origin:
             self.age = np.zeros(g.shape, np.uint16)
             self._ref, self._origin = g.copy(), origin
@@ -73,9 +77,11 @@ class StaticAge:
         c = np.asarray(centres, np.float64).reshape(-1, 2)
         if self.age is None or not len(c):
             return np.zeros(len(c))
-        static = (self.age > after).astype(np.uint8)
-        total = cv2.integral(static)  # (H + 1, W + 1) int32
-        h, w = static.shape
+        if self._total is None or self._total[0] != after:
+            static = (self.age > after).astype(np.uint8)
+            self._total = (after, cv2.integral(static))  # (H + 1, W + 1) int32
+        total = self._total[1]
+        h, w = self.age.shape
         r = np.maximum(np.rint(np.asarray(half, np.float64).reshape(-1)), 1).astype(np.int64)
         cx, cy = np.rint(c[:, 0]).astype(np.int64), np.rint(c[:, 1]).astype(np.int64)
         x0, x1 = np.clip(cx - r, 0, w), np.clip(cx + r + 1, 0, w)

@@ -401,10 +401,11 @@ class TileTracker:
             rows = _block_rows(cand.starts, cand.sizes, b)
             refined = cand.pos[rows].astype(np.float64)
             if self.config.candidates.subpixel:
-                local = np.searchsorted(s.rows, cand.block_of[rows])  # its response
-                shift = subpixel_shift(p.response[local], cand.offset[rows])
+                block = np.repeat(b, sizes)  # the target of each of these candidates
+                local = np.searchsorted(s.rows, block)  # its response
+                shift = subpixel_shift(p.response, cand.offset[rows], which=local)
                 if p.step is not None:  # windows cut at their targets' own scale
-                    shift = shift * p.step[cand.block_of[rows], None]
+                    shift = shift * p.step[block, None]
                 refined = refined + shift
             hold = (np.full((len(b), 2), np.nan) if p.hold is None
                     else np.asarray(p.hold[b], np.float64))

@@ -160,21 +160,28 @@ def _joined(a: Search, b: Search) -> Search:
     k = sizes[order]
     pick = (np.repeat(starts[order] - (np.cumsum(k) - k), k)
             + np.arange(int(k.sum()))).astype(np.int64)  # candidates, block after block
+    # where each of a's then b's targets, and candidates, goes: one copy, not two
+    target_at = np.empty(order.size, np.int64)
+    target_at[order] = np.arange(order.size)
+    cand_at = np.empty(pick.size, np.int64)
+    cand_at[pick] = np.arange(pick.size)
 
-    def cat(x, y, at):
-        return np.concatenate([x, y])[at]
+    def cat(x: np.ndarray, y: np.ndarray, to: np.ndarray) -> np.ndarray:
+        out = np.empty((len(x) + len(y), *x.shape[1:]), x.dtype)
+        out[to[:len(x)]], out[to[len(x):]] = x, y
+        return out
 
-    cand = Candidates(offset=cat(a.cand.offset, b.cand.offset, pick).reshape(-1, 2),
-                      pos=cat(a.cand.pos, b.cand.pos, pick).reshape(-1, 2),
-                      cost=cat(a.cand.cost, b.cand.cost, pick),
-                      score=cat(a.cand.score, b.cand.score, pick), sizes=k)
+    cand = Candidates(offset=cat(a.cand.offset, b.cand.offset, cand_at).reshape(-1, 2),
+                      pos=cat(a.cand.pos, b.cand.pos, cand_at).reshape(-1, 2),
+                      cost=cat(a.cand.cost, b.cand.cost, cand_at),
+                      score=cat(a.cand.score, b.cand.score, cand_at), sizes=k)
     return Search(rows=rows[order], all=False, cand=cand,
-                  response=cat(a.response, b.response, order),
-                  origin=cat(a.origin, b.origin, order).reshape(-1, 2),
-                  predicted=cat(a.predicted, b.predicted, order).reshape(-1, 2),
+                  response=cat(a.response, b.response, target_at),
+                  origin=cat(a.origin, b.origin, target_at).reshape(-1, 2),
+                  predicted=cat(a.predicted, b.predicted, target_at).reshape(-1, 2),
                   step=a.step,
                   # both parts hold targets: the static test gave both arrays, or neither
-                  static=None if a.static is None else cat(a.static, b.static, pick),
+                  static=None if a.static is None else cat(a.static, b.static, cand_at),
                   moving=None if a.moving is None else a.moving | b.moving)
 
 
@@ -282,6 +289,7 @@ class Tracker:
         self._origin = np.rint(self.dyn.pos).astype(np.int64)  # last search windows' centres
         self._ahead = None  # (ids, pixels, filters, rows) of learn_ahead, until the next learn
         self._searched = None  # (N,) bool: the targets the last search searched (None: all)
+        self._moving: np.ndarray | None = None  # (N,) bool: walking targets, this search
         feats = features(first_frame)
         self._feats = (feats, np.asarray(origin, np.int64))  # the last frame's, and origin
         m = config.motion
@@ -413,6 +421,7 @@ class Tracker:
         feats = features(frame_bgr) if feats is None else feats
         self._feats = (feats, off)
         self._ahead = None
+        self._moving = None  # which targets walk, for the static-background test
         at = np.arange(len(d)) if rows is None else np.asarray(rows, np.int64).reshape(-1)
         self._searched = None
         if rows is not None:
@@ -429,36 +438,43 @@ class Tracker:
             predicted = np.where(ok[:, None], d.pos[at] + move, predicted)
             known = np.maximum(known, ok)
         step_all = self.steps(d.wh)  # image px per window px (None: 1)
+        # the neighbourhood prediction of every row searched, once for both parts
+        nb_pred = (d.neighbour_prediction(None if rows is None else at)
+                   if cfg.neighbourhood.enabled else None)
         if early is None or rows is None:
-            return self._search_rows(feats, off, at, predicted, known, step_all, rows is None)
+            return self._search_rows(feats, off, at, predicted, known, nb_pred, step_all,
+                                     rows is None)
         early = np.asarray(early, bool).reshape(-1)
         if not early.any() or early.all():  # one part: no split (on_early: all or none)
-            out = self._search_rows(feats, off, at, predicted, known, step_all, False)
+            out = self._search_rows(feats, off, at, predicted, known, nb_pred, step_all, False)
             if on_early is not None and early.any():
                 on_early(out)
             return out
+
+        def part(which: np.ndarray) -> np.ndarray | None:
+            return None if nb_pred is None else nb_pred[which]
+
         first = self._search_rows(feats, off, at[early], predicted[early], known[early],
-                                  step_all, False)
+                                  part(early), step_all, False)
         if on_early is not None:
             on_early(first)
         rest = self._search_rows(feats, off, at[~early], predicted[~early], known[~early],
-                                 step_all, False, more=True)
+                                 part(~early), step_all, False, more=True)
         return _joined(first, rest)
 
     def _search_rows(self, feats: np.ndarray, off: np.ndarray, at: np.ndarray,
-                     predicted: np.ndarray, known: np.ndarray, step_all: np.ndarray | None,
-                     every: bool, more: bool = False) -> Search:
+                     predicted: np.ndarray, known: np.ndarray, nb_pred: np.ndarray | None,
+                     step_all: np.ndarray | None, every: bool, more: bool = False) -> Search:
         """The responses and candidates of the targets at ``at`` (``every``: all of them,
-        in order), predicted at ``predicted`` with motion ``known``; ``more``: the
-        appearance model keeps these windows beside those it kept this frame already."""
+        in order), predicted at ``predicted`` with motion ``known`` and by their
+        neighbours at ``nb_pred`` ``(K, 2)`` (None: neighbourhood motion off); ``more``:
+        the appearance model keeps these windows beside those it kept this frame already."""
         cfg, d = self.config, self.dyn
         origin_px = np.rint(predicted).astype(np.int64)
         step = None if step_all is None else step_all[at]
         cut = self._cut(feats, origin_px, d.wh[at], off)
         response = self.model.respond(cut, keep=True, rows=None if every else at, more=more)
         size = d.wh[at].mean(axis=1)
-        nb_pred = (d.neighbour_prediction(None if every else at)
-                   if cfg.neighbourhood.enabled else None)
         c = cfg.candidates
         cand = candidates(
             response, origin_px, predicted, nb_pred, c.radius * size,
@@ -544,15 +560,16 @@ class Tracker:
             return None, None
         d = self.dyn
         size = d.wh.mean(axis=1)
-        first = d.history[:, 0]
-        known = np.isfinite(first).all(axis=1)
-        moving = known & (np.linalg.norm(d.pos - np.where(known[:, None], first, 0.0), axis=1)
-                          >= MOVING * size)
-        # a fast target's prediction runs away from it: it is not coasted on
-        moving &= np.linalg.norm(d.vel, axis=1) < self.config.appearance.static_speed * size
-        only = np.zeros(len(d), bool)
-        only[rows] = True
-        moving &= only
+        if self._moving is None:  # once a frame, for the targets of both parts
+            first = d.history[:, 0]
+            known = np.isfinite(first).all(axis=1)
+            self._moving = known & (np.linalg.norm(d.pos - np.where(known[:, None], first, 0.0),
+                                                   axis=1) >= MOVING * size)
+            # a fast target's prediction runs away from it: it is not coasted on
+            self._moving &= (np.linalg.norm(d.vel, axis=1)
+                             < self.config.appearance.static_speed * size)
+        moving = np.zeros(len(d), bool)
+        moving[rows] = self._moving[rows]
         block = rows[cand.block_of]
         static = np.zeros(len(block), bool)
         sel = np.flatnonzero(moving[block])
