@@ -956,7 +956,7 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
     # the crops' features are computed on a thread while the merger's state comes in and
     # is applied (a tile adopted or taken below computes its own in propose)
     feats = ({t: _features_pool().submit(features, inbox.pixels[(t, f)]) for t in trackers}
-             if ctx.config.compute.threads != 1 else {})
+             if ctx.config.compute.thread_count() != 1 else {})
     if prev >= 1:
         def state_in() -> bool:
             ctx.resend()  # a new merger (restarted) gets the answers again

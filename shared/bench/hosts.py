@@ -26,6 +26,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import json
+import math
 import os
 import re
 import shutil
@@ -37,6 +38,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from crowdtrack.cores import CORES_ENV
 from crowdtrack.errors import CrowdtrackError
 
 __all__ = ["EmulatedHosts", "Link", "remove_stale", "unavailable"]
@@ -320,13 +322,20 @@ class EmulatedHosts:
 
     def popen(self, name: str, argv: Sequence[str], **kwargs) -> subprocess.Popen:
         """Start ``argv`` on host ``name``: in its network namespace and CPU cgroup (the
-        process and its children); ``kwargs`` go to :class:`subprocess.Popen`."""
+        process and its children); ``kwargs`` go to :class:`subprocess.Popen`. A capped
+        host's processes are told its cores, its quota rounded up (:data:`CORES_ENV`):
+        they size their thread pools as on a real host of that many cores."""
         procs = [d / "cgroup.procs" for d in _cgroup_dirs(self._kind, self.netns(name))]
 
         def join() -> None:  # in the child, before exec: its cgroup is inherited from here
             for f in procs:
                 f.write_text(str(os.getpid()))
 
+        q = self.cpu.get(name)
+        if q is not None:  # its cgroup is out of sight under ip netns exec's own /sys
+            env = dict(kwargs.pop("env", None) or os.environ)
+            env[CORES_ENV] = str(max(1, math.ceil(q - 1e-9)))
+            kwargs["env"] = env
         p = subprocess.Popen(["ip", "netns", "exec", self.netns(name), *argv],
                              preexec_fn=join, **kwargs)
         self._procs.append(p)

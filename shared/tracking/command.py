@@ -90,7 +90,7 @@ def run_tracker(
     iterations = 0
     # the next frames are decoded and their features computed on a thread meanwhile
     # (compute.threads = 1: everything on this thread, one stage after the other)
-    ahead = (read_ahead(stream, features) if config.compute.threads != 1
+    ahead = (read_ahead(stream, features) if config.compute.thread_count() != 1
              else ((img, None) for img in stream))
     try:
         for f, (img, feats) in enumerate(ahead, start=1):

@@ -14,6 +14,7 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from crowdtrack.cores import available_cores
 from crowdtrack.errors import InputError
 from crowdtrack.io.configfile import load_model
 from crowdtrack.tracking.names import NO_DETECT_HELP, TERMS
@@ -272,9 +273,16 @@ class ComputeConfig(_Model):
 
     threads: int = Field(0, ge=0, le=256, description="threads for the appearance models' "
                          "batches of targets (FFTs and compiled kernels release the GIL; 0: "
-                         "one per core); besides them the next frame is decoded and its "
-                         "features computed on a thread, and the detector's pixel stage runs "
-                         "on another; 1: everything on one thread, stage after stage")
+                         "one per core the process may use: its CPU affinity, capped by its "
+                         "cgroup's CPU quota rounded up, as in a container with a CPU limit); "
+                         "besides them the next frame is decoded and its features computed "
+                         "on a thread, and the detector's pixel stage runs on another; 1: "
+                         "everything on one thread, stage after stage")
+
+    def thread_count(self) -> int:
+        """The threads :attr:`threads` asks for, 0 resolved to the cores this process may
+        use (:func:`crowdtrack.cores.available_cores`)."""
+        return self.threads or available_cores()
 
 
 class PipelineConfig(_Model):

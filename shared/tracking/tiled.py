@@ -318,7 +318,7 @@ class TileTracker:
         self._frame = int(frame)
         self._peaks, self._job = Peaks.empty(), None
         fp = d.footprints(self.config.detector.gap) if self.detector is not None else None
-        if fp is not None and self.config.compute.threads != 1:
+        if fp is not None and self.config.compute.thread_count() != 1:
             self._job = detector_pool().submit(self.detector, crop, origin, *fp)
         self._search = None
         rows = np.flatnonzero(own)
@@ -342,7 +342,7 @@ class TileTracker:
                     on_early=lambda s: send(self._ghosts(s, np.arange(len(s.rows)))))
             else:
                 self.tracker.keep_features(crop, origin, feats=feats)
-            if fp is not None and self.config.compute.threads == 1:
+            if fp is not None and self.config.compute.thread_count() == 1:
                 self._peaks = self.detector(crop, origin, *fp)
         except BaseException:
             self._peaks = self._detected()

@@ -223,7 +223,7 @@ def detector_pool() -> ThreadPoolExecutor:
 def make_model(config: TrackerConfig, window: int, size: float) -> KCF | NCC:
     """The appearance model the configuration asks for."""
     a = config.appearance
-    threads = config.compute.threads or -1  # 0: every core
+    threads = config.compute.thread_count()
     if a.model == "kcf":
         return KCF(window, size, sigma=a.sigma, workers=threads)
     return NCC(window, size, workers=threads)
@@ -358,7 +358,7 @@ class Tracker:
         peaks = job = None
         if self.detector is not None:
             fp = self.dyn.footprints(self.detector.config.gap)
-            if self.config.compute.threads == 1:  # one thread: the stages in turn
+            if self.config.compute.thread_count() == 1:  # one thread: the stages in turn
                 peaks = self.detector(frame_bgr, (0, 0), *fp)
             else:
                 job = detector_pool().submit(self.detector, frame_bgr, (0, 0), *fp)
