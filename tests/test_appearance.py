@@ -424,3 +424,17 @@ def test_patches_cut_on_demand_give_the_same_models_and_responses(cls):
     b.update(Cut(image, moved, W), mask, rate=0.3)
     for name in cls._ARRAYS:
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+
+
+def test_models_share_their_constants_read_only_and_respond_as_before():
+    """Every KCF of the same parameters shares one Hann window and label spectrum (made
+    once, read-only); a model made afterwards answers exactly as the first."""
+    rng = np.random.default_rng(3)
+    a, b = KCF(32, 12.0), KCF(32, 12.0)
+    assert a.cos_window is b.cos_window and a.yf is b.yf
+    assert not a.cos_window.flags.writeable and not a.yf.flags.writeable
+    assert KCF(32, 14.0, padding=1.0).cos_window is not a.cos_window
+    patches = rng.random((3, 32, 32, 3)).astype(np.float32)
+    a.init(patches)
+    b.init(patches)
+    assert np.array_equal(a.respond(patches), b.respond(patches))

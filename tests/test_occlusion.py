@@ -45,3 +45,24 @@ def test_the_share_of_a_box_unchanged_for_longer_than_asked():
 def test_a_change_must_be_positive():
     with pytest.raises(ValueError, match="change"):
         StaticAge(0)
+
+
+def test_a_share_asked_again_in_a_frame_is_the_same_and_the_next_frame_counts_anew():
+    """share() keeps the frame's integral image for the next ask (a tile searching in two
+    parts asks twice); another threshold, or the next frame, computes it again."""
+    rng = np.random.default_rng(1)
+    age = StaticAge(change=10)
+    frames = [rng.integers(0, 255, (30, 40)).astype(np.uint8) for _ in range(3)]
+    frames[1][:, :20] = frames[0][:, :20]
+    frames[2][:, :20] = frames[0][:, :20]  # the left half stays, the right one changes
+    centres, half = np.array([[10.0, 15.0], [30.0, 15.0], [20.0, 15.0]]), np.full(3, 4.0)
+    for img in frames:
+        age.update(img)
+        first = age.share(centres, half, after=0)
+        fresh = StaticAge(change=10)
+        fresh.age = age.age.copy()  # the same ages, nothing kept
+        assert np.array_equal(age.share(centres, half, after=0), first)
+        assert np.array_equal(fresh.share(centres, half, after=0), first)
+        assert np.array_equal(age.share(centres, half, after=1),
+                              fresh.share(centres, half, after=1))
+    assert first[0] == 1.0 and first[1] < 0.2  # the right half: a few stay by chance

@@ -242,3 +242,16 @@ def test_peak_to_sidelobe_tells_a_peak_from_a_flat_window():
     flat = rng.normal(0, 0.02, (32, 32))
     psr = peak_to_sidelobe(np.stack([peak, flat, np.zeros((32, 32))]))
     assert psr[0] > 10 and psr[1] < 5 and psr[2] == 0
+
+
+def test_subpixel_shift_of_indexed_windows_equals_that_of_copied_ones():
+    """``which``: each offset's window is read in place (a tile refines its border
+    targets' candidates without copying a response window per candidate)."""
+    from crowdtrack.tracking.candidates import subpixel_shift
+
+    rng = np.random.default_rng(5)
+    response = rng.random((6, 16, 16)).astype(np.float32)
+    which = np.array([0, 0, 3, 5, 5, 5, 2])
+    offset = rng.integers(0, 16, (7, 2))
+    assert np.array_equal(subpixel_shift(response, offset, which=which),
+                          subpixel_shift(response[which], offset))

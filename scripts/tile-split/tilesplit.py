@@ -1,0 +1,201 @@
+"""The tiles' CPU in one process, without the services: the tracking library alone.
+
+Runs :class:`~crowdtrack.tracking.tiled.TileTracker` for every tile of a grid and the
+:class:`~crowdtrack.tracking.tiled.TileMerger` on a scene's frames, as the workers and
+the merger do (ghosts sent early, learning ahead, each tile on its part of the state),
+all on one thread (``compute.threads = 1``, OpenCV on one thread), and prints the thread
+CPU of each step of a frame, optionally split by function. Two grids on the same scene
+give the tiles' own cost (e.g. 1x1 against 2x4: docs/PIPELINE.md, "Session 14"); two
+builds on the same grid, interleaved, what a change bought. Set
+``OPENBLAS_NUM_THREADS=1``.
+
+Usage:
+
+    crowdtrack synth stadium --people 2700 --frames 40 --seed 0 --out st40
+    OPENBLAS_NUM_THREADS=1 python scripts/tile-split/tilesplit.py st40 2x4 [--split]
+        [--frames 40] [--even] [--dump states.npz]
+    python scripts/tile-split/tilesplit.py --compare a.npz b.npz
+
+``--split``: the exclusive thread CPU of the library's functions (a function's time less
+that of the wrapped functions it calls), ms a frame summed over the tiles. ``--dump``:
+the merged positions of every frame, for ``--compare`` (two builds must agree bit for
+bit).
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import sys
+import threading
+import time
+from collections import Counter
+
+import numpy as np
+
+_CPU: Counter = Counter()
+_CALLS: Counter = Counter()
+_LOCAL = threading.local()
+
+
+def _wrap(owner, name: str, label: str) -> None:
+    f = getattr(owner, name)
+
+    def clocked(*a, **k):
+        stack = getattr(_LOCAL, "stack", None)
+        if stack is None:
+            stack = _LOCAL.stack = []
+        t0 = time.thread_time()
+        stack.append(0.0)
+        try:
+            return f(*a, **k)
+        finally:
+            dt = time.thread_time() - t0
+            _CPU[label] += dt - stack.pop()
+            _CALLS[label] += 1
+            if stack:
+                stack[-1] += dt
+
+    setattr(owner, name, clocked)
+
+
+def _install() -> None:
+    from crowdtrack.tracking import appearance, dynamics, entries, occlusion, tiled, tracker
+
+    wrapped = {
+        tiled.TileTracker: ("prepare", "finish", "apply", "admit", "learn_ahead", "handoff",
+                            "_ghosts", "needs_models", "needs", "_offered", "_take_models",
+                            "owns", "region", "_in_other_region"),
+        tracker.Tracker: ("search", "_search_rows", "solve", "pair_matrix", "learn",
+                          "learn_ahead", "learn_afresh", "_static", "_cut", "select", "birth",
+                          "add_unmodelled", "add", "relearn"),
+        dynamics.Dynamics: ("neighbour_prediction", "load", "keep", "extend", "footprints"),
+        appearance.KCF: ("respond", "prepare_update", "update_prepared", "init", "select",
+                         "extend", "assign", "take", "update"),
+        entries.MotionPeaks: ("__call__",),
+        occlusion.StaticAge: ("update", "share"),
+    }
+    for owner, names in wrapped.items():
+        for n in names:
+            _wrap(owner, n, f"{owner.__name__}.{n}")
+    for module, names in ((tracker, ("features", "candidates", "solve_bqp", "grey", "_joined",
+                                     "_assemble", "subpixel_shift", "candidate_pairs")),
+                          (tiled, ("_replica_candidates", "_lookup", "_subset", "_block_rows",
+                                   "_in_region", "subpixel_shift", "tile_parts")),
+                          (dynamics, ("coherence", "neighbour_weights"))):
+        for n in names:
+            _wrap(module, n, f"{module.__name__.rsplit('.', 1)[-1]}.{n}")
+
+
+def _run(args: argparse.Namespace) -> int:
+    import cv2
+
+    from crowdtrack.io.tables import read_seeds
+    from crowdtrack.io.video import open_video
+    from crowdtrack.scenes.scene import find_scene
+    from crowdtrack.tiling import Grid, balanced_tiling, parse_tiles
+    from crowdtrack.tracking.config import TrackerConfig
+    from crowdtrack.tracking.tiled import (
+        TileMerger,
+        TileTracker,
+        crop_margin,
+        halo_width,
+        stream_size,
+        tile_parts,
+    )
+
+    if args.split:
+        _install()
+    cv2.setNumThreads(1)
+    files = find_scene(args.scene)
+    seeds = read_seeds(files.seeds)
+    info, frames_in = open_video(str(files.video))
+    frames = list(itertools.islice(frames_in, args.frames))
+    cfg = TrackerConfig.model_validate({"compute": {"threads": 1}})
+    size = stream_size(seeds)
+    halo, margin = halo_width(cfg, size), crop_margin(cfg, size)
+    rows, cols = parse_tiles(args.tiles)
+    grid = (Grid(info.width, info.height, rows, cols) if args.even or rows * cols == 1 else
+            balanced_tiling(seeds.xy, rows, cols, info.width, info.height, halo=halo)
+            .grid(info.width, info.height))
+
+    def crop(img, t):
+        x0, y0, x1, y1 = grid.crop(t, margin)
+        return img[y0:y1, x0:x1], (x0, y0)
+
+    tiles = [TileTracker(t, grid, cfg, seeds, *crop(frames[0], t), size, halo)
+             for t in range(grid.tiles)]
+    merger = TileMerger(seeds, cfg, grid, size)
+    steps: Counter = Counter()
+
+    def clock(name, fn, *a, **k):
+        t0 = time.thread_time()
+        out = fn(*a, **k)
+        steps[name] += time.thread_time() - t0
+        return out
+
+    merged = []
+    start = time.thread_time()
+    for f in range(1, len(frames)):
+        sent = []  # the ghosts every tile sent, as the neighbours receive them
+        for tt in tiles:
+            clock("prepare", tt.prepare, *crop(frames[f], tt.tile), f, on_ghosts=sent.append)
+        answers = {tt.tile: clock("finish", tt.finish, sent) for tt in tiles}
+        for tt in tiles:
+            clock("learn_ahead", tt.learn_ahead)
+        m = clock("merge", merger.merge, answers)
+        merged.append(np.column_stack([m.state["ids"].astype(np.float64),
+                                       m.state["pos"].reshape(-1, 2)]))
+        parts = (clock("tile_parts", tile_parts, m.state, grid, halo) if grid.tiles > 1
+                 else {0: m.state})
+        offers = [clock("handoff", tt.handoff, clock("apply", tt.apply, parts[tt.tile]))
+                  for tt in tiles]
+        for tt in tiles:
+            clock("admit", tt.admit, parts[tt.tile], offers)
+    total = time.thread_time() - start
+    n = len(frames) - 1
+    if args.dump:
+        np.savez(args.dump, *merged)
+    print(f"{args.tiles}: {grid.tiles} tiles ({grid}), {len(seeds.ids)} people, {n} frames: "
+          f"{total:.2f} s CPU, {1000 * total / n:.1f} ms a frame")
+    for k, v in steps.most_common():
+        print(f"  {k:12s} {1000 * v / n:8.1f} ms a frame")
+    if args.split:
+        print(f"{'function (exclusive CPU)':40s} {'ms a frame':>10s} {'calls a frame':>13s}")
+        for k, v in _CPU.most_common():
+            print(f"{k:40s} {1000 * v / n:10.2f} {_CALLS[k] / n:13.1f}")
+    return 0
+
+
+def _compare(a_path: str, b_path: str) -> int:
+    a, b = np.load(a_path), np.load(b_path)
+    if a.files != b.files:
+        print(f"{len(a.files)} frames against {len(b.files)}")
+        return 1
+    differ = 0
+    for k in a.files:
+        if a[k].shape != b[k].shape or not np.array_equal(a[k], b[k]):
+            differ += 1
+    print(f"{len(a.files)} frames, {differ} differ")
+    return 1 if differ else 0
+
+
+def main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("scene", nargs="?", help="scene directory (crowdtrack synth)")
+    p.add_argument("tiles", nargs="?", help="RxC; cut as run --balance unless --even")
+    p.add_argument("--frames", type=int, default=40, help="frames to track (default 40)")
+    p.add_argument("--even", action="store_true", help="even cuts")
+    p.add_argument("--split", action="store_true", help="CPU by function")
+    p.add_argument("--dump", help="write the merged positions of every frame here (.npz)")
+    p.add_argument("--compare", nargs=2, metavar="NPZ", help="compare two --dump files")
+    args = p.parse_args(argv)
+    if args.compare:
+        return _compare(*args.compare)
+    if not args.scene or not args.tiles:
+        p.error("give SCENE and TILES (or --compare A B)")
+    return _run(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
