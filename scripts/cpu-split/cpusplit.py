@@ -23,19 +23,24 @@ import threading
 import time
 from collections import Counter
 
-_CPU: Counter = Counter()
+CPU: Counter = Counter()
+CALLS: Counter = Counter()
 _WALL: Counter = Counter()
 _START: dict[str, float] = {}
 _LOCAL = threading.local()
 
 
-def _wrap(owner, name: str, label: str | None = None) -> None:
+def wrap(owner, name: str, label: str | None = None, always: bool = False) -> None:
+    """Clock ``owner.name``'s exclusive thread CPU into :data:`CPU` (its time less that of
+    the wrapped functions it calls) and its calls into :data:`CALLS`: from the worker's
+    first frame on, or from now on (``always``; tilesplit.py, in one process)."""
     f = getattr(owner, name)
     label = label or f"{getattr(owner, '__name__', owner)}.{name}"
 
     def clocked(*a, **k):
-        if not _START:
+        if not (_START or always):
             return f(*a, **k)
+        CALLS[label] += 1
         stack = getattr(_LOCAL, "stack", None)
         if stack is None:
             stack = _LOCAL.stack = []
@@ -45,7 +50,7 @@ def _wrap(owner, name: str, label: str | None = None) -> None:
             return f(*a, **k)
         finally:
             dt = time.thread_time() - t0
-            _CPU[label] += dt - stack.pop()
+            CPU[label] += dt - stack.pop()
             if stack:
                 stack[-1] += dt
 
@@ -66,7 +71,8 @@ def _wall(owner, name: str, label) -> None:
     setattr(owner, name, timed)
 
 
-def _install() -> None:
+def install() -> None:
+    """Clock the worker's functions (sitecustomize.py calls this when CPUSPLIT_DIR is set)."""
     import crowdtrack.tracker.service as svc
     from crowdtrack.tracking import appearance, dynamics, entries, tiled, tracker
     from crowdtrack.wire import messages, pipeline
@@ -80,23 +86,23 @@ def _install() -> None:
         return frame(*a, **k)
 
     svc._frame = first_frame
-    _wrap(svc, "_frame", "service._frame")
+    wrap(svc, "_frame", "service._frame")
     for n in ("prepare", "finish", "apply", "admit", "learn_ahead", "handoff", "needs_models",
               "sources"):
-        _wrap(tiled.TileTracker, n)
+        wrap(tiled.TileTracker, n)
     for n in ("search", "solve", "learn", "pair_matrix", "add_unmodelled", "birth",
               "learn_afresh", "select", "learn_ahead"):
-        _wrap(tracker.Tracker, n)
-    _wrap(entries.MotionPeaks, "__call__")
-    _wrap(dynamics.Dynamics, "neighbour_prediction")
+        wrap(tracker.Tracker, n)
+    wrap(entries.MotionPeaks, "__call__")
+    wrap(dynamics.Dynamics, "neighbour_prediction")
     for n in ("respond", "prepare_update", "update_prepared"):
-        _wrap(appearance.KCF, n)
-    _wrap(svc, "features")
+        wrap(appearance.KCF, n)
+    wrap(svc, "features")
     for n in ("pack_model", "unpack_model", "_wait_until"):
-        _wrap(svc, n, f"service.{n}")
-    _wrap(pipeline.State, "dynamics")
-    _wrap(pipeline.Ghosts, "of")
-    _wrap(messages.Message, "encode")
+        wrap(svc, n, f"service.{n}")
+    wrap(pipeline.State, "dynamics")
+    wrap(pipeline.Ghosts, "of")
+    wrap(messages.Message, "encode")
     receive = svc._Inbox._receive
 
     def received(self, sample, want):  # decoding, by the kind of message
@@ -104,7 +110,7 @@ def _install() -> None:
         out = receive(self, sample, want)
         if _START:
             dt = time.thread_time() - t0
-            _CPU["decode " + (type(out[0]).__name__ if out else "(dropped)")] += dt
+            CPU["decode " + (type(out[0]).__name__ if out else "(dropped)")] += dt
             stack = getattr(_LOCAL, "stack", None)
             if stack:
                 stack[-1] += dt
@@ -125,7 +131,7 @@ def _report() -> None:
     os.makedirs(os.path.dirname(path), exist_ok=True)
     with open(path, "w") as fh:
         fh.write(f"total\t{total:.4f}\n")
-        for k, v in _CPU.most_common():
+        for k, v in CPU.most_common():
             fh.write(f"cpu\t{k}\t{v:.4f}\n")
         for k, v in _WALL.most_common():
             fh.write(f"wall\t{k}\t{v:.4f}\n")
@@ -175,5 +181,3 @@ def main(argv: list[str]) -> int:
 
 if __name__ == "__main__":
     sys.exit(main(sys.argv[1:]))
-else:
-    _install()

@@ -4,4 +4,6 @@ CPUSPLIT_DIR is set."""
 import os
 
 if os.environ.get("CPUSPLIT_DIR"):
-    import cpusplit  # noqa: F401  (installs the clocks)
+    import cpusplit
+
+    cpusplit.install()

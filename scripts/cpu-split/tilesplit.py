@@ -12,9 +12,9 @@ builds on the same grid, interleaved, what a change bought. Set
 Usage:
 
     crowdtrack synth stadium --people 2700 --frames 40 --seed 0 --out st40
-    OPENBLAS_NUM_THREADS=1 python scripts/tile-split/tilesplit.py st40 2x4 [--split]
+    OPENBLAS_NUM_THREADS=1 python scripts/cpu-split/tilesplit.py st40 2x4 [--split]
         [--frames 40] [--even] [--dump states.npz]
-    python scripts/tile-split/tilesplit.py --compare a.npz b.npz
+    python scripts/cpu-split/tilesplit.py --compare a.npz b.npz
 
 ``--split``: the exclusive thread CPU of the library's functions (a function's time less
 that of the wrapped functions it calls), ms a frame summed over the tiles. ``--dump``:
@@ -27,36 +27,11 @@ from __future__ import annotations
 import argparse
 import itertools
 import sys
-import threading
 import time
 from collections import Counter
 
+import cpusplit  # beside this file: the same exclusive clock as in the services
 import numpy as np
-
-_CPU: Counter = Counter()
-_CALLS: Counter = Counter()
-_LOCAL = threading.local()
-
-
-def _wrap(owner, name: str, label: str) -> None:
-    f = getattr(owner, name)
-
-    def clocked(*a, **k):
-        stack = getattr(_LOCAL, "stack", None)
-        if stack is None:
-            stack = _LOCAL.stack = []
-        t0 = time.thread_time()
-        stack.append(0.0)
-        try:
-            return f(*a, **k)
-        finally:
-            dt = time.thread_time() - t0
-            _CPU[label] += dt - stack.pop()
-            _CALLS[label] += 1
-            if stack:
-                stack[-1] += dt
-
-    setattr(owner, name, clocked)
 
 
 def _install() -> None:
@@ -77,14 +52,14 @@ def _install() -> None:
     }
     for owner, names in wrapped.items():
         for n in names:
-            _wrap(owner, n, f"{owner.__name__}.{n}")
+            cpusplit.wrap(owner, n, f"{owner.__name__}.{n}", always=True)
     for module, names in ((tracker, ("features", "candidates", "solve_bqp", "grey", "_joined",
                                      "_assemble", "subpixel_shift", "candidate_pairs")),
                           (tiled, ("_replica_candidates", "_lookup", "_subset", "_block_rows",
                                    "_in_region", "subpixel_shift", "tile_parts")),
                           (dynamics, ("coherence", "neighbour_weights"))):
         for n in names:
-            _wrap(module, n, f"{module.__name__.rsplit('.', 1)[-1]}.{n}")
+            cpusplit.wrap(module, n, f"{module.__name__.rsplit('.', 1)[-1]}.{n}", always=True)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -162,8 +137,8 @@ def _run(args: argparse.Namespace) -> int:
         print(f"  {k:12s} {1000 * v / n:8.1f} ms a frame")
     if args.split:
         print(f"{'function (exclusive CPU)':40s} {'ms a frame':>10s} {'calls a frame':>13s}")
-        for k, v in _CPU.most_common():
-            print(f"{k:40s} {1000 * v / n:10.2f} {_CALLS[k] / n:13.1f}")
+        for k, v in cpusplit.CPU.most_common():
+            print(f"{k:40s} {1000 * v / n:10.2f} {cpusplit.CALLS[k] / n:13.1f}")
     return 0
 
 
