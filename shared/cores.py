@@ -15,7 +15,7 @@ from pathlib import Path
 
 from crowdtrack.errors import CrowdtrackError
 
-__all__ = ["CORES_ENV", "available_cores", "cgroup_cpu_limit"]
+__all__ = ["CORES_ENV", "available_cores", "cgroup_cpu_limit", "whole_cores"]
 
 _ROOT = Path("/sys/fs/cgroup")
 
@@ -24,9 +24,12 @@ def _v2_limit(directory: Path) -> float | None:
     """cgroup v2 ``cpu.max`` (``"max 100000"`` or ``"20000 100000"``) of one group."""
     try:
         quota, period = (directory / "cpu.max").read_text().split()[:2]
+        if quota == "max":
+            return None
+        q, p = int(quota), int(period)
     except (OSError, ValueError):
         return None
-    return None if quota == "max" or int(period) <= 0 else int(quota) / int(period)
+    return None if q <= 0 or p <= 0 else q / p
 
 
 def _v1_limit(directory: Path) -> float | None:
@@ -64,9 +67,14 @@ def cgroup_cpu_limit(proc_cgroup: str | None = None, root: Path = _ROOT) -> floa
             for base in (root, root / "unified"):
                 limits += [v for d in _ancestors(base, path) if (v := _v2_limit(d))]
         elif "cpu" in controllers.split(","):
-            for name in (controllers, "cpu", "cpu,cpuacct"):
+            for name in dict.fromkeys((controllers, "cpu", "cpu,cpuacct")):  # each once
                 limits += [v for d in _ancestors(root / name, path) if (v := _v1_limit(d))]
     return min(limits) if limits else None
+
+
+def whole_cores(limit: float) -> int:
+    """A CPU quota of ``limit`` cores as whole cores: rounded up, at least 1."""
+    return max(1, math.ceil(limit - 1e-9))
 
 
 #: environment variable: the cores of this host, where its cgroup cannot be read (an
@@ -92,5 +100,5 @@ def available_cores() -> int:
         cores = min(cores, int(given))
     limit = cgroup_cpu_limit()
     if limit is not None:
-        cores = min(cores, math.ceil(limit - 1e-9))
+        cores = min(cores, whole_cores(limit))
     return max(1, cores)

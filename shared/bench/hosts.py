@@ -26,7 +26,6 @@ from __future__ import annotations
 import contextlib
 import functools
 import json
-import math
 import os
 import re
 import shutil
@@ -38,7 +37,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from crowdtrack.cores import CORES_ENV
+from crowdtrack.cores import CORES_ENV, whole_cores
 from crowdtrack.errors import CrowdtrackError
 
 __all__ = ["EmulatedHosts", "Link", "remove_stale", "unavailable"]
@@ -334,7 +333,7 @@ class EmulatedHosts:
         q = self.cpu.get(name)
         if q is not None:  # its cgroup is out of sight under ip netns exec's own /sys
             env = dict(kwargs.pop("env", None) or os.environ)
-            env[CORES_ENV] = str(max(1, math.ceil(q - 1e-9)))
+            env[CORES_ENV] = str(whole_cores(q))
             kwargs["env"] = env
         p = subprocess.Popen(["ip", "netns", "exec", self.netns(name), *argv],
                              preexec_fn=join, **kwargs)

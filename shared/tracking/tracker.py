@@ -158,13 +158,11 @@ def _joined(a: Search, b: Search) -> Search:
     sizes = np.concatenate([a.cand.sizes, b.cand.sizes])
     starts = np.cumsum(sizes) - sizes
     k = sizes[order]
-    pick = (np.repeat(starts[order] - (np.cumsum(k) - k), k)
-            + np.arange(int(k.sum()))).astype(np.int64)  # candidates, block after block
     # where each of a's then b's targets, and candidates, goes: one copy, not two
     target_at = np.empty(order.size, np.int64)
     target_at[order] = np.arange(order.size)
-    cand_at = np.empty(pick.size, np.int64)
-    cand_at[pick] = np.arange(pick.size)
+    cand_at = (np.repeat((np.cumsum(k) - k)[target_at] - starts, sizes)
+               + np.arange(int(sizes.sum()))).astype(np.int64)
 
     def cat(x: np.ndarray, y: np.ndarray, to: np.ndarray) -> np.ndarray:
         out = np.empty((len(x) + len(y), *x.shape[1:]), x.dtype)
