@@ -66,3 +66,31 @@ def test_a_share_asked_again_in_a_frame_is_the_same_and_the_next_frame_counts_an
         assert np.array_equal(age.share(centres, half, after=1),
                               fresh.share(centres, half, after=1))
     assert first[0] == 1.0 and first[1] < 0.2  # the right half: a few stay by chance
+
+
+def test_a_count_made_ahead_and_taken_is_the_update_and_a_stale_one_is_refused():
+    """count() leaves the ages as they are; take() then makes them what update() would
+    have (with the integral image for share); a count made before another frame was
+    counted, or before another count, is refused."""
+    rng = np.random.default_rng(3)
+    frames = [rng.integers(0, 256, (20, 30), dtype=np.uint8) for _ in range(4)]
+    frames[2][:10] = frames[1][:10]  # half of the pixels stay
+    plain, ahead = StaticAge(12.0), StaticAge(12.0)
+    centres, half = np.array([[5.0, 5.0], [20.0, 15.0]]), np.array([3.0, 4.0])
+    for g in frames:
+        plain.update(g, (4, 2))
+        before = None if ahead.age is None else ahead.age.copy()
+        counted = ahead.count(g, (4, 2), after=0)
+        if before is not None:
+            np.testing.assert_array_equal(ahead.age, before)
+        ahead.take(counted)
+        np.testing.assert_array_equal(ahead.age, plain.age)
+        np.testing.assert_array_equal(ahead.share(centres, half, 0), plain.share(centres, half, 0))
+    stale = ahead.count(frames[0], (4, 2))
+    ahead.update(frames[1], (4, 2))
+    with pytest.raises(ValueError, match="another frame was counted"):
+        ahead.take(stale)
+    first = ahead.count(frames[2], (4, 2))  # counted into the same spare arrays
+    ahead.count(frames[3], (4, 2))
+    with pytest.raises(ValueError, match="another count made"):
+        ahead.take(first)

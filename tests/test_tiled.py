@@ -53,7 +53,7 @@ def _crowd(frames=14, n=40, seed=0):
 
 
 def _tiled_run(truth, grid, config, births=None, seeded=None, moves=None, ahead=True,
-               wh=None, draw=None, parts=True, on_ghosts=None):
+               wh=None, draw=None, parts=True, on_ghosts=None, look=False):
     """``truth`` ``(F, N, 2)``; the first ``seeded`` targets are seeds, the others are born
     at the frames ``births`` gives (target index -> frame). ``moves`` (tile -> frame F):
     that tile is handed over before frame F — rebuilt with :meth:`TileTracker.resume`
@@ -63,7 +63,8 @@ def _tiled_run(truth, grid, config, births=None, seeded=None, moves=None, ahead=
     ``parts``: each tile gets its part of the merged state (:func:`tile_parts`), as a
     worker does; else the whole state. ``on_ghosts(tile, ghosts, searched)``: the tiles
     send their ghosts early, as a worker does (``searched``: whether the tile's search had
-    ended by then).
+    ended by then). ``look``: every tile looks at its next crop before the merged state is
+    applied (:meth:`TileTracker.look`), as a worker with one thread does while it waits.
     ``draw(points, frame)``: the frames (default :func:`_frame`)."""
     draw = draw or _frame
     n = truth.shape[1] if seeded is None else seeded
@@ -74,17 +75,24 @@ def _tiled_run(truth, grid, config, births=None, seeded=None, moves=None, ahead=
     halo = halo_width(config, size)
     margin = crop_margin(config, size)
 
-    def crop(img, t):
-        x0, y0, x1, y1 = grid.crop(t, margin)
-        return img[y0:y1, x0:x1], (x0, y0)
+    cut = {}
+
+    def crop(img, t):  # the same array for the same crop, as a worker's inbox holds it
+        if (id(img), t) not in cut:
+            x0, y0, x1, y1 = grid.crop(t, margin)
+            cut[id(img), t] = img[y0:y1, x0:x1], (x0, y0)
+        return cut[id(img), t]
 
     first = draw(truth[0], 0)
     tiles = [TileTracker(t, grid, config, seeds, *crop(first, t), size, halo)
              for t in range(grid.tiles)]
     merger = TileMerger(seeds, config, grid, size)
     out, handed = [], 0
+    images = {}
     for f in range(1, truth.shape[0]):
-        img = draw(_visible(truth, f, n, births), f)
+        img = images.pop(f, None)
+        img = draw(_visible(truth, f, n, births), f) if img is None else img
+        cut = {k: v for k, v in cut.items() if k[0] == id(img)}
         for t in [t for t, g in (moves or {}).items() if g == f]:
             ids, model = tiles[t].handoff(tiles[t].ids)  # the hand-over checkpoint
             modelled = tiles[t].modelled()
@@ -114,6 +122,10 @@ def _tiled_run(truth, grid, config, births=None, seeded=None, moves=None, ahead=
         m = merger.merge(answers, births=born)
         states = (tile_parts(m.state, grid, halo) if parts
                   else {tt.tile: m.state for tt in tiles})
+        if look and f + 1 < truth.shape[0]:
+            images[f + 1] = draw(_visible(truth, f + 1, n, births), f + 1)
+            for tt in tiles:
+                tt.look(*crop(images[f + 1], tt.tile))
         offers = []
         for tt in tiles:
             ids, model = tt.handoff(tt.apply(states[tt.tile]))
@@ -284,6 +296,49 @@ def test_ghosts_sent_before_the_rest_of_the_search_change_no_bit():
         assert len(sent) == 4 * 9  # once per tile and frame
         assert any(len(g.ids) for _, g, _ in sent)
         assert not any(done for *_, done in sent)  # each before its tile's search returned
+
+
+def test_looking_at_the_next_crop_before_the_state_changes_no_bit(monkeypatch):
+    """A worker with one thread computes its next crop's pixel work (features, grey, the
+    static pixels' ages) while the merged state is on its way (TileTracker.look): the
+    tracks are those of tiles that do it in their search, bit for bit — with the
+    static-background test, windows at each target's size, births and hand-overs from a
+    checkpoint."""
+    taken = []
+    looked = Tracker._looked
+    monkeypatch.setattr(Tracker, "_looked",
+                        lambda self, *a: taken.append(looked(self, *a)) or taken[-1])
+    truth = _crowd(frames=10, n=40, seed=6)
+    n = truth.shape[1]
+    sizes = np.repeat(np.where(np.arange(n) % 2, 1.5 * SIZE, SIZE)[:, None], 2, axis=1)
+    births = {i: 5 for i in range(34, 40)}
+    for changes in ({}, {"appearance": {"scale": True, "anchor": 0.0, "static_after": 2}}):
+        config = TrackerConfig.model_validate(changes)
+        wh = sizes[:34] if config.appearance.scale else None
+        runs = [_tiled_run(truth, Grid(W, H, 2, 2), config, wh=wh, births=births, seeded=34,
+                           moves={1: 4}, look=look)[1] for look in (False, True)]
+        # every tile's search but the first's and the one taken over takes its look
+        assert sum(t is not None for t in taken) == 4 * 8 - 1, len(taken)
+        taken.clear()
+        for a, b in zip(*runs, strict=True):
+            np.testing.assert_array_equal(a.tracks.ids, b.tracks.ids)
+            np.testing.assert_array_equal(a.tracks.xy, b.tracks.xy)
+            np.testing.assert_array_equal(a.tracks.score, b.tracks.score)
+
+
+def test_a_look_at_other_pixels_is_not_taken():
+    """A search of pixels other than those looked at computes its own pixel work: the
+    look is dropped, not used for the wrong frame."""
+    truth = _crowd(frames=3, n=10, seed=7)
+    config = TrackerConfig.model_validate({"appearance": {"static_after": 2}})
+    seeds = Seeds(ids=np.arange(10), xy=truth[0].copy(), wh=np.full((10, 2), SIZE))
+    frames = [_frame(truth[f], f) for f in range(3)]
+    plain, looked = (Tracker(seeds, frames[0], config) for _ in range(2))
+    looked.look(frames[2].copy())  # another array than the one searched next
+    a, b = (tr.search(frames[1]) for tr in (plain, looked))
+    np.testing.assert_array_equal(a.cand.pos, b.cand.pos)
+    np.testing.assert_array_equal(a.cand.cost, b.cand.cost)
+    assert looked._look is None
 
 
 def test_each_tile_on_its_part_of_the_state_tracks_as_on_the_whole_state():

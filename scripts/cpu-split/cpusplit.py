@@ -83,6 +83,9 @@ def install() -> None:
         if not _START:
             ru = resource.getrusage(resource.RUSAGE_SELF)
             _START["cpu"] = ru.ru_utime + ru.ru_stime
+            _START["sys"] = ru.ru_stime
+            _START["faults"] = ru.ru_minflt + ru.ru_majflt
+            _START["switches"] = ru.ru_nvcsw + ru.ru_nivcsw
         return frame(*a, **k)
 
     svc._frame = first_frame
@@ -97,7 +100,7 @@ def install() -> None:
     wrap(dynamics.Dynamics, "neighbour_prediction")
     for n in ("respond", "prepare_update", "update_prepared"):
         wrap(appearance.KCF, n)
-    wrap(svc, "features")
+    wrap(tracker.Tracker, "look")
     for n in ("pack_model", "unpack_model", "_wait_until"):
         wrap(svc, n, f"service.{n}")
     wrap(pipeline.State, "dynamics")
@@ -117,6 +120,19 @@ def install() -> None:
         return out
 
     svc._Inbox._receive = received
+    import gc
+
+    def collecting(phase, info):  # the garbage collector's own time
+        if phase == "start":
+            _LOCAL.gc = time.thread_time()
+        elif _START and getattr(_LOCAL, "gc", None) is not None:
+            dt = time.thread_time() - _LOCAL.gc
+            CPU[f"gc generation {info['generation']}"] += dt
+            stack = getattr(_LOCAL, "stack", None)
+            if stack:
+                stack[-1] += dt
+
+    gc.callbacks.append(collecting)
     _wall(svc, "_wait", lambda a: "waiting for the " + " ".join(str(a[2]).split()[:2]))
     _wall(svc, "_neighbours_ghosts", lambda a: "waiting for the ghosts")
     atexit.register(_report)
@@ -131,10 +147,33 @@ def _report() -> None:
     os.makedirs(os.path.dirname(path), exist_ok=True)
     with open(path, "w") as fh:
         fh.write(f"total\t{total:.4f}\n")
+        fh.write(f"extra\tsystem CPU s\t{ru.ru_stime - _START['sys']:.4f}\n")
+        fh.write(f"extra\tpage faults\t{ru.ru_minflt + ru.ru_majflt - _START['faults']}\n")
+        fh.write(f"extra\tcontext switches\t"
+                 f"{ru.ru_nvcsw + ru.ru_nivcsw - _START['switches']}\n")
         for k, v in CPU.most_common():
             fh.write(f"cpu\t{k}\t{v:.4f}\n")
         for k, v in _WALL.most_common():
             fh.write(f"wall\t{k}\t{v:.4f}\n")
+        for k, v in _threads().most_common():
+            fh.write(f"thread\t{k}\t{v:.4f}\n")
+
+
+def _threads() -> Counter:
+    """CPU s of this process's threads by name, from /proc (whole life, start-up in)."""
+    out: Counter = Counter()
+    tick = os.sysconf("SC_CLK_TCK")
+    base = f"/proc/{os.getpid()}/task"
+    for tid in os.listdir(base):
+        try:
+            with open(f"{base}/{tid}/stat") as fh:
+                stat = fh.read()
+        except OSError:
+            continue
+        name = stat[stat.index("(") + 1:stat.rindex(")")]
+        fields = stat[stat.rindex(")") + 2:].split()
+        out[name.rstrip("0123456789-")] += (int(fields[11]) + int(fields[12])) / tick
+    return out
 
 
 def _load(folder: str) -> tuple[int, float, Counter, Counter]:

@@ -13,13 +13,14 @@ Usage:
 
     crowdtrack synth stadium --people 2700 --frames 40 --seed 0 --out st40
     OPENBLAS_NUM_THREADS=1 python scripts/cpu-split/tilesplit.py st40 2x4 [--split]
-        [--frames 40] [--even] [--dump states.npz]
+        [--frames 40] [--even] [--look] [--dump states.npz]
     python scripts/cpu-split/tilesplit.py --compare a.npz b.npz
 
-``--split``: the exclusive thread CPU of the library's functions (a function's time less
-that of the wrapped functions it calls), ms a frame summed over the tiles. ``--dump``:
-the merged positions of every frame, for ``--compare`` (two builds must agree bit for
-bit).
+``--look``: each tile looks at its next crop (its pixel work) before the state is
+applied, as a worker with one thread does while the state comes in. ``--split``: the
+exclusive thread CPU of the library's functions (a function's time less that of the
+wrapped functions it calls), ms a frame summed over the tiles. ``--dump``: the merged
+positions of every frame, for ``--compare`` (two builds must agree bit for bit).
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ def _install() -> None:
 
     wrapped = {
         tiled.TileTracker: ("prepare", "finish", "apply", "admit", "learn_ahead", "handoff",
-                            "_ghosts", "needs_models", "needs", "_offered", "_take_models",
+                            "_ghosts", "needs_models", "needs", "_offered", "_take_models", "look",
                             "owns", "region", "_in_other_region"),
         tracker.Tracker: ("search", "_search_rows", "solve", "pair_matrix", "learn",
                           "learn_ahead", "learn_afresh", "_static", "_cut", "select", "birth",
@@ -94,9 +95,13 @@ def _run(args: argparse.Namespace) -> int:
             balanced_tiling(seeds.xy, rows, cols, info.width, info.height, halo=halo)
             .grid(info.width, info.height))
 
-    def crop(img, t):
-        x0, y0, x1, y1 = grid.crop(t, margin)
-        return img[y0:y1, x0:x1], (x0, y0)
+    cut = {}
+
+    def crop(img, t):  # the same array for the same crop, as a worker's inbox holds it
+        if (id(img), t) not in cut:
+            x0, y0, x1, y1 = grid.crop(t, margin)
+            cut[id(img), t] = img[y0:y1, x0:x1], (x0, y0)
+        return cut[id(img), t]
 
     tiles = [TileTracker(t, grid, cfg, seeds, *crop(frames[0], t), size, halo)
              for t in range(grid.tiles)]
@@ -118,6 +123,9 @@ def _run(args: argparse.Namespace) -> int:
         answers = {tt.tile: clock("finish", tt.finish, sent) for tt in tiles}
         for tt in tiles:
             clock("learn_ahead", tt.learn_ahead)
+        if args.look and f + 1 < len(frames):  # as a worker does while the state comes
+            for tt in tiles:
+                clock("look", tt.look, *crop(frames[f + 1], tt.tile))
         m = clock("merge", merger.merge, answers)
         merged.append(np.column_stack([m.state["ids"].astype(np.float64),
                                        m.state["pos"].reshape(-1, 2)]))
@@ -162,6 +170,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--frames", type=int, default=40, help="frames to track (default 40)")
     p.add_argument("--even", action="store_true", help="even cuts")
     p.add_argument("--split", action="store_true", help="CPU by function")
+    p.add_argument("--look", action="store_true",
+                   help="look at the next crops before the state is applied")
     p.add_argument("--dump", help="write the merged positions of every frame here (.npz)")
     p.add_argument("--compare", nargs=2, metavar="NPZ", help="compare two --dump files")
     args = p.parse_args(argv)

@@ -27,7 +27,7 @@ import functools
 import sys
 import time
 from collections import Counter
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import ExitStack
 from dataclasses import dataclass, field
 
@@ -45,7 +45,6 @@ from crowdtrack.net.session import open_session
 from crowdtrack.tiling import Grid, Tiling
 from crowdtrack.tracking.camera import window_anchor
 from crowdtrack.tracking.config import PipelineConfig, TrackerConfig
-from crowdtrack.tracking.patches import features
 from crowdtrack.tracking.tiled import (
     TileTracker,
     crop_margin,
@@ -953,10 +952,20 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
     inbox, trackers, counters, stream = ctx.inbox, ctx.trackers, ctx.counters, ctx.stream
     moves = ()
     moving: set[int] = set()
-    # the crops' features are computed on a thread while the merger's state comes in and
-    # is applied (a tile adopted or taken below computes its own in propose)
-    feats = ({t: _features_pool().submit(features, inbox.pixels[(t, f)]) for t in trackers}
-             if ctx.config.compute.thread_count() != 1 else {})
+    # the crops' pixel work that needs no targets (features, the static pixels' ages) is
+    # done while the merger's state comes in: on a thread that the state's application
+    # runs beside, or with one thread, here if the state is not in yet (a tile adopted
+    # or taken below does its own in prepare)
+    looks = {}
+
+    def look() -> None:
+        for t, tt in trackers.items():
+            looks[t] = tt.look(inbox.pixels[(t, f)], tuple(inbox.frames[(t, f)].origin))
+
+    if ctx.config.compute.thread_count() != 1:
+        looks = {t: _features_pool().submit(tt.look, inbox.pixels[(t, f)],
+                                            tuple(inbox.frames[(t, f)].origin))
+                 for t, tt in trackers.items()}
     if prev >= 1:
         def state_in() -> bool:
             ctx.resend()  # a new merger (restarted) gets the answers again
@@ -964,6 +973,8 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
             return (inbox.has_states(prev, ctx.hosting.waited())
                     or left_behind(inbox.states, prev))
 
+        if not looks and not state_in():
+            look()
         if not _wait(inbox, state_in, f"state of frame {prev} from the merger", ctx.wait_timeout,
                      ctx.stop):
             return False
@@ -1041,9 +1052,10 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
     for t, tt in trackers.items():  # each tile searches its own targets, tells neighbours
         fr = inbox.frames[(t, f)]
         t0 = time.perf_counter()
+        if isinstance(looks.get(t), Future):
+            looks[t].result()  # the look is done (its tracker takes it in prepare)
         # the ghosts go out as soon as they are searched, before the tile's other targets
         g = tt.prepare(inbox.pixels[(t, f)], tuple(fr.origin), f,
-                       feats=feats[t].result() if t in feats else None,
                        on_ghosts=lambda g, t=t: ctx.links.ghost_pubs[t].put(
                            Ghosts.of(stream, g).encode()))
         local.append(g)
@@ -1114,7 +1126,7 @@ def _neighbours_ghosts(ctx: _Context, f: int, local: list, moving: set[int]) -> 
 
 @functools.cache
 def _features_pool() -> ThreadPoolExecutor:
-    """The thread a worker computes its crops' features on (one for the process)."""
+    """The thread a worker looks at its crops on (one for the process)."""
     return ThreadPoolExecutor(1, thread_name_prefix="features")
 
 

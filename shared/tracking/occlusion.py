@@ -38,7 +38,8 @@ class StaticAge:
             passing is more).
 
     Attributes:
-        age: ``(H, W)`` uint16 frames unchanged (saturating), None before the first frame.
+        age: ``(H, W)`` uint16 frames unchanged (saturating), None before the first frame
+            (its array is counted into again two frames later).
     """
 
     def __init__(self, change: float) -> None:
@@ -51,23 +52,63 @@ class StaticAge:
         # (after, integral image of age > after) for this frame: share() is asked
         # twice a frame when a tile searches in two parts
         self._total: tuple[int, np.ndarray] | None = None
+        self._counted = 0  # frames counted: a count made before another frame is stale
+        self._counts = 0  # counts made: only the last one can be taken
+        self._spare: tuple[np.ndarray, np.ndarray] | None = None  # arrays to count into
 
     def update(self, grey: np.ndarray, origin: tuple[int, int] = (0, 0)) -> np.ndarray:
         """Count one more frame: ``grey`` ``(H, W)`` uint8, its top-left pixel at
         ``origin`` of the full image. A frame of another shape or origin (a crop that
         moved) starts the count again. Returns :attr:`age`."""
+        return self.take(self.count(grey, origin))
+
+    def count(self, grey: np.ndarray, origin: tuple[int, int] = (0, 0),
+              after: int | None = None) -> tuple:
+        """What :meth:`update` would make of ``grey`` at ``origin``, without making it —
+        and with ``after``, the integral image :meth:`share` needs then — for
+        :meth:`take` (a worker counts its next crop ahead, while it waits). Only the
+        last count made can be taken."""
         g = np.ascontiguousarray(grey, np.uint8)
         origin = (int(origin[0]), int(origin[1]))
-        self._total = None
+        self._counts += 1
         if self.age is None or self.age.shape != g.shape or self._origin != origin:
-            self.age = np.zeros(g.shape, np.uint16)
-            self._ref, self._origin = g.copy(), origin
-            return self.age
-        moved = cv2.absdiff(g, self._ref) >= self.change
-        np.add(self.age, 1, out=self.age, where=self.age < _CAP)
-        self.age[moved] = 0
-        np.copyto(self._ref, g, where=moved)
+            age, ref = np.zeros(g.shape, np.uint16), g.copy()
+        else:
+            # into the arrays of the frame before the last (nothing holds them now)
+            age, ref = (self._spare if self._spare is not None
+                        and self._spare[0].shape == g.shape
+                        else (np.empty_like(self.age), np.empty_like(self._ref)))
+            self._spare = None
+            moved = cv2.absdiff(g, self._ref) >= self.change
+            cv2.add(self.age, 1, dst=age)  # saturating at _CAP
+            age[moved] = 0
+            np.copyto(ref, self._ref)
+            np.copyto(ref, g, where=moved)
+        total = None if after is None else (after, _integral(age, after))
+        return (self._counted, self._counts, age, ref, origin, total)
+
+    def take(self, counted: tuple) -> np.ndarray:
+        """Make the last :meth:`count` this frame's (ValueError if another frame was
+        counted since, or another count made). Returns :attr:`age` (its array is used
+        again two frames on)."""
+        since, which, age, ref, origin, total = counted
+        if since != self._counted or which != self._counts:
+            raise ValueError("StaticAge.take: another frame was counted since this count, "
+                             "or another count made")
+        if self.age is not None and self._ref is not None and self.age.shape == age.shape:
+            self._spare = (self.age, self._ref)
+        self.age, self._ref, self._origin, self._total = age, ref, origin, total
+        self._counted += 1
         return self.age
+
+    def integral(self, after: int) -> np.ndarray | None:
+        """``(H + 1, W + 1)`` int32 integral image of the pixels unchanged for more than
+        ``after`` frames, computed once a frame (None before the first frame)."""
+        if self.age is None:
+            return None
+        if self._total is None or self._total[0] != after:
+            self._total = (after, _integral(self.age, after))
+        return self._total[1]
 
     def share(self, centres: np.ndarray, half: np.ndarray, after: int) -> np.ndarray:
         """``(N,)`` share of the pixels of each box (centre ``centres`` ``(N, 2)`` px in the
@@ -77,10 +118,7 @@ class StaticAge:
         c = np.asarray(centres, np.float64).reshape(-1, 2)
         if self.age is None or not len(c):
             return np.zeros(len(c))
-        if self._total is None or self._total[0] != after:
-            static = (self.age > after).astype(np.uint8)
-            self._total = (after, cv2.integral(static))  # (H + 1, W + 1) int32
-        total = self._total[1]
+        total = self.integral(after)
         h, w = self.age.shape
         r = np.maximum(np.rint(np.asarray(half, np.float64).reshape(-1)), 1).astype(np.int64)
         cx, cy = np.rint(c[:, 0]).astype(np.int64), np.rint(c[:, 1]).astype(np.int64)
@@ -88,3 +126,8 @@ class StaticAge:
         y0, y1 = np.clip(cy - r, 0, h), np.clip(cy + r + 1, 0, h)
         inside = total[y1, x1] - total[y0, x1] - total[y1, x0] + total[y0, x0]
         return inside / (2 * r + 1) ** 2
+
+
+def _integral(age: np.ndarray, after: int) -> np.ndarray:
+    """``(H + 1, W + 1)`` int32 integral image of ``age > after``."""
+    return cv2.integral((age > after).astype(np.uint8))

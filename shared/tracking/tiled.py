@@ -300,6 +300,12 @@ class TileTracker:
 
     # ------------------------------------------------------------------ a frame
 
+    def look(self, crop: np.ndarray, origin: tuple[int, int]) -> None:
+        """The next crop's pixel work that needs no targets (:meth:`Tracker.look`), done
+        before :meth:`apply` and :meth:`admit` of the previous frame's state: the
+        :meth:`prepare` of this same crop takes it."""
+        self.tracker.look(crop, origin)
+
     def prepare(self, crop: np.ndarray, origin: tuple[int, int], frame: int, *,
                 feats: np.ndarray | None = None,
                 on_ghosts: Callable[[GhostSet], None] | None = None) -> GhostSet:

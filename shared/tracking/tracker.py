@@ -151,6 +151,20 @@ class Search:
     moving: np.ndarray | None
 
 
+@dataclass(frozen=True)
+class _Look:
+    """A frame's pixel work done ahead of its search (:meth:`Tracker.look`): the pixels
+    (``(H, W, 3)`` uint8, by identity), their top-left pixel's place ``origin`` in the
+    image, their features ``(H, W, C)``, grey image ``(H, W)`` and static pixels' count
+    (None: not needed)."""
+
+    frame: np.ndarray
+    origin: tuple[int, int]
+    feats: np.ndarray
+    grey: np.ndarray | None
+    counted: tuple | None  # the static pixels' count of them (StaticAge.count)
+
+
 def _joined(a: Search, b: Search) -> Search:
     """The Search of the targets of ``a`` and ``b`` (disjoint rows), in row order."""
     rows = np.concatenate([a.rows, b.rows])
@@ -288,6 +302,7 @@ class Tracker:
         self._ahead = None  # (ids, pixels, filters, rows) of learn_ahead, until the next learn
         self._searched = None  # (N,) bool: the targets the last search searched (None: all)
         self._moving: np.ndarray | None = None  # (N,) bool: walking targets, this search
+        self._look: _Look | None = None  # the next frame's pixel work, done ahead (look)
         feats = features(first_frame)
         self._feats = (feats, np.asarray(origin, np.int64))  # the last frame's, and origin
         m = config.motion
@@ -416,6 +431,9 @@ class Tracker:
         search is its own, so the Search returned is the same, bit for bit."""
         cfg, d = self.config, self.dyn
         off = np.asarray(origin, np.int64)
+        looked = self._looked(frame_bgr, origin)
+        if looked is not None:
+            feats = looked.feats
         feats = features(frame_bgr) if feats is None else feats
         self._feats = (feats, off)
         self._ahead = None
@@ -427,9 +445,12 @@ class Tracker:
             self._searched[at] = True
         known = d.motion_known()[at]
         predicted = d.predicted()[at]
-        g = grey(frame_bgr) if self.flow is not None or self.static is not None else None
-        if self.static is not None:
-            self.static.update(g, origin)
+        if looked is not None:
+            g = looked.grey
+        else:
+            g = grey(frame_bgr) if self.flow is not None or self.static is not None else None
+            if self.static is not None:
+                self.static.update(g, origin)
         if self.flow is not None:  # the measured move, where it passes the check
             move, ok = self.flow.moves(g, d.pos[at], origin,
                                        known == 0 if cfg.motion.flow == "first" else None)
@@ -577,10 +598,42 @@ class Tracker:
             static[sel] = self.static.share(centres, 0.5 * size[t], after) > 0.5
         return static, moving
 
+    def look(self, frame_bgr: np.ndarray, origin: tuple[int, int] = (0, 0)) -> None:
+        """The next frame's (or its crop's at ``origin``) pixel work, which needs no
+        targets: its features, its grey image and the static pixels' ages counted on it
+        (with their integral image), nothing of the tracker changed yet. The next
+        :meth:`search` or :meth:`keep_features` of these same pixels (the same array)
+        takes it instead of computing it; of other pixels, drops it. A worker looks at a
+        crop while the merged state its search needs is on its way: only the order of
+        the work changes, not its results."""
+        off = (int(origin[0]), int(origin[1]))
+        g = grey(frame_bgr) if self.flow is not None or self.static is not None else None
+        counted = (self.static.count(g, off, self.config.appearance.static_after)
+                   if self.static is not None else None)
+        self._look = _Look(frame_bgr, off, features(frame_bgr), g, counted)
+
+    def _looked(self, frame_bgr: np.ndarray, origin: tuple[int, int]) -> _Look | None:
+        """The :meth:`look` at these pixels, if that was the last one, with the static
+        pixels' count taken (once); None for other pixels (their work is done afresh)."""
+        look, self._look = self._look, None
+        if look is None or look.frame is not frame_bgr or look.origin != (int(origin[0]),
+                                                                          int(origin[1])):
+            return None
+        if look.counted is not None:
+            self.static.take(look.counted)
+        return look
+
     def keep_features(self, frame_bgr: np.ndarray, origin: tuple[int, int] = (0, 0), *,
                       feats: np.ndarray | None = None) -> None:
         """Keep the features of a frame (or its crop at ``origin``) that has no targets to
         track: targets born in it learn from them."""
+        looked = self._looked(frame_bgr, origin)
+        if looked is not None:
+            self._feats = (looked.feats, np.asarray(origin, np.int64))
+            self._ahead = None
+            if self.flow is not None:
+                self.flow.keep(looked.grey, origin)
+            return
         self._feats = (features(frame_bgr) if feats is None else feats,
                        np.asarray(origin, np.int64))
         self._ahead = None
