@@ -9,7 +9,9 @@ Each tracker process writes ``cpu-tracker-<pid>.txt`` at exit: its process CPU f
 first frame on (start-up left out), and the exclusive thread CPU of the functions
 wrapped below (a function's time less that of the wrapped functions it calls; work
 on thread pools that is not wrapped is in the total only), plus the wall time spent
-waiting for the merger's state, the neighbours' ghosts and hand-offs. The report sums
+waiting for the merger's state, the neighbours' ghosts and hand-offs; the garbage
+collector's time; and, for the whole process, each thread's CPU (by name, start-up in),
+its system CPU, page faults and context switches from the first frame on. The report sums
 the workers of one folder, or compares two (e.g. 1 worker on 1x1 and 1 worker on 2x4:
 one process, so no contention between emulated hosts). docs/PIPELINE.md uses it.
 """
@@ -188,6 +190,8 @@ def _load(folder: str) -> tuple[int, float, Counter, Counter]:
             part = line.split("\t")
             if part[0] == "total":
                 total += float(part[1])
+            elif part[0] in ("thread", "extra"):  # each thread's CPU; system CPU, faults
+                wall[f"{part[0]}: {part[1]}"] += float(part[2])
             else:
                 (cpu if part[0] == "cpu" else wall)[part[1]] += float(part[2])
     return n, total, cpu, wall

@@ -27,7 +27,7 @@ import functools
 import sys
 import time
 from collections import Counter
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import ExitStack
 from dataclasses import dataclass, field
 
@@ -956,16 +956,9 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
     # done while the merger's state comes in: on a thread that the state's application
     # runs beside, or with one thread, here if the state is not in yet (a tile adopted
     # or taken below does its own in prepare)
-    looks = {}
-
-    def look() -> None:
-        for t, tt in trackers.items():
-            looks[t] = tt.look(inbox.pixels[(t, f)], tuple(inbox.frames[(t, f)].origin))
-
-    if ctx.config.compute.thread_count() != 1:
-        looks = {t: _features_pool().submit(tt.look, inbox.pixels[(t, f)],
-                                            tuple(inbox.frames[(t, f)].origin))
-                 for t, tt in trackers.items()}
+    crops = {t: (inbox.pixels[(t, f)], tuple(inbox.frames[(t, f)].origin)) for t in trackers}
+    looks = ({t: _look_pool().submit(tt.look, *crops[t]) for t, tt in trackers.items()}
+             if ctx.config.compute.thread_count() != 1 else {})
     if prev >= 1:
         def state_in() -> bool:
             ctx.resend()  # a new merger (restarted) gets the answers again
@@ -974,7 +967,8 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
                     or left_behind(inbox.states, prev))
 
         if not looks and not state_in():
-            look()
+            for t, tt in trackers.items():
+                tt.look(*crops[t])
         if not _wait(inbox, state_in, f"state of frame {prev} from the merger", ctx.wait_timeout,
                      ctx.stop):
             return False
@@ -1052,7 +1046,7 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
     for t, tt in trackers.items():  # each tile searches its own targets, tells neighbours
         fr = inbox.frames[(t, f)]
         t0 = time.perf_counter()
-        if isinstance(looks.get(t), Future):
+        if t in looks:
             looks[t].result()  # the look is done (its tracker takes it in prepare)
         # the ghosts go out as soon as they are searched, before the tile's other targets
         g = tt.prepare(inbox.pixels[(t, f)], tuple(fr.origin), f,
@@ -1125,9 +1119,9 @@ def _neighbours_ghosts(ctx: _Context, f: int, local: list, moving: set[int]) -> 
 
 
 @functools.cache
-def _features_pool() -> ThreadPoolExecutor:
+def _look_pool() -> ThreadPoolExecutor:
     """The thread a worker looks at its crops on (one for the process)."""
-    return ThreadPoolExecutor(1, thread_name_prefix="features")
+    return ThreadPoolExecutor(1, thread_name_prefix="look")
 
 
 def _wait_until(inbox: _Inbox, condition, timeout: float, stop) -> bool:
