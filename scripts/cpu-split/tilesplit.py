@@ -97,10 +97,13 @@ def _run(args: argparse.Namespace) -> int:
 
     cut = {}
 
-    def crop(img, t):  # the same array for the same crop, as a worker's inbox holds it
+    def crop(img, t):  # one array for each crop, contiguous, as a worker's inbox holds it
         if (id(img), t) not in cut:
+            recent = list(dict.fromkeys(k[0] for k in cut))[-1:] + [id(img)]
+            for k in [k for k in cut if k[0] not in recent]:  # this frame's and the next's
+                del cut[k]
             x0, y0, x1, y1 = grid.crop(t, margin)
-            cut[id(img), t] = img[y0:y1, x0:x1], (x0, y0)
+            cut[id(img), t] = np.ascontiguousarray(img[y0:y1, x0:x1]), (x0, y0)
         return cut[id(img), t]
 
     tiles = [TileTracker(t, grid, cfg, seeds, *crop(frames[0], t), size, halo)
