@@ -11,7 +11,8 @@ wrapped below (a function's time less that of the wrapped functions it calls; wo
 on thread pools that is not wrapped is in the total only), plus the wall time spent
 waiting for the merger's state, the neighbours' ghosts and hand-offs; the garbage
 collector's time; and, for the whole process, each thread's CPU (by name, start-up in),
-its system CPU, page faults and context switches from the first frame on. The report sums
+its system CPU, page faults and context switches (waits, preemptions) from the first
+frame on. The report sums
 the workers of one folder, or compares two (e.g. 1 worker on 1x1 and 1 worker on 2x4:
 one process, so no contention between emulated hosts). docs/PIPELINE.md uses it.
 """
@@ -87,7 +88,8 @@ def install() -> None:
             _START["cpu"] = ru.ru_utime + ru.ru_stime
             _START["sys"] = ru.ru_stime
             _START["faults"] = ru.ru_minflt + ru.ru_majflt
-            _START["switches"] = ru.ru_nvcsw + ru.ru_nivcsw
+            _START["switches"] = ru.ru_nvcsw
+            _START["preempted"] = ru.ru_nivcsw
         return frame(*a, **k)
 
     svc._frame = first_frame
@@ -151,8 +153,9 @@ def _report() -> None:
         fh.write(f"total\t{total:.4f}\n")
         fh.write(f"extra\tsystem CPU s\t{ru.ru_stime - _START['sys']:.4f}\n")
         fh.write(f"extra\tpage faults\t{ru.ru_minflt + ru.ru_majflt - _START['faults']}\n")
-        fh.write(f"extra\tcontext switches\t"
-                 f"{ru.ru_nvcsw + ru.ru_nivcsw - _START['switches']}\n")
+        fh.write(f"extra\tcontext switches, waits\t{ru.ru_nvcsw - _START['switches']}\n")
+        fh.write(f"extra\tcontext switches, preempted\t"
+                 f"{ru.ru_nivcsw - _START['preempted']}\n")
         for k, v in CPU.most_common():
             fh.write(f"cpu\t{k}\t{v:.4f}\n")
         for k, v in _WALL.most_common():
