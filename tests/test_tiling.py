@@ -181,17 +181,3 @@ def test_a_worker_refuses_crops_cut_for_other_cuts_naming_the_way_out():
     _check_crop(fr, even, config, 12.0)  # cut as this worker cuts
     with pytest.raises(InputError, match="the same --tiles .with the same @x=/@y= cuts"):
         _check_crop(fr, cut, config, 12.0)
-
-
-def test_the_tiles_take_turns_at_their_checkpoints():
-    """Every tile sends its checkpoint once every checkpoint_every frames, in turn: never
-    all in one frame (8 tiles' models, 4 MB each at 2,700 people, would cross the
-    merger's link at once); one tile alone, at the multiples."""
-    from crowdtrack.tracker.service import checkpoint_due
-
-    for tiles, every in ((8, 10), (16, 10), (2, 10), (3, 1), (8, 3)):
-        due = np.array([[checkpoint_due(t, tiles, f, every) for t in range(tiles)]
-                        for f in range(1, 4 * every + 1)])
-        assert (due.sum(axis=0) == 4).all()  # each tile once in every `every` frames
-        assert due.sum(axis=1).max() <= -(-tiles // every)  # as few at once as can be
-    assert [f for f in range(1, 31) if checkpoint_due(0, 1, f, 10)] == [10, 20, 30]

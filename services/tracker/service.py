@@ -68,7 +68,7 @@ from crowdtrack.wire.pipeline import (
     unpack_model,
 )
 
-__all__ = ["WorkerCounters", "checkpoint_due", "run_worker"]
+__all__ = ["WorkerCounters", "run_worker"]
 
 
 def _log(text: str) -> None:
@@ -816,14 +816,6 @@ def _next_frame(ctx: _Context, prev: int) -> int | None:
     return None
 
 
-def checkpoint_due(tile: int, tiles: int, frame: int, every: int) -> bool:
-    """Whether ``tile`` (of ``tiles``) sends its checkpoint after ``frame``: once every
-    ``every`` frames, the tiles in turn (tile t after the frames f with f + t * every //
-    tiles a multiple of ``every``), so that their models (4 MB a tile at 2,700 people on
-    2x4 tiles) do not all cross the merger's link in one frame."""
-    return (frame + tile * every // max(tiles, 1)) % every == 0
-
-
 def _checkpoint_msg(ctx: _Context, t: int, frame: int) -> tuple[bytes, int]:
     """Tile ``t``'s region's models as a Handoff after ``frame``, and how many."""
     tt = ctx.trackers[t]
@@ -960,7 +952,6 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
     inbox, trackers, counters, stream = ctx.inbox, ctx.trackers, ctx.counters, ctx.stream
     moves = ()
     moving: set[int] = set()
-    due = {}  # tiles whose checkpoint after prev goes out this frame
     # the crops' pixel work that needs no targets (features, the static pixels' ages) is
     # done while the merger's state comes in: on a thread that the state's application
     # runs beside, or with one thread, here if the state is not in yet (a tile adopted
@@ -1042,11 +1033,9 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
         offers = [(h.ids, unpack_model(h.model)) for h in received]
         for t, tt in trackers.items():
             tt.admit(st[t], offers, relearn=relearn)
-        # the region's models after this state, for a worker taking over: sent once the
-        # ghosts are out (the search changes no model), each tile in its turn
-        every = ctx.config.pipeline.checkpoint_every
-        due = {t: tt for t, tt in trackers.items()
-               if checkpoint_due(t, ctx.grid.tiles, prev, every)}
+        if prev % ctx.config.pipeline.checkpoint_every == 0:
+            for t in trackers:  # the region's models, for a worker taking over
+                ctx.links.ckpts[t].put(_checkpoint_msg(ctx, t, prev)[0])
         _release(ctx, f, prev, moves)
     _adopt(ctx, f, prev)
     if not _take(ctx, f, prev, moves):
@@ -1065,9 +1054,6 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
                            Ghosts.of(stream, g).encode()))
         local.append(g)
         spent[t] = time.perf_counter() - t0
-    for t, tt in due.items():
-        if trackers.get(t) is tt:  # still served, by the same tracker (not released)
-            ctx.links.ckpts[t].put(_checkpoint_msg(ctx, t, prev)[0])
     ghosts = _neighbours_ghosts(ctx, f, local, moving)
     if ghosts is None:
         return False
