@@ -326,6 +326,24 @@ def test_looking_at_the_next_crop_before_the_state_changes_no_bit(monkeypatch):
             np.testing.assert_array_equal(a.tracks.score, b.tracks.score)
 
 
+def test_a_frame_without_targets_takes_its_look_too():
+    """keep_features (a tile that owns nobody) takes the look at its pixels: the same
+    features, static ages and flow frame as computing them there."""
+    truth = _crowd(frames=4, n=10, seed=8)
+    config = TrackerConfig.model_validate({"appearance": {"static_after": 2}})
+    seeds = Seeds(ids=np.arange(10), xy=truth[0].copy(), wh=np.full((10, 2), SIZE))
+    frames = [_frame(truth[f], f) for f in range(4)]
+    plain, looked = (Tracker(seeds, frames[0], config) for _ in range(2))
+    for img in frames[1:]:
+        plain.keep_features(img)
+        looked.look(img)
+        looked.keep_features(img)
+        np.testing.assert_array_equal(plain._feats[0], looked._feats[0])
+        np.testing.assert_array_equal(plain.static.age, looked.static.age)
+    a, b = (tr.search(frames[3]) for tr in (plain, looked))
+    np.testing.assert_array_equal(a.cand.pos, b.cand.pos)
+
+
 def test_a_look_at_other_pixels_is_not_taken():
     """A search of pixels other than those looked at computes its own pixel work: the
     look is dropped, not used for the wrong frame."""
