@@ -52,8 +52,7 @@ class StaticAge:
         # (after, integral image of age > after) for this frame: share() is asked
         # twice a frame when a tile searches in two parts
         self._total: tuple[int, np.ndarray] | None = None
-        self._counted = 0  # frames counted: a count made before another frame is stale
-        self._counts = 0  # counts made: only the last one can be taken
+        self._counts = 0  # counts made and taken: only the last count, untaken, can be
         self._spare: tuple[np.ndarray, np.ndarray] | None = None  # arrays to count into
 
     def update(self, grey: np.ndarray, origin: tuple[int, int] = (0, 0)) -> np.ndarray:
@@ -70,7 +69,7 @@ class StaticAge:
         last count made can be taken."""
         g = np.ascontiguousarray(grey, np.uint8)
         origin = (int(origin[0]), int(origin[1]))
-        self._counts += 1
+        self._counts += 1  # any count before this one is stale now
         if self.age is None or self.age.shape != g.shape or self._origin != origin:
             age, ref = np.zeros(g.shape, np.uint16), g.copy()
         else:
@@ -85,20 +84,20 @@ class StaticAge:
             np.copyto(ref, self._ref)
             np.copyto(ref, g, where=moved)
         total = None if after is None else (after, _integral(age, after))
-        return (self._counted, self._counts, age, ref, origin, total)
+        return (self._counts, age, ref, origin, total)
 
     def take(self, counted: tuple) -> np.ndarray:
         """Make the last :meth:`count` this frame's (ValueError if another frame was
         counted since, or another count made). Returns :attr:`age` (its array is used
         again two frames on)."""
-        since, which, age, ref, origin, total = counted
-        if since != self._counted or which != self._counts:
+        which, age, ref, origin, total = counted
+        if which != self._counts:
             raise ValueError("StaticAge.take: another frame was counted since this count, "
                              "or another count made")
         if self.age is not None and self._ref is not None and self.age.shape == age.shape:
             self._spare = (self.age, self._ref)
         self.age, self._ref, self._origin, self._total = age, ref, origin, total
-        self._counted += 1
+        self._counts += 1  # taken: this count is stale now too
         return self.age
 
     def integral(self, after: int) -> np.ndarray | None:

@@ -448,7 +448,7 @@ class Tracker:
         if looked is not None:
             g = looked.grey
         else:
-            g = grey(frame_bgr) if self.flow is not None or self.static is not None else None
+            g = self._grey(frame_bgr)
             if self.static is not None:
                 self.static.update(g, origin)
         if self.flow is not None:  # the measured move, where it passes the check
@@ -607,7 +607,7 @@ class Tracker:
         crop while the merged state its search needs is on its way: only the order of
         the work changes, not its results."""
         off = (int(origin[0]), int(origin[1]))
-        g = grey(frame_bgr) if self.flow is not None or self.static is not None else None
+        g = self._grey(frame_bgr)
         counted = (self.static.count(g, off, self.config.appearance.static_after)
                    if self.static is not None else None)
         self._look = _Look(frame_bgr, off, features(frame_bgr), g, counted)
@@ -629,25 +629,29 @@ class Tracker:
         track: targets born in it learn from them."""
         looked = self._looked(frame_bgr, origin)
         if looked is not None:
-            self._feats = (looked.feats, np.asarray(origin, np.int64))
-            self._ahead = None
-            if self.flow is not None:
-                self.flow.keep(looked.grey, origin)
-            return
+            feats = looked.feats
         self._feats = (features(frame_bgr) if feats is None else feats,
                        np.asarray(origin, np.int64))
         self._ahead = None
-        self._keep_pixels(frame_bgr, origin)
+        if looked is None:
+            self._keep_pixels(frame_bgr, origin)
+        elif self.flow is not None:  # the static pixels' ages took the look's count
+            self.flow.keep(looked.grey, origin)
 
     def _keep_pixels(self, frame_bgr: np.ndarray, origin: tuple[int, int]) -> None:
         """Give a frame without targets to track to what counts frame after frame (the
         flow's last frame, the static pixels' ages)."""
-        if self.flow is not None or self.static is not None:
-            g = grey(frame_bgr)
-            if self.flow is not None:
-                self.flow.keep(g, origin)
-            if self.static is not None:
-                self.static.update(g, origin)
+        g = self._grey(frame_bgr)
+        if self.flow is not None:
+            self.flow.keep(g, origin)
+        if self.static is not None:
+            self.static.update(g, origin)
+
+    def _grey(self, frame_bgr: np.ndarray) -> np.ndarray | None:
+        """``(H, W)`` uint8 grey image of a frame for the flow and the static pixels'
+        ages; None when neither is on."""
+        return (grey(frame_bgr) if self.flow is not None or self.static is not None
+                else None)
 
     def at(self, pos: np.ndarray, wh: np.ndarray) -> np.ndarray:
         """``(N, 2)`` window centres of targets at ``pos`` ``(N, 2)`` px with boxes ``wh``:
