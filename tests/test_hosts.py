@@ -96,6 +96,25 @@ def test_cpu_quota_is_set_and_use_is_read_back():
             assert (cg / "cpu" / h.netns("free") / "cpu.cfs_quota_us").read_text().strip() == "-1"
 
 
+def test_a_weighted_host_runs_first_when_hosts_compete_for_a_core():
+    # both busy for 1.5 s of wall time on the same one core: the host of weight 10 gets
+    # about 10/11 of it, the other about 1/11 (bench scale's services against workers)
+    with EmulatedHosts(["heavy", "light"], weight={"heavy": 10.0}) as h:
+        busy = ("import os, time\nos.sched_setaffinity(0, {0})\nt = time.monotonic()\n"
+                "while time.monotonic() - t < 1.5: pass")
+        procs = [h.popen(n, [sys.executable, "-c", busy]) for n in ("heavy", "light")]
+        assert [p.wait(120) for p in procs] == [0, 0]
+        heavy, light = h.cpu_seconds("heavy"), h.cpu_seconds("light")
+        assert heavy > 3.0 * light, (heavy, light)
+        cg = Path("/sys/fs/cgroup")
+        if (cg / "cgroup.controllers").is_file():
+            assert (cg / h.netns("heavy") / "cpu.weight").read_text().strip() == "1000"
+            assert (cg / h.netns("light") / "cpu.weight").read_text().strip() == "100"
+        else:
+            assert (cg / "cpu" / h.netns("heavy") / "cpu.shares").read_text().strip() == "10240"
+            assert (cg / "cpu" / h.netns("light") / "cpu.shares").read_text().strip() == "1024"
+
+
 MAKER = """
 import sys, time
 from crowdtrack.bench.hosts import EmulatedHosts
@@ -128,6 +147,8 @@ def test_bad_arguments_name_the_problem():
         EmulatedHosts(["bad name"])
     with pytest.raises(CrowdtrackError, match="cores"):
         EmulatedHosts(["a"], cpu=0.0)
+    with pytest.raises(CrowdtrackError, match="weight of a"):
+        EmulatedHosts(["a"], weight={"a": 0.0})
     with pytest.raises(CrowdtrackError, match="delay"):
         Link(delay_ms=-1)
 

@@ -311,6 +311,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     "cores runs q x this, then waits for the next period")
     sc.add_argument("--service-cpu", default="none", help="CPU quota of the router, ingest "
                     "and merger hosts, cores (default none: no cap, their use is reported)")
+    sc.add_argument("--service-weight", type=float, default=10.0, help="CPU weight of the "
+                    "router, ingest and merger hosts against a worker host's 1 when they "
+                    "compete for this machine's cores (0.01-100; default 10: each is a host "
+                    "of its own, whose work does not wait for the workers'; 1: no priority)")
     sc.add_argument("--delay-ms", type=float, default=0.5, help="one-way delay of each link "
                     "end, ms (default 0.5; needs netem in the kernel)")
     sc.add_argument("--rate-mbit", type=float, default=1000.0, help="rate of each link, "

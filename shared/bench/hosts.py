@@ -11,7 +11,11 @@ a host off the bridge (its port disabled: every packet dropped, the link still u
 cut cable behind a switch) and :meth:`EmulatedHosts.heal` puts it back. Each host's
 processes run in a CPU cgroup capped at its quota (cgroup v2 ``cpu.max``, or v1
 ``cpu.cfs_quota_us`` with ``cpuacct`` beside it), so N slow hosts fit in the machine's
-real cores, and each host's CPU time is read back from the same cgroup.
+real cores, and each host's CPU time is read back from the same cgroup. A host can be
+given a larger CPU weight than the others (cgroup v2 ``cpu.weight``, v1 ``cpu.shares``):
+when it wants a core it gets one before the hosts of default weight, as a host of its
+own would (the benchmark's router, ingest and merger, whose work must not queue behind
+the workers' for the machine's real cores).
 
 Root is needed (``ip netns``, ``tc``, cgroups). Everything is named after the pid of the
 process that made it, ``ctb<pid>-...``: on exit, and on SIGTERM, SIGINT or SIGHUP
@@ -201,13 +205,18 @@ class EmulatedHosts:
         net: the second byte of the addresses, ``10.<net>.0.<k>``.
         period_ms: the quotas' period, ms (1-1000): a host capped at q cores runs q x
             this in each period, then waits for the next one.
+        weight: each host's CPU weight against the others' when they compete for the
+            machine's cores, 1 the kernel's default (a number for all, or a mapping by
+            name; a missing name: 1), 0.01-100. It orders who runs first; a quota still
+            caps what a host uses.
 
     Use as a context manager; :meth:`popen` starts a process on a host.
     """
 
     def __init__(self, names: Sequence[str], *, cpu: float | Mapping[str, float | None] | None
                  = None, link: Link | None = None, net: int = 213,
-                 period_ms: float = PERIOD_MS) -> None:
+                 period_ms: float = PERIOD_MS,
+                 weight: float | Mapping[str, float] = 1.0) -> None:
         if not names or len(names) > 200 or len(set(names)) != len(names):
             raise CrowdtrackError("EmulatedHosts: names must be 1-200 distinct host names")
         for n in names:
@@ -220,6 +229,11 @@ class EmulatedHosts:
         for n, q in self.cpu.items():
             if q is not None and not 0.01 <= q <= 1024:
                 raise CrowdtrackError(f"EmulatedHosts: cpu of {n} is {q}: give 0.01-1024 cores")
+        weights = weight if isinstance(weight, Mapping) else {n: weight for n in names}
+        self.weight = {n: float(weights.get(n, 1.0)) for n in names}
+        for n, w in self.weight.items():
+            if not 0.01 <= w <= 100.0:
+                raise CrowdtrackError(f"EmulatedHosts: weight of {n} is {w}: give 0.01-100")
         if not 1.0 <= period_ms <= 1000.0:
             raise CrowdtrackError(f"EmulatedHosts: period_ms {period_ms}: give 1-1000 ms")
         self.period_us = round(period_ms * 1000)
@@ -310,12 +324,17 @@ class EmulatedHosts:
         q, period = self.cpu[name], self.period_us
         quota = None if q is None else max(1000, round(q * period))  # the kernel's least: 1 ms
         dirs = _cgroup_dirs(self._kind, self.netns(name))
+        w = self.weight[name]
         if self._kind == "v2":
             (dirs[0] / "cpu.max").write_text("max" if quota is None else f"{quota} {period}")
+            if w != 1.0:  # the kernel's default is 100 (1-10000)
+                (dirs[0] / "cpu.weight").write_text(str(min(10_000, max(1, round(100 * w)))))
         else:
             cpu = dirs[0]
             (cpu / "cpu.cfs_period_us").write_text(str(period))
             (cpu / "cpu.cfs_quota_us").write_text("-1" if quota is None else str(quota))
+            if w != 1.0:  # the kernel's default is 1024 (2-262144)
+                (cpu / "cpu.shares").write_text(str(max(2, round(1024 * w))))
 
     # ------------------------------------------------------------------ use
 

@@ -4,8 +4,10 @@ For each people count a stadium scene is generated and tracked once by ``crowdtr
 track`` in this process (the reference), then by the pipeline on emulated hosts
 (:mod:`crowdtrack.bench.hosts`): a zenoh router, ingest, the merger and K tracker
 workers, each on a host of its own, the workers capped at ``--cpu`` cores each and the
-others at ``--service-cpu`` (default: no cap), every link shaped (``--delay-ms``,
-``--rate-mbit``). The services join the router in client mode (explicit endpoint,
+others at ``--service-cpu`` (default: no cap) and given ``--service-weight`` times a
+worker's CPU weight (default 10: on a cluster they are hosts of their own, so here their
+work must not queue behind the workers' for the machine's cores), every link shaped
+(``--delay-ms``, ``--rate-mbit``). The services join the router in client mode (explicit endpoint,
 no scouting). Reported per run:
 
 - frames/s (the merger's, from its first to its last frame) and the efficiency
@@ -108,7 +110,9 @@ def _one_run(link, scene, ref, gt, workers: int, args, tmp: Path,
     zconf = tmp / "zenoh-host.json5"
     zconf.write_text('{ transport: { shared_memory: { enabled: false } }, '
                      'scouting: { multicast: { enabled: false } } }\n')
-    with EmulatedHosts(names, cpu=cpu, link=link, period_ms=args.cpu_period_ms) as hosts:
+    weight = {n: (1.0 if n.startswith("worker") else args.service_weight) for n in names}
+    with EmulatedHosts(names, cpu=cpu, link=link, period_ms=args.cpu_period_ms,
+                       weight=weight) as hosts:
         router = f"tcp/{hosts.address('router')}:{_PORT}"
         py = [sys.executable, "-P", "-m", "crowdtrack"]
         logs = {n: (tmp / f"{n}-{tag}.log").open("w") for n in names}
@@ -194,6 +198,9 @@ def run_scale(args: argparse.Namespace) -> int:
     people, hosts = args.people, args.hosts
     args.cpu = _quota(args.cpu, "cpu")
     args.service_cpu = _quota(args.service_cpu, "service-cpu")
+    if not 0.01 <= args.service_weight <= 100.0:
+        raise InputError(f"--service-weight {args.service_weight}: give 0.01-100 (a worker "
+                         "host's weight is 1)")
     if not 0.0 <= args.paced <= 1.0:
         raise InputError(f"--paced {args.paced}: give a share of the rate reached, 0-1 "
                          "(0: no paced run)")
@@ -265,7 +272,8 @@ def run_scale(args: argparse.Namespace) -> int:
         print(f"each count run {args.repeat} times, rounds interleaved: the row is the run of "
               "median frames/s; worker CPU vs 1 host compares medians")
     print(f"hosts: workers capped at {args.cpu or 'no cap'} cores each, merger/ingest/router "
-          f"at {args.service_cpu or 'no cap'} (quota period {args.cpu_period_ms:g} ms); "
+          f"at {args.service_cpu or 'no cap'} with {args.service_weight:g}x a worker's CPU "
+          f"weight (quota period {args.cpu_period_ms:g} ms); "
           f"links {link.rate_mbit:g} Mbit/s"
           + (f", {link.delay_ms:g} ms each way (netem)" if shaping == "netem"
              else " (tbf; this kernel has no netem, so no delay)")
@@ -273,7 +281,8 @@ def run_scale(args: argparse.Namespace) -> int:
     if args.json:
         write_json(Path(args.json), {
             "benchmark": "scale", "frames": args.frames, "cpu": args.cpu,
-            "service_cpu": args.service_cpu, "cpu_period_ms": args.cpu_period_ms,
+            "service_cpu": args.service_cpu, "service_weight": args.service_weight,
+            "cpu_period_ms": args.cpu_period_ms,
             "delay_ms": link.delay_ms,
             "rate_mbit": link.rate_mbit, "shaping": shaping, "paced": args.paced,
             "tiles_per_worker": args.tiles_per_worker, "even": args.even,
