@@ -165,6 +165,42 @@ def test_births_in_tiles_match_births_in_one_process():
         single.birth(np.array([134]), np.array([[50.0, 50.0]]), np.full((1, 2), SIZE))
 
 
+def test_a_target_born_in_a_neighbour_s_tile_is_a_replica_with_a_blank_model():
+    """Born at frame 1, one person inside tile 0 and one in tile 1 within tile 0's halo:
+    tile 0 learns the first's model and gives the second, a replica whose owner (tile 1)
+    learns it, a blank one."""
+    truth = _crowd(frames=2, n=34, seed=3)
+    config = TrackerConfig()
+    grid = Grid(W, H, 2, 2)
+    seeds = Seeds(ids=np.arange(34) + 100, xy=truth[0].copy(), wh=np.full((34, 2), SIZE))
+    size = stream_size(seeds)
+    halo, margin = halo_width(config, size), crop_margin(config, size)
+    x1 = grid.rect(0)[2]
+    born_xy = np.array([[x1 - 40.0, 30.0], [x1 + 0.5 * halo, 30.0]])
+    assert grid.tile_of(born_xy).tolist() == [0, 1]
+
+    def crop(img, t):
+        x0, y0, xe, ye = grid.crop(t, margin)
+        return img[y0:ye, x0:xe], (x0, y0)
+
+    first, img = _frame(truth[0], 0), _frame(np.concatenate([truth[1], born_xy]), 1)
+    tiles = [TileTracker(t, grid, config, seeds, *crop(first, t), size, halo)
+             for t in range(grid.tiles)]
+    answers = propose_tiles({tt.tile: tt for tt in tiles},
+                            {tt.tile: crop(img, tt.tile) for tt in tiles}, 1)
+    m = TileMerger(seeds, config, grid, size).merge(
+        answers, births=(np.array([200, 201]), born_xy, np.full((2, 2), SIZE)))
+    states = tile_parts(m.state, grid, halo)
+    offers = [tt.handoff(tt.apply(states[tt.tile])) for tt in tiles]
+    for tt in tiles:
+        tt.admit(states[tt.tile], offers)
+    xf = {t: (tiles[t].tracker.model.xf, tiles[t].ids.tolist()) for t in (0, 1)}
+    assert np.abs(xf[0][0][xf[0][1].index(200)]).max() > 0  # tile 0 owns 200: learnt
+    assert np.abs(xf[0][0][xf[0][1].index(201)]).max() == 0  # a replica in tile 0: blank
+    assert np.abs(xf[1][0][xf[1][1].index(201)]).max() > 0  # its owner learnt it
+    assert tiles[0].modelled()[xf[0][1].index(201)] == False  # noqa: E712
+
+
 @pytest.mark.parametrize("changes", [
     {}, {"appearance": {"anchor": 0.3}}, {"appearance": {"scale": True, "anchor": 0.0}},
     {"motion": {"hold": True, "hold_psr": 1000.0}}, {"appearance": {"static_after": 2}},

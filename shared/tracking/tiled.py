@@ -524,11 +524,14 @@ class TileTracker:
             b = at[born]
             tent = (np.asarray(state["hits"])[b] < self.config.detector.confirm
                     if "hits" in state else np.zeros(b.size, bool))
-            # users' births, then the detector's (the merger's order)
+            # users' births, then the detector's (the merger's order); those born in a
+            # neighbour's tile are replicas here: blank models (their owner learns them)
             for mine, tentative in ((~tent, False), (tent, True)):
                 if mine.any():
-                    t.birth(np.asarray(state["ids"])[b[mine]], np.asarray(state["pos"])[b[mine]],
-                            np.asarray(state["wh"])[b[mine]], tentative=tentative)
+                    xy = np.asarray(state["pos"])[b[mine]]
+                    t.birth(np.asarray(state["ids"])[b[mine]], xy,
+                            np.asarray(state["wh"])[b[mine]], tentative=tentative,
+                            learn=self.owns(xy))
             at = at[~born]
         ids = np.asarray(state["ids"])[at]
         mine = np.isin(ids, list(wanted))

@@ -728,12 +728,14 @@ class Tracker:
         self.model.select(index)
 
     def birth(self, ids: np.ndarray, xy: np.ndarray, wh: np.ndarray,
-              tentative: bool = False) -> None:
+              tentative: bool = False, learn: np.ndarray | None = None) -> None:
         """New targets seen at ``xy`` ``(K, 2)`` px (boxes ``wh``) in the last frame tracked
         (or the first frame): their models learn from that frame's pixels and they join
         the joint problem from the next frame; ``tentative`` for detected ones (ids from
-        the detector's counter). ValueError for a user's id in use or used before (ids are
-        never reused) or in the detector's range, or a position outside the image."""
+        the detector's counter). ``learn`` ``(K,)`` bool: only those learn, the others get
+        blank models (a tile's replicas: their owners learn them). ValueError for a
+        user's id in use or used before (ids are never reused) or in the detector's
+        range, or a position outside the image."""
         ids = np.asarray(ids, np.int64).reshape(-1)
         xy = np.asarray(xy, np.float64).reshape(-1, 2)
         wh = np.asarray(wh, np.float64).reshape(-1, 2)
@@ -750,7 +752,10 @@ class Tracker:
         if out.any() or not np.isfinite(xy).all():
             raise ValueError(f"birth: id {ids[np.flatnonzero(out)[0]] if out.any() else '?'} "
                              f"is outside the {self.width}x{self.height} image or not finite")
-        self._learn_new(xy, wh)
+        if learn is None or np.all(learn):
+            self._learn_new(xy, wh)
+        else:
+            self._learn_new_or_blank(xy, wh, np.asarray(learn, bool).reshape(-1))
         self.dyn.born(ids, xy, wh, tentative=tentative)
         self._origin = np.concatenate([self._origin, np.rint(xy).astype(np.int64)])
         self._grow_searched(len(ids))
@@ -807,6 +812,18 @@ class Tracker:
             self.model.extend(new)
         else:
             self.model = new
+
+    def _learn_new_or_blank(self, xy: np.ndarray, wh: np.ndarray, learn: np.ndarray) -> None:
+        """Append a model for each of ``xy`` ``(K, 2)`` px: learnt from the last frame's
+        pixels where ``learn`` ``(K,)``, blank elsewhere."""
+        first = len(self.model)
+        self._extend_blank(len(learn))
+        rows = np.flatnonzero(learn)
+        if rows.size:
+            feats, off = self._feats
+            new = make_model(self.config, self.window, self.size)
+            new.init(self._cut(feats, xy[rows], wh[rows], off))
+            self.model.assign(first + rows, new)
 
     def relearn(self, state) -> None:
         """Append targets (per-target arrays as in :meth:`Dynamics.state`) whose models are
