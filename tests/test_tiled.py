@@ -395,6 +395,23 @@ def test_a_look_at_other_pixels_is_not_taken():
     assert looked._look is None
 
 
+def test_a_tile_s_part_keeps_the_group_edges_with_both_ends_in_its_region():
+    grid = Grid(100, 100, 1, 2)  # cut at x = 50; regions grown by 10 (+1) px
+    state = {"ids": np.array([1, 2, 3]), "pos": np.array([[10.0, 10], [45, 10], [90, 10]]),
+             "score": np.ones(3), "edges": np.array([[1, 2], [2, 3], [1, 3], [2, 99]]),
+             "edge_len": np.array([1.0, 2, 3, 4]), "frame": np.asarray(7)}
+    parts = tile_parts(state, grid, 10.0)
+    assert parts[0]["ids"].tolist() == [1, 2] and parts[1]["ids"].tolist() == [2, 3]
+    assert parts[0]["edges"].tolist() == [[1, 2]] and parts[0]["edge_len"].tolist() == [1.0]
+    assert parts[1]["edges"].tolist() == [[2, 3]] and parts[1]["edge_len"].tolist() == [2.0]
+    assert int(parts[1]["frame"]) == 7
+    # every target ended, the groups not rebuilt yet: edges of ids no longer there
+    empty = {**state, "ids": np.zeros(0, np.int64), "pos": np.zeros((0, 2)),
+             "score": np.zeros(0)}
+    assert all(len(p["edges"]) == 0 and len(p["ids"]) == 0
+               for p in tile_parts(empty, grid, 10.0).values())
+
+
 def test_each_tile_on_its_part_of_the_state_tracks_as_on_the_whole_state():
     """Workers get only their tiles' parts of the merged state (tile_parts: the region's
     targets and the group edges between them): the tracks, velocities and every tile's

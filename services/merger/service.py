@@ -44,7 +44,13 @@ from crowdtrack.tiling import Tiling, parse_tiling
 from crowdtrack.tracking.command import tracks_table
 from crowdtrack.tracking.config import PipelineConfig, TrackerConfig
 from crowdtrack.tracking.entries import Peaks
-from crowdtrack.tracking.tiled import TileAnswer, TileMerger, halo_width, stream_size, tile_parts
+from crowdtrack.tracking.tiled import (
+    TileAnswer,
+    TileMerger,
+    halo_width,
+    iter_tile_parts,
+    stream_size,
+)
 from crowdtrack.tracking.tracker import FrameTracks
 from crowdtrack.wire import keys
 from crowdtrack.wire.drops import Drops
@@ -476,7 +482,7 @@ class _StatePublisher:
         sent."""
         halo = halo_width(self.config, merger.size)
         sent = 0
-        for t, arrays in tile_parts(st.arrays, merger.grid, halo).items():
+        for t, arrays in iter_tile_parts(st.arrays, merger.grid, halo):  # each as cut
             payload = State(stream=st.stream, frame=st.frame, ts=st.ts, arrays=arrays,
                             moves=st.moves, owners=st.owners, tile=t).encode()
             self.pubs[t].put(payload)

@@ -157,8 +157,9 @@ class Dynamics:
         a = self.config.appearance
         ok = self.score >= a.min_update_score
         if a.crowded_distance > 0 and len(self.ids) > 1:
-            d, _ = cKDTree(self.pos).query(self.pos, k=2)
-            ok &= d[:, 1] >= a.crowded_distance * self.size
+            r = a.crowded_distance * self.size  # farther than r: inf, which passes too
+            d, _ = cKDTree(self.pos).query(self.pos, k=2, distance_upper_bound=r)
+            ok &= d[:, 1] >= r
         return ok
 
     def ending(self, width: int, height: int) -> np.ndarray:

@@ -358,8 +358,8 @@ def confirm(dyn: Dynamics, config: DetectorConfig, width: int, height: int,
     t = np.flatnonzero(tentative)
     pos = dyn.pos[t]
     ok = dyn.score[t] >= dyn.config.lifecycle.min_score
-    if len(dyn) > 1:
-        d, _ = cKDTree(dyn.pos).query(pos, k=2)
+    if len(dyn) > 1:  # farther than half a size: inf, which passes too
+        d, _ = cKDTree(dyn.pos).query(pos, k=2, distance_upper_bound=0.5 * dyn.size)
         ok &= d[:, 1] >= 0.5 * dyn.size
     prev = dyn.history[t, -2]
     band = (config.inset + config.border) * dyn.size
@@ -397,8 +397,9 @@ def births(pos: np.ndarray, wh: np.ndarray, size: float, peaks: Peaks,
     # strongest first; ties in raster order (the same in one process and in tiles)
     order = np.lexsort((peaks.xy[:, 0], peaks.xy[:, 1], -peaks.strength))
     xy = peaks.xy[order]
-    if len(pos):
-        d, _ = cKDTree(pos).query(xy, k=1)
+    tree = cKDTree(pos) if len(pos) else None
+    if tree is not None:
+        d, _ = tree.query(xy, k=1)
         xy = xy[d > clear]
     chosen: list[int] = []
     for i in range(len(xy)):
@@ -407,9 +408,9 @@ def births(pos: np.ndarray, wh: np.ndarray, size: float, peaks: Peaks,
     xy = xy[chosen]
     if not len(xy):
         return none
-    if len(pos):
+    if tree is not None:
         k = min(5, len(pos))
-        _, near = cKDTree(pos).query(xy, k=k)
+        _, near = tree.query(xy, k=k)
         box = np.median(np.asarray(wh)[np.asarray(near).reshape(len(xy), k)], axis=1)
     else:
         box = np.full((len(xy), 2), float(size))

@@ -29,7 +29,7 @@ has held an exact replica since the target entered its halo.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -49,7 +49,8 @@ from crowdtrack.tracking.patches import feature_channels, fft_size
 from crowdtrack.tracking.tracker import FrameTracks, Search, Tracker, detector_pool, make_model
 
 __all__ = ["GhostSet", "MergeResult", "TileAnswer", "TileMerger", "TileTracker", "crop_margin",
-           "halo_width", "neighbours", "propose_tiles", "stream_size", "tile_parts"]
+           "halo_width", "iter_tile_parts", "neighbours", "propose_tiles", "stream_size",
+           "tile_parts"]
 
 
 def stream_size(seeds: Seeds) -> float:
@@ -678,20 +679,30 @@ def tile_parts(state: Mapping[str, np.ndarray], grid: Grid, halo: float
     (:meth:`TileTracker.apply`, :meth:`TileTracker.admit`), its problem's group terms
     join targets of the region only, and a tile taken over starts from its region
     (:meth:`TileTracker.resume`). Returns tile -> arrays."""
+    return dict(iter_tile_parts(state, grid, halo))
+
+
+def iter_tile_parts(state: Mapping[str, np.ndarray], grid: Grid, halo: float
+                    ) -> Iterator[tuple[int, dict[str, np.ndarray]]]:
+    """:func:`tile_parts` one tile at a time, ``(tile, arrays)`` in tile order: the merger
+    sends each part as soon as it is cut."""
     pos = np.asarray(state["pos"], float).reshape(-1, 2)
-    ids = np.asarray(state["ids"], np.int64)
     edges = np.asarray(state["edges"], np.int64).reshape(-1, 2)
     edge_len = np.asarray(state["edge_len"], float).reshape(-1)
     per_target = [k for k in state if k not in ("edges", "edge_len", "ended", "frame")]
-    out = {}
+    # each edge's ends as rows of the state (-1: not a target of it): once for all tiles
+    at_end, found = _lookup(np.asarray(state["ids"], np.int64), edges.reshape(-1))
+    known = found.reshape(-1, 2).all(axis=1)
+    ends = np.where(known[:, None], at_end.reshape(-1, 2), 0)
     for t in range(grid.tiles):
-        at = np.flatnonzero(_in_region(grid, t, halo + 1.0, pos))
+        inside = _in_region(grid, t, halo + 1.0, pos)
+        at = np.flatnonzero(inside)
         part = {k: np.asarray(state[k])[at] for k in per_target}
-        both = np.isin(edges, ids[at]).all(axis=1) if edges.size else np.zeros(0, bool)
+        both = (known & inside[ends[:, 0]] & inside[ends[:, 1]] if known.any()
+                else np.zeros(len(edges), bool))
         part.update(edges=edges[both], edge_len=edge_len[both])
         part.update({k: state[k] for k in ("ended", "frame") if k in state})
-        out[t] = part
-    return out
+        yield t, part
 
 
 def _subset(state: Mapping[str, np.ndarray], at: np.ndarray) -> dict[str, np.ndarray]:
@@ -743,6 +754,53 @@ def _join(a: FrameTracks, b: FrameTracks) -> FrameTracks:
                        score=np.concatenate([a.score, b.score]),
                        state=np.concatenate([a.state, b.state]),
                        ended=np.concatenate([a.ended, b.ended]))
+
+
+class _BorderCandidates:
+    """The candidates the tiles sent of their border targets (:class:`TileAnswer`'s
+    ``border``, ``sizes``, ``cand_*``), looked up by target id for the merger's re-solve
+    of conflicts; a target sent by two tiles takes the later tile's."""
+
+    def __init__(self, answers, low: float) -> None:
+        answers = [a for a in answers if len(a.border)]
+
+        def cat(parts: list[np.ndarray], empty: np.ndarray) -> np.ndarray:
+            return np.concatenate(parts) if parts else empty
+
+        self.ids = cat([np.asarray(a.border, np.int64) for a in answers], np.zeros(0, np.int64))
+        self.sizes = cat([np.asarray(a.sizes, np.int64) for a in answers],
+                         np.zeros(0, np.int64))
+        self.starts = np.cumsum(self.sizes) - self.sizes
+        self.pos = cat([a.cand_pos for a in answers], np.zeros((0, 2)))
+        self.cost = cat([a.cand_cost for a in answers], np.zeros(0))
+        self.score = cat([a.cand_score for a in answers], np.zeros(0))
+        # not given: nothing is held
+        self.hold = cat([a.cand_hold if len(a.cand_hold) else np.full((len(a.border), 2), np.nan)
+                         for a in answers], np.zeros((0, 2)))
+        # not given (an answer from before static background): the low-confident
+        self.held = cat([a.cand_held if len(a.cand_held) else a.cand_score < low
+                         for a in answers], np.zeros(0, bool))
+        # the last entry of each id (the later tile's, as a dict filled in order keeps)
+        back = np.unique(self.ids[::-1], return_index=True)[1]
+        last = len(self.ids) - 1 - back
+        self._sorted, self._row = self.ids[last], last
+
+    def __len__(self) -> int:
+        return len(self._sorted)
+
+    def has(self, ids: np.ndarray) -> np.ndarray:
+        """``(K,)`` bool: which of ``ids`` have candidates here."""
+        return np.isin(ids, self._sorted)
+
+    def of(self, ids: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Candidates of ``ids`` ``(K,)`` (all present), block after block: positions
+        ``(M, 2)``, costs, scores, ``(M,)`` each; hold positions ``(K, 2)``; held flags
+        ``(M,)``; and ``(K,)`` candidates per target."""
+        rows = self._row[np.searchsorted(self._sorted, ids)]
+        sizes = self.sizes[rows]
+        take = _block_rows(self.starts[rows], sizes, np.arange(len(rows)))
+        return (self.pos[take], self.cost[take], self.score[take], self.hold[rows],
+                self.held[take], sizes)
 
 
 class TileMerger:
@@ -836,22 +894,13 @@ class TileMerger:
         score = np.zeros(len(d))
         answered = np.zeros(len(d), bool)
         foreign = 0
-        cands: dict[int, tuple[np.ndarray, ...]] = {}
-        low = self.config.lifecycle.min_score
         for tile, a in answers.items():
             at, found = _lookup(d.ids, a.ids)
             mine = found & (owner[at] == tile)
             foreign += int((~mine).sum())
             pos[at[mine]], score[at[mine]] = a.pos[mine], a.score[mine]
             answered[at[mine]] = True
-            starts = (np.cumsum(a.sizes) - a.sizes).astype(np.int64)
-            hold = (a.cand_hold if len(a.cand_hold)  # not given: nothing is held
-                    else np.full((len(a.border), 2), np.nan))
-            # not given (an answer from before static background): the low-confident
-            held = a.cand_held if len(a.cand_held) else a.cand_score < low
-            for tid, s, k, h in zip(a.border, starts, a.sizes, hold, strict=True):
-                cands[int(tid)] = (a.cand_pos[s:s + k], a.cand_cost[s:s + k],
-                                   a.cand_score[s:s + k], h, held[s:s + k])
+        cands = _BorderCandidates(answers.values(), self.config.lifecycle.min_score)
         conflicts = self._resolve(pos, score, owner, cands)
         d.advance(pos, score)
         if frame is not None:
@@ -914,16 +963,14 @@ class TileMerger:
             return 0
         pairs = pairs[owner[pairs[:, 0]] != owner[pairs[:, 1]]]
         ids = self.dyn.ids
-        pairs = pairs[[int(ids[i]) in cands and int(ids[j]) in cands for i, j in pairs]]
+        pairs = pairs[cands.has(ids[pairs[:, 0]]) & cands.has(ids[pairs[:, 1]])]
         if not pairs.size:
             return 0
         who = np.unique(pairs.ravel())
         p = self.config.proximity
         sigma = p.sigma * self.size
-        cpos = [cands[int(ids[i])][0] for i in who]
-        sizes = np.array([len(c) for c in cpos], np.int64)
-        points = np.concatenate(cpos)
-        cost = np.concatenate([cands[int(ids[i])][1] for i in who]).astype(np.float64)
+        points, cost, scores, hold, flags, sizes = cands.of(ids[who])
+        cost = cost.astype(np.float64)
         block_of = np.repeat(np.arange(len(who)), sizes)
         others = np.setdiff1d(np.arange(len(pos)), who)
         if others.size:  # fixed neighbours: their proximity is linear in the choice
@@ -937,12 +984,9 @@ class TileMerger:
         r = solve_bqp(Q, cost, sizes, check=False)
         starts = np.cumsum(sizes) - sizes
         pick = starts + r.choice
-        scores = np.concatenate([cands[int(ids[i])][2] for i in who])
         pos[who] = points[pick]
         score[who] = scores[pick]
         # a choice its tile would hold the target at goes where it holds
-        hold = np.stack([cands[int(ids[i])][3] for i in who])
-        flags = np.concatenate([cands[int(ids[i])][4] for i in who])
         held = flags[pick] & np.isfinite(hold).all(axis=1)
         pos[who[held]] = hold[held]
         return int(who.size)
