@@ -252,7 +252,7 @@ class _Batched:
         spread over ``workers`` threads."""
         if n == 0:
             return
-        size = int(np.clip(_CHUNK_BYTES // max(per_target, 1), 16, 1024))
+        size = min(max(_CHUNK_BYTES // max(per_target, 1), 16), 1024)
         k = _workers(self.workers)
         if k > 1:  # a multiple of the threads, about equal: none waits for the last one
             count = -(-n // size)
@@ -544,8 +544,11 @@ class KCF(_Batched):
         if isinstance(patches, Cut) and patches.step is None:
             c = patches.centres[sl]
             img = patches.image
-            cx = np.floor(np.clip(c[:, 0], -w, img.shape[1] + w) + 0.5).astype(np.int64)
-            cy = np.floor(np.clip(c[:, 1], -w, img.shape[0] + w) + 0.5).astype(np.int64)
+            # clamped with minimum/maximum: np.clip's own checks cost more than the work
+            cx = np.floor(np.minimum(np.maximum(c[:, 0], -w), img.shape[1] + w) + 0.5
+                          ).astype(np.int64)
+            cy = np.floor(np.minimum(np.maximum(c[:, 1], -w), img.shape[0] + w) + 0.5
+                          ).astype(np.int64)
             return cut_windowed(img, cx, cy, self.cos_window)
         return window_patches(patches[sl], self.cos_window)
 

@@ -113,7 +113,7 @@ def _overlap(a, b, gap: float) -> bool:
 def _lookup(ids: np.ndarray, wanted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Index into ``ids`` of each of ``wanted``, and whether it was found."""
     order = np.argsort(ids, kind="stable")
-    where = np.clip(np.searchsorted(ids[order], wanted), 0, max(len(ids) - 1, 0))
+    where = np.minimum(np.searchsorted(ids[order], wanted), max(len(ids) - 1, 0))
     if not len(ids):
         return np.zeros(len(wanted), np.int64), np.zeros(len(wanted), bool)
     found = ids[order][where] == wanted
