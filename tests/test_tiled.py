@@ -53,7 +53,8 @@ def _crowd(frames=14, n=40, seed=0):
 
 
 def _tiled_run(truth, grid, config, births=None, seeded=None, moves=None, ahead=True,
-               wh=None, draw=None, parts=True, on_ghosts=None, look=False):
+               wh=None, draw=None, parts=True, on_ghosts=None, look=False, guess=False,
+               counts=None):
     """``truth`` ``(F, N, 2)``; the first ``seeded`` targets are seeds, the others are born
     at the frames ``births`` gives (target index -> frame). ``moves`` (tile -> frame F):
     that tile is handed over before frame F — rebuilt with :meth:`TileTracker.resume`
@@ -64,7 +65,9 @@ def _tiled_run(truth, grid, config, births=None, seeded=None, moves=None, ahead=
     worker does; else the whole state. ``on_ghosts(tile, ghosts, searched)``: the tiles
     send their ghosts early, as a worker does (``searched``: whether the tile's search had
     ended by then). ``look``: every tile looks at its next crop before the merged state is
-    applied (:meth:`TileTracker.look`), as a worker with one thread does while it waits.
+    applied (:meth:`TileTracker.look`), as a worker with one thread does while it waits;
+    ``guess``: then also responds ahead (:meth:`TileTracker.respond_ahead`). ``counts``:
+    a dict given the tiles' targets ``guessed`` and ``reused`` in all.
     ``draw(points, frame)``: the frames (default :func:`_frame`)."""
     draw = draw or _frame
     n = truth.shape[1] if seeded is None else seeded
@@ -126,6 +129,8 @@ def _tiled_run(truth, grid, config, births=None, seeded=None, moves=None, ahead=
             images[f + 1] = draw(_visible(truth, f + 1, n, births), f + 1)
             for tt in tiles:
                 tt.look(*crop(images[f + 1], tt.tile))
+                if guess:
+                    tt.respond_ahead(*crop(images[f + 1], tt.tile))
         offers = []
         for tt in tiles:
             ids, model = tt.handoff(tt.apply(states[tt.tile]))
@@ -134,6 +139,9 @@ def _tiled_run(truth, grid, config, births=None, seeded=None, moves=None, ahead=
         for tt in tiles:
             tt.admit(states[tt.tile], offers)
         out.append(m)
+    if counts is not None:
+        counts["guessed"] = sum(tt.tracker.guessed for tt in tiles)
+        counts["reused"] = sum(tt.tracker.reused for tt in tiles)
     return seeds, out, handed
 
 
@@ -360,6 +368,30 @@ def test_looking_at_the_next_crop_before_the_state_changes_no_bit(monkeypatch):
             np.testing.assert_array_equal(a.tracks.ids, b.tracks.ids)
             np.testing.assert_array_equal(a.tracks.xy, b.tracks.xy)
             np.testing.assert_array_equal(a.tracks.score, b.tracks.score)
+
+
+@pytest.mark.parametrize("changes", [
+    {}, {"appearance": {"static_after": 2}}, {"appearance": {"anchor": 0.3}},
+    {"motion": {"hold": True, "hold_psr": 1000.0}}, {"appearance": {"learning_rate": 0.0}}])
+def test_responses_guessed_ahead_of_the_state_change_no_bit(changes):
+    """Each tile responds on its next crop before the merged state is applied, guessing
+    the state keeps its answers; with births and hand-overs the merged tracks are those
+    without the guess, bit for bit, and most guesses are taken."""
+    truth = _crowd(frames=14, n=40, seed=1)
+    births = {i: 6 for i in range(36, 40)}
+    config = TrackerConfig(**changes)
+    grid = Grid(W, H, 2, 2)
+    _, plain, _ = _tiled_run(truth, grid, config, births=births, seeded=36, moves={1: 9})
+    counts = {}
+    _, guessed, _ = _tiled_run(truth, grid, config, births=births, seeded=36, moves={1: 9},
+                               look=True, guess=True, counts=counts)
+    for a, b in zip(plain, guessed, strict=True):
+        np.testing.assert_array_equal(a.tracks.ids, b.tracks.ids)
+        np.testing.assert_array_equal(a.tracks.xy, b.tracks.xy)
+        for k in a.state:
+            np.testing.assert_array_equal(a.state[k], b.state[k])
+    assert counts["guessed"] > 0.8 * 36 * 12, counts
+    assert counts["reused"] > 0.7 * counts["guessed"], counts
 
 
 def test_a_frame_without_targets_takes_its_look_too():

@@ -13,11 +13,12 @@ Usage:
 
     crowdtrack synth stadium --people 2700 --frames 40 --seed 0 --out st40
     OPENBLAS_NUM_THREADS=1 python scripts/cpu-split/tilesplit.py st40 2x4 [--split]
-        [--frames 40] [--even] [--look] [--dump states.npz]
+        [--frames 40] [--even] [--look [--guess]] [--dump states.npz]
     python scripts/cpu-split/tilesplit.py --compare a.npz b.npz
 
 ``--look``: each tile looks at its next crop (its pixel work) before the state is
-applied, as a worker with one thread does while the state comes in. ``--split``: the
+applied, as a worker with one thread does while the state comes in; ``--guess``: it
+also responds on it ahead of the state (:meth:`TileTracker.respond_ahead`). ``--split``: the
 exclusive thread CPU of the library's functions (a function's time less that of the
 wrapped functions it calls), ms a frame summed over the tiles. ``--dump``: the merged
 positions of every frame, for ``--compare`` (two builds must agree bit for bit).
@@ -44,10 +45,11 @@ def _install() -> None:
                             "owns", "region", "_in_other_region"),
         tracker.Tracker: ("search", "_search_rows", "solve", "pair_matrix", "learn",
                           "learn_ahead", "learn_afresh", "_static", "_cut", "select", "birth",
-                          "add_unmodelled", "add", "relearn"),
-        dynamics.Dynamics: ("neighbour_prediction", "load", "keep", "extend", "footprints"),
+                          "add_unmodelled", "add", "relearn", "respond_ahead", "_respond"),
+        dynamics.Dynamics: ("neighbour_prediction", "load", "keep", "extend", "footprints",
+                            "update_mask"),
         appearance.KCF: ("respond", "prepare_update", "update_prepared", "init", "select",
-                         "extend", "assign", "take", "update"),
+                         "extend", "assign", "take", "update", "same_rows", "keep", "kept"),
         entries.MotionPeaks: ("__call__",),
         occlusion.StaticAge: ("update", "share"),
     }
@@ -129,6 +131,8 @@ def _run(args: argparse.Namespace) -> int:
         if args.look and f + 1 < len(frames):  # as a worker does while the state comes
             for tt in tiles:
                 clock("look", tt.look, *crop(frames[f + 1], tt.tile))
+                if args.guess:  # and responds ahead, as a worker with one thread
+                    clock("respond_ahead", tt.respond_ahead, *crop(frames[f + 1], tt.tile))
         m = clock("merge", merger.merge, answers)
         merged.append(np.column_stack([m.state["ids"].astype(np.float64),
                                        m.state["pos"].reshape(-1, 2)]))
@@ -144,6 +148,11 @@ def _run(args: argparse.Namespace) -> int:
         np.savez(args.dump, *merged)
     print(f"{args.tiles}: {grid.tiles} tiles ({grid}), {len(seeds.ids)} people, {n} frames: "
           f"{total:.2f} s CPU, {1000 * total / n:.1f} ms a frame")
+    if args.guess:
+        guessed = sum(tt.tracker.guessed for tt in tiles)
+        reused = sum(tt.tracker.reused for tt in tiles)
+        print(f"  responded ahead {guessed} targets, {reused} taken "
+              f"({100 * reused / max(guessed, 1):.1f} %)")
     for k, v in steps.most_common():
         print(f"  {k:12s} {1000 * v / n:8.1f} ms a frame")
     if args.split:
@@ -175,6 +184,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--split", action="store_true", help="CPU by function")
     p.add_argument("--look", action="store_true",
                    help="look at the next crops before the state is applied")
+    p.add_argument("--guess", action="store_true", help="with --look: respond ahead too "
+                   "(TileTracker.respond_ahead)")
     p.add_argument("--dump", help="write the merged positions of every frame here (.npz)")
     p.add_argument("--compare", nargs=2, metavar="NPZ", help="compare two --dump files")
     args = p.parse_args(argv)

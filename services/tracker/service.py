@@ -92,6 +92,8 @@ class WorkerCounters:
     last_solve: float = 0.0  # s, the last frame's solve over every tile served
     ghost_wait: float = 0.0  # s waited for the neighbours' ghosts, in all
     ghosts_missing: int = 0  # replicas solved without their owner's ghost (fixed)
+    responded_ahead: int = 0  # targets responded on before the state came (respond_ahead)
+    ahead_taken: int = 0  # of them, responses the searches took
     frame: int = -1  # the last frame proposed
     newest: int = -1  # the newest frame whose crops have arrived
     state: str = "starting"
@@ -105,6 +107,7 @@ class WorkerCounters:
             "taken": self.taken, "released": self.released,
             "solve_s": round(self.seconds_solving, 2),
             "ghost_wait_s": round(self.ghost_wait, 2), "ghosts_missing": self.ghosts_missing,
+            "responded_ahead": self.responded_ahead, "ahead_taken": self.ahead_taken,
             "last_solve_ms": round(1e3 * self.last_solve, 1),
             "targets": {str(t): n for t, n in dict(self.targets).items()},
             "dropped": dict(inbox.drops.counts),
@@ -116,7 +119,9 @@ class WorkerCounters:
                 f"skipped), {self.proposals} "
                 f"proposals, {self.models_sent} models handed off, "
                 f"{self.seconds_solving:.1f} s solving, {self.ghost_wait:.1f} s waiting for "
-                f"neighbours' ghosts ({self.ghosts_missing} replicas without); dropped: {drops}")
+                f"neighbours' ghosts ({self.ghosts_missing} replicas without), "
+                f"{self.responded_ahead} responded ahead of the state ({self.ahead_taken} "
+                f"taken); dropped: {drops}")
 
 
 class _Inbox:
@@ -969,6 +974,19 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
         if not looks and not state_in():
             for t, tt in trackers.items():
                 tt.look(*crops[t])
+        if ctx.config.pipeline.respond_ahead and not state_in():
+            def arrived() -> bool:
+                inbox.pump(0.0)
+                return state_in()
+
+            # the next crop's responses, guessing the state keeps this worker's answers:
+            # its search takes what the state bears out; the guess stops when it comes
+            for t, tt in trackers.items():
+                if t in looks:
+                    looks[t].result()
+                if arrived():
+                    break
+                counters.responded_ahead += tt.respond_ahead(*crops[t], stop=arrived)
         if not _wait(inbox, state_in, f"state of frame {prev} from the merger", ctx.wait_timeout,
                      ctx.stop):
             return False
@@ -1049,9 +1067,11 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
         if t in looks:
             looks[t].result()  # the look is done (its tracker takes it in prepare)
         # the ghosts go out as soon as they are searched, before the tile's other targets
+        taken = tt.tracker.reused
         g = tt.prepare(inbox.pixels[(t, f)], tuple(fr.origin), f,
                        on_ghosts=lambda g, t=t: ctx.links.ghost_pubs[t].put(
                            Ghosts.of(stream, g).encode()))
+        counters.ahead_taken += tt.tracker.reused - taken
         local.append(g)
         spent[t] = time.perf_counter() - t0
     ghosts = _neighbours_ghosts(ctx, f, local, moving)

@@ -637,6 +637,35 @@ class KCF(_Batched):
         self._last = {"zf": zfs, "zz": zzs} if keep else None
         return out
 
+    def kept(self) -> tuple[np.ndarray, np.ndarray]:
+        """The spectra ``(N, C, W, W//2+1)`` complex64 and norms ``(N,)`` float32 the last
+        ``respond(..., keep=True)`` kept (rows it did not respond on are undefined)."""
+        last = self._take_last("KCF.kept")
+        return last["zf"], last["zz"]
+
+    def keep(self, rows: np.ndarray, zf: np.ndarray, zz: np.ndarray, more: bool) -> None:
+        """Keep spectra ``zf`` ``(K, C, W, W//2+1)`` and norms ``zz`` ``(K,)`` of windows
+        responded on elsewhere (:meth:`Tracker.respond_ahead`) for the targets at ``rows``,
+        as :meth:`respond` with ``keep=True`` would; ``more``: beside what the last one
+        kept this frame."""
+        rows = _check_rows(rows, len(self), "KCF.keep")
+        if not (more and self._last is not None):
+            self._last = {"zf": np.empty_like(self._xfc),
+                          "zz": np.zeros(len(self), np.float32)}
+        self._last["zf"][rows], self._last["zz"][rows] = zf, zz
+
+    def same_rows(self, rows: np.ndarray, other: KCF, other_rows: np.ndarray) -> np.ndarray:
+        """``(K,)`` bool: which of this model's targets at ``rows`` are bit for bit
+        ``other``'s at ``other_rows`` (filters, weights and norms)."""
+        k = len(rows)
+        same = np.ones(k, bool)
+        if not k:
+            return same
+        for name in self._ARRAYS:
+            mine, theirs = getattr(self, name)[rows], getattr(other, name)[other_rows]
+            same &= (mine.reshape(k, -1) == theirs.reshape(k, -1)).all(axis=1)
+        return same
+
     def update_from_last(self, mask: np.ndarray, rate=None) -> None:
         """:meth:`update` with the patches of the last ``respond(..., keep=True)``, for the
         targets in ``mask`` (``(N,)`` bool) — those whose new window is the one searched."""

@@ -185,6 +185,7 @@ class TileTracker:
     """
 
     _proposed: np.ndarray | None = None  # the last proposal's positions, for learn_ahead
+    _answer: tuple[np.ndarray, np.ndarray] | None = None  # (pos, score), for respond_ahead
     # the owned targets in another tile's region, between prepare and finish (rows)
     _border = np.zeros(0, np.int64)
     _search = None  # the own targets' search between prepare and finish
@@ -400,6 +401,7 @@ class TileTracker:
             d.ids[comp], d.predicted()[comp], ghosts)
         p = self.tracker.solve(s, others, others_origin)
         self._proposed = p.pos
+        self._answer = (p.pos, p.score)
         own = self._owned
         cand = p.candidates
         b = self._border  # own & in another tile's region, as prepare found them
@@ -443,6 +445,20 @@ class TileTracker:
             self.tracker.learn_ahead(self._proposed)
             self._proposed = None
 
+    def respond_ahead(self, crop: np.ndarray, origin: tuple[int, int],
+                      stop: Callable[[], bool] | None = None) -> int:
+        """While the merged state of the frame just proposed is on its way, the next
+        crop's appearance responses of the own targets that stay in this tile, guessing
+        that the state keeps this tile's answer (:meth:`Tracker.respond_ahead`): after
+        :meth:`finish`, :meth:`learn_ahead` and :meth:`look` of that crop, until
+        ``stop()``. The next :meth:`prepare` takes what the state bears out, bit for
+        bit. Returns the targets responded."""
+        if self._answer is None:
+            return 0
+        pos, score = self._answer
+        rows = np.flatnonzero(self._owned & self.owns(pos))
+        return self.tracker.respond_ahead(crop, origin, pos, score, rows, stop)
+
     def apply(self, state: Mapping[str, np.ndarray]) -> np.ndarray:
         """Take the merged state after the proposed frame: ended targets go, the others
         get their merged positions and everything else, then every owned target's model
@@ -451,6 +467,7 @@ class TileTracker:
         :meth:`handoff`)."""
         t = self.tracker
         owned_before = self._owned
+        self._answer = None
         at, found = _lookup(state["ids"], t.dyn.ids)
         if not found.all():
             keep = np.flatnonzero(found)

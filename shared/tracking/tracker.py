@@ -165,6 +165,25 @@ class _Look:
     counted: tuple | None  # the static pixels' count of them (StaticAge.count)
 
 
+@dataclass(frozen=True)
+class _Guess:
+    """The next frame's appearance responses of some targets, computed before the merged
+    state came (:meth:`Tracker.respond_ahead`) on the guess that it keeps their answers:
+    for the targets ``ids`` ``(K,)``, their window centres ``origin`` ``(K, 2)`` int64 px
+    and boxes ``wh`` ``(K, 2)``, the models they would have then (``model``, K targets),
+    the responses ``(K, W, W)`` on the looked-at ``feats`` (by identity) and the windows'
+    spectra and norms kept for learning (``zf``, ``zz``)."""
+
+    feats: np.ndarray
+    ids: np.ndarray
+    origin: np.ndarray
+    wh: np.ndarray
+    model: KCF
+    response: np.ndarray
+    zf: np.ndarray
+    zz: np.ndarray
+
+
 def _joined(a: Search, b: Search) -> Search:
     """The Search of the targets of ``a`` and ``b`` (disjoint rows), in row order."""
     rows = np.concatenate([a.rows, b.rows])
@@ -303,6 +322,10 @@ class Tracker:
         self._searched = None  # (N,) bool: the targets the last search searched (None: all)
         self._moving: np.ndarray | None = None  # (N,) bool: walking targets, this search
         self._look: _Look | None = None  # the next frame's pixel work, done ahead (look)
+        self._guess: _Guess | None = None  # the next frame's responses, done ahead
+        self._guessing: _Guess | None = None  # the guess the search under way may take
+        self.guessed = 0  # targets responded ahead (respond_ahead), in all
+        self.reused = 0  # of them, responses the searches took
         feats = features(first_frame)
         self._feats = (feats, np.asarray(origin, np.int64))  # the last frame's, and origin
         m = config.motion
@@ -435,6 +458,8 @@ class Tracker:
         if looked is not None:
             feats = looked.feats
         feats = features(frame_bgr) if feats is None else feats
+        guess, self._guess = self._guess, None
+        self._guessing = guess if guess is not None and guess.feats is feats else None
         self._feats = (feats, off)
         self._ahead = None
         self._moving = None  # which targets walk, for the static-background test
@@ -491,8 +516,7 @@ class Tracker:
         cfg, d = self.config, self.dyn
         origin_px = np.rint(predicted).astype(np.int64)
         step = None if step_all is None else step_all[at]
-        cut = self._cut(feats, origin_px, d.wh[at], off)
-        response = self.model.respond(cut, keep=True, rows=None if every else at, more=more)
+        response = self._respond(feats, off, at, origin_px, every, more)
         size = d.wh[at].mean(axis=1)
         c = cfg.candidates
         cand = candidates(
@@ -509,6 +533,89 @@ class Tracker:
         return Search(rows=at, all=every, cand=cand, response=response,
                       origin=origin_px, predicted=predicted, step=step_all, static=static,
                       moving=moving)
+
+    def _respond(self, feats: np.ndarray, off: np.ndarray, at: np.ndarray,
+                 origin_px: np.ndarray, every: bool, more: bool) -> np.ndarray:
+        """The appearance responses ``(K, W, W)`` of the targets at ``at`` with windows
+        centred at ``origin_px``, keeping their spectra for learning: taken from the guess
+        made ahead (:meth:`respond_ahead`) for each target whose window centre, box and
+        model are bit for bit those it guessed, computed for the others."""
+        d, g = self.dyn, self._guessing
+        reuse = None
+        if g is not None and len(at) and len(g.ids):
+            order = np.argsort(g.ids)
+            j = order[np.minimum(np.searchsorted(g.ids[order], d.ids[at]), len(order) - 1)]
+            reuse = ((g.ids[j] == d.ids[at]) & (g.origin[j] == origin_px).all(axis=1)
+                     & (g.wh[j] == d.wh[at]).all(axis=1))
+            if reuse.any():
+                reuse[reuse] = self.model.same_rows(at[reuse], g.model, j[reuse])
+        if reuse is None or not reuse.any():
+            cut = self._cut(feats, origin_px, d.wh[at], off)
+            return self.model.respond(cut, keep=True, rows=None if every else at, more=more)
+        out = np.empty((len(at), self.window, self.window), np.float32)
+        rest = ~reuse
+        if rest.any():
+            cut = self._cut(feats, origin_px[rest], d.wh[at][rest], off)
+            out[rest] = self.model.respond(cut, keep=True, rows=at[rest], more=more)
+        self.model.keep(at[reuse], g.zf[j[reuse]], g.zz[j[reuse]], more=more or rest.any())
+        out[reuse] = g.response[j[reuse]]
+        self.reused += int(reuse.sum())
+        return out
+
+    def respond_ahead(self, frame_bgr: np.ndarray, origin: tuple[int, int], pos: np.ndarray,
+                      score: np.ndarray, rows: np.ndarray,
+                      stop: Callable[[], bool] | None = None, chunk: int = 96) -> int:
+        """Before the merged state of the frame just proposed comes, the appearance
+        responses of the targets at ``rows`` on the next frame's pixels (the last
+        :meth:`look`, ``frame_bgr`` at ``origin``), guessing that the state keeps every
+        target at ``pos`` ``(N, 2)`` px with score ``score`` ``(N,)`` (what was
+        proposed): their velocities and windows follow (:meth:`Dynamics.advance`), and
+        those that may learn (:meth:`Dynamics.update_mask`) learn with the filters
+        :meth:`learn_ahead` prepared, into copies of their models. The next
+        :meth:`search` takes a response only where the window, the box and the model
+        rows turn out bit for bit as guessed, so the tracks do not change. In chunks of
+        ``chunk`` targets, until ``stop()`` (the state is in). Returns the targets
+        responded; none (0) without a look at these pixels, a learning ahead to guess
+        with, a KCF model, or with windows at their targets' own scale or the flow's
+        move for every target (``appearance.scale``, ``motion.flow = "always"``)."""
+        self._guess = None
+        look, a, d = self._look, self.config.appearance, self.dyn
+        rows = np.asarray(rows, np.int64).reshape(-1)
+        if (look is None or look.frame is not frame_bgr
+                or look.origin != (int(origin[0]), int(origin[1])) or not rows.size
+                or not isinstance(self.model, KCF) or a.scale
+                or self.config.motion.flow == "always"
+                or (a.learning_rate > 0 and self._ahead is None)):
+            return 0
+        nxt = Dynamics.from_state(d.state(), self.config, d.size)
+        nxt.advance(np.asarray(pos, np.float64).reshape(-1, 2), np.asarray(score, np.float64))
+        model = self.model.take(rows)
+        if a.learning_rate > 0:  # as learn() with the filters prepared ahead
+            ids, _, filters, src = self._ahead
+            prepared = np.zeros(len(d), bool)
+            prepared[np.arange(len(d)) if src is None else src] = True
+            learn = np.flatnonzero((nxt.update_mask() & prepared)[rows])
+            model.update_prepared(filters, learn, rows[learn], rate=a.learning_rate)
+        origin_px = np.rint(nxt.predicted()[rows]).astype(np.int64)
+        wh = nxt.wh[rows]
+        off = np.asarray(look.origin, np.int64)
+        response = np.empty((rows.size, self.window, self.window), np.float32)
+        done = 0
+        while done < rows.size:
+            sl = slice(done, min(done + chunk, rows.size))
+            response[sl] = model.respond(self._cut(look.feats, origin_px[sl], wh[sl], off),
+                                         keep=True, rows=np.arange(sl.start, sl.stop),
+                                         more=done > 0)
+            done = sl.stop
+            if stop is not None and done < rows.size and stop():
+                break
+        zf, zz = model.kept()
+        self._guess = _Guess(feats=look.feats, ids=d.ids[rows[:done]].copy(),
+                             origin=origin_px[:done], wh=wh[:done],
+                             model=model.take(np.arange(done)) if done < rows.size else model,
+                             response=response[:done], zf=zf[:done], zz=zz[:done])
+        self.guessed += done
+        return done
 
     def solve(self, s: Search, others: Candidates | None = None,
               others_origin: np.ndarray | None = None) -> Proposal:
