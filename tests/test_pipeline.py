@@ -89,6 +89,18 @@ def test_run_equals_track_on_a_generated_scene(tmp_path):
     assert r.returncode == 0, r.stderr + r.stdout
     assert "2x2@x=" in r.stdout and "@y=" in r.stdout, r.stdout
     _assert_same(ref, balanced, frames=20)
+    # workers of one thread that respond ahead of the state: the same file, byte for byte
+    config = tmp_path / "ahead.toml"
+    config.write_text("[compute]\nthreads = 1\n[pipeline]\nrespond_ahead = true\n")
+    ahead = tmp_path / "ahead.csv"
+    r = _cli("run", str(video), "--seeds", str(scene / "seeds.csv"), "--out", str(ahead),
+             "--workers", "2", "--tiles", "2x2", "--config", str(config), "--verbose")
+    assert r.returncode == 0, r.stderr + r.stdout
+    assert ahead.read_bytes() == out.read_bytes()
+    counts = [tuple(map(int, m)) for m in re.findall(
+        r"(\d+) responded ahead of the state \((\d+) taken\)", r.stdout + r.stderr)]
+    assert counts and sum(c[0] for c in counts) > 0, r.stdout + r.stderr
+    assert sum(c[1] for c in counts) > 0.5 * sum(c[0] for c in counts), counts
     # people walked in: the detector (on by default) found them in the tiles as in one
     # process, tentative first
     t = read_tracks(out)

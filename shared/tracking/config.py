@@ -306,11 +306,12 @@ class PipelineConfig(_Model):
                               "long for a live neighbour tile's ghosts (the candidates of its "
                               "targets in this tile's region), then solves with those "
                               "targets fixed at their predictions (counted)")
-    respond_ahead: bool = Field(True, description="while the merger's state is on its way, "
-                                "a worker with one thread responds on the next crop for its "
-                                "own targets, guessing the state keeps its answers; the "
-                                "search takes only what the state bears out, bit for bit "
-                                "(docs/PIPELINE.md, 'One frame')")
+    respond_ahead: bool = Field(False, description="while the merger's state is on its "
+                                "way, a worker responds on the next crop for its own targets, "
+                                "guessing the state keeps its answers; the search takes only "
+                                "what the state bears out, bit for bit (docs/PIPELINE.md, 'One "
+                                "frame'). Off: on emulated hosts the guess costs as much CPU "
+                                "as it saves (docs/PIPELINE.md, 'Session 16')")
     checkpoint_every: int = Field(10, ge=1, le=100_000, description="frames: each tile's "
                                   "region's models go to the merger this often (what a "
                                   "worker taking the tile over starts from)")
