@@ -145,6 +145,17 @@ def _tiled_run(truth, grid, config, births=None, seeded=None, moves=None, ahead=
     return seeds, out, handed
 
 
+def _two_by_two(frames: int, n: int, seed: int):
+    """A drifting crowd (:func:`_crowd`) on 2x2 tiles with the default configuration:
+    ``(truth, config, grid, seeds, size, halo, margin)``."""
+    truth = _crowd(frames=frames, n=n, seed=seed)
+    config = TrackerConfig()
+    seeds = Seeds(ids=np.arange(n) + 100, xy=truth[0].copy(), wh=np.full((n, 2), SIZE))
+    size = stream_size(seeds)
+    return (truth, config, Grid(W, H, 2, 2), seeds, size, halo_width(config, size),
+            crop_margin(config, size))
+
+
 def _visible(truth, f, seeded, births):
     """Positions drawn in frame ``f``: the seeds, and the born once their frame has come."""
     keep = [i for i in range(truth.shape[1]) if i < seeded or births.get(i, 10**9) <= f]
@@ -177,12 +188,7 @@ def test_a_target_born_in_a_neighbour_s_tile_is_a_replica_with_a_blank_model():
     """Born at frame 1, one person inside tile 0 and one in tile 1 within tile 0's halo:
     tile 0 learns the first's model and gives the second, a replica whose owner (tile 1)
     learns it, a blank one."""
-    truth = _crowd(frames=2, n=34, seed=3)
-    config = TrackerConfig()
-    grid = Grid(W, H, 2, 2)
-    seeds = Seeds(ids=np.arange(34) + 100, xy=truth[0].copy(), wh=np.full((34, 2), SIZE))
-    size = stream_size(seeds)
-    halo, margin = halo_width(config, size), crop_margin(config, size)
+    truth, config, grid, seeds, size, halo, margin = _two_by_two(frames=2, n=34, seed=3)
     x1 = grid.rect(0)[2]
     born_xy = np.array([[x1 - 40.0, 30.0], [x1 + 0.5 * halo, 30.0]])
     assert grid.tile_of(born_xy).tolist() == [0, 1]
@@ -647,12 +653,7 @@ def test_ghosts_round_trip_and_reject_bad_ones():
 def test_a_replica_without_its_owners_ghosts_is_fixed_at_its_prediction():
     """A tile solved without a neighbour's ghosts (a lost message): its replicas take one
     candidate each, at their predicted positions, and the owned targets still answer."""
-    truth = _crowd(frames=3, n=40, seed=5)
-    config = TrackerConfig()
-    grid = Grid(W, H, 2, 2)
-    seeds = Seeds(ids=np.arange(40) + 100, xy=truth[0].copy(), wh=np.full((40, 2), SIZE))
-    size = stream_size(seeds)
-    halo, margin = halo_width(config, size), crop_margin(config, size)
+    truth, config, grid, seeds, size, halo, margin = _two_by_two(frames=3, n=40, seed=5)
     img = _frame(truth[0], 0)
     x0, y0, x1, y1 = grid.crop(0, margin)
     tt = TileTracker(0, grid, config, seeds, img[y0:y1, x0:x1], (x0, y0), size, halo)

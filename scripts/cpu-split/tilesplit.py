@@ -43,7 +43,7 @@ def _install() -> None:
         tiled.TileTracker: ("prepare", "finish", "apply", "admit", "learn_ahead", "handoff",
                             "_ghosts", "needs_models", "needs", "_offered", "_take_models", "look",
                             "owns", "region", "_in_other_region"),
-        tracker.Tracker: ("search", "_search_rows", "solve", "pair_matrix", "learn",
+        tracker.Tracker: ("search", "_search", "_search_rows", "solve", "pair_matrix", "learn",
                           "learn_ahead", "learn_afresh", "_static", "_cut", "select", "birth",
                           "add_unmodelled", "add", "relearn", "respond_ahead", "_respond"),
         dynamics.Dynamics: ("neighbour_prediction", "load", "keep", "extend", "footprints",

@@ -452,6 +452,14 @@ class Tracker:
         :class:`Search` to ``on_early`` before the others are searched (a tile sends its
         neighbours the candidates they wait for as soon as it has them). Each target's
         search is its own, so the Search returned is the same, bit for bit."""
+        try:
+            return self._search(frame_bgr, origin, feats, rows, early, on_early)
+        finally:
+            self._guessing = None  # a guess serves one search
+
+    def _search(self, frame_bgr: np.ndarray, origin: tuple[int, int],
+                feats: np.ndarray | None, rows: np.ndarray | None, early: np.ndarray | None,
+                on_early: Callable[[Search], None] | None) -> Search:
         cfg, d = self.config, self.dyn
         off = np.asarray(origin, np.int64)
         looked = self._looked(frame_bgr, origin)
