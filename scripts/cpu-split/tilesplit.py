@@ -49,7 +49,7 @@ def _install() -> None:
         dynamics.Dynamics: ("neighbour_prediction", "load", "keep", "extend", "footprints",
                             "update_mask"),
         appearance.KCF: ("respond", "prepare_update", "update_prepared", "init", "select",
-                         "extend", "assign", "take", "update", "same_rows", "keep", "kept"),
+                         "extend", "assign", "take", "update", "keep", "kept"),
         entries.MotionPeaks: ("__call__",),
         occlusion.StaticAge: ("update", "share"),
     }

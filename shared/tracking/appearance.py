@@ -654,18 +654,6 @@ class KCF(_Batched):
                           "zz": np.zeros(len(self), np.float32)}
         self._last["zf"][rows], self._last["zz"][rows] = zf, zz
 
-    def same_rows(self, rows: np.ndarray, other: KCF, other_rows: np.ndarray) -> np.ndarray:
-        """``(K,)`` bool: which of this model's targets at ``rows`` are bit for bit
-        ``other``'s at ``other_rows`` (filters, weights and norms)."""
-        k = len(rows)
-        same = np.ones(k, bool)
-        if not k:
-            return same
-        for name in self._ARRAYS:
-            mine, theirs = getattr(self, name)[rows], getattr(other, name)[other_rows]
-            same &= (mine.reshape(k, -1) == theirs.reshape(k, -1)).all(axis=1)
-        return same
-
     def update_from_last(self, mask: np.ndarray, rate=None) -> None:
         """:meth:`update` with the patches of the last ``respond(..., keep=True)``, for the
         targets in ``mask`` (``(N,)`` bool) — those whose new window is the one searched."""

@@ -172,7 +172,8 @@ class _Guess:
     for the targets ``ids`` ``(K,)``, their window centres ``origin`` ``(K, 2)`` int64 px
     and boxes ``wh`` ``(K, 2)``, the models they would have then (``model``, K targets),
     the responses ``(K, W, W)`` on the looked-at ``feats`` (by identity) and the windows'
-    spectra and norms kept for learning (``zf``, ``zz``)."""
+    spectra and norms kept for learning (``zf``, ``zz``). :meth:`Tracker.learn` then
+    notes which of them have their guessed model (:attr:`Tracker._as_guessed`)."""
 
     feats: np.ndarray
     ids: np.ndarray
@@ -182,6 +183,15 @@ class _Guess:
     response: np.ndarray
     zf: np.ndarray
     zz: np.ndarray
+    learnt: np.ndarray  # (K,) bool: whose guessed model learnt (the others are as they were)
+
+    def rows(self, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Index of each of ``ids`` here, and whether it was guessed."""
+        if not len(self.ids):
+            return np.zeros(len(ids), np.int64), np.zeros(len(ids), bool)
+        order = np.argsort(self.ids)
+        j = order[np.minimum(np.searchsorted(self.ids[order], ids), len(order) - 1)]
+        return j, self.ids[j] == ids
 
 
 def _joined(a: Search, b: Search) -> Search:
@@ -324,6 +334,8 @@ class Tracker:
         self._look: _Look | None = None  # the next frame's pixel work, done ahead (look)
         self._guess: _Guess | None = None  # the next frame's responses, done ahead
         self._guessing: _Guess | None = None  # the guess the search under way may take
+        # ids whose model is bit for bit the guess's, as learn() left them (None: unknown)
+        self._as_guessed: np.ndarray | None = None
         self.guessed = 0  # targets responded ahead (respond_ahead), in all
         self.reused = 0  # of them, responses the searches took
         feats = features(first_frame)
@@ -455,7 +467,7 @@ class Tracker:
         try:
             return self._search(frame_bgr, origin, feats, rows, early, on_early)
         finally:
-            self._guessing = None  # a guess serves one search
+            self._guessing = self._as_guessed = None  # a guess serves one search
 
     def _search(self, frame_bgr: np.ndarray, origin: tuple[int, int],
                 feats: np.ndarray | None, rows: np.ndarray | None, early: np.ndarray | None,
@@ -546,17 +558,15 @@ class Tracker:
                  origin_px: np.ndarray, every: bool, more: bool) -> np.ndarray:
         """The appearance responses ``(K, W, W)`` of the targets at ``at`` with windows
         centred at ``origin_px``, keeping their spectra for learning: taken from the guess
-        made ahead (:meth:`respond_ahead`) for each target whose window centre, box and
-        model are bit for bit those it guessed, computed for the others."""
+        made ahead (:meth:`respond_ahead`) for each target whose window centre and box are
+        those it guessed and whose model :meth:`learn` left as guessed, computed for the
+        others."""
         d, g = self.dyn, self._guessing
         reuse = None
-        if g is not None and len(at) and len(g.ids):
-            order = np.argsort(g.ids)
-            j = order[np.minimum(np.searchsorted(g.ids[order], d.ids[at]), len(order) - 1)]
-            reuse = ((g.ids[j] == d.ids[at]) & (g.origin[j] == origin_px).all(axis=1)
-                     & (g.wh[j] == d.wh[at]).all(axis=1))
-            if reuse.any():
-                reuse[reuse] = self.model.same_rows(at[reuse], g.model, j[reuse])
+        if g is not None and self._as_guessed is not None and len(at) and len(g.ids):
+            j, found = g.rows(d.ids[at])
+            reuse = (found & np.isin(d.ids[at], self._as_guessed)
+                     & (g.origin[j] == origin_px).all(axis=1) & (g.wh[j] == d.wh[at]).all(axis=1))
         if reuse is None or not reuse.any():
             cut = self._cut(feats, origin_px, d.wh[at], off)
             return self.model.respond(cut, keep=True, rows=None if every else at, more=more)
@@ -580,13 +590,15 @@ class Tracker:
         proposed): their velocities and windows follow (:meth:`Dynamics.advance`), and
         those that may learn (:meth:`Dynamics.update_mask`) learn with the filters
         :meth:`learn_ahead` prepared, into copies of their models. The next
-        :meth:`search` takes a response only where the window, the box and the model
-        rows turn out bit for bit as guessed, so the tracks do not change. In chunks of
+        :meth:`search` takes a response only where the window and the box turn out as
+        guessed and :meth:`learn` left the model as guessed (the same filters blended into
+        the same model, which it then copies; or neither learnt), so the tracks do not
+        change. In chunks of
         ``chunk`` targets, until ``stop()`` (the state is in). Returns the targets
         responded; none (0) without a look at these pixels, a learning ahead to guess
         with, a KCF model, or with windows at their targets' own scale or the flow's
         move for every target (``appearance.scale``, ``motion.flow = "always"``)."""
-        self._guess = None
+        self._guess = self._as_guessed = None
         look, a, d = self._look, self.config.appearance, self.dyn
         rows = np.asarray(rows, np.int64).reshape(-1)
         if (look is None or look.frame is not frame_bgr
@@ -598,11 +610,13 @@ class Tracker:
         nxt = Dynamics.from_state(d.state(), self.config, d.size)
         nxt.advance(np.asarray(pos, np.float64).reshape(-1, 2), np.asarray(score, np.float64))
         model = self.model.take(rows)
+        learnt = np.zeros(rows.size, bool)
         if a.learning_rate > 0:  # as learn() with the filters prepared ahead
             ids, _, filters, src = self._ahead
             prepared = np.zeros(len(d), bool)
             prepared[np.arange(len(d)) if src is None else src] = True
-            learn = np.flatnonzero((nxt.update_mask() & prepared)[rows])
+            learnt = (nxt.update_mask() & prepared)[rows]
+            learn = np.flatnonzero(learnt)
             model.update_prepared(filters, learn, rows[learn], rate=a.learning_rate)
         origin_px = np.rint(nxt.predicted()[rows]).astype(np.int64)
         wh = nxt.wh[rows]
@@ -621,7 +635,8 @@ class Tracker:
         self._guess = _Guess(feats=look.feats, ids=d.ids[rows[:done]].copy(),
                              origin=origin_px[:done], wh=wh[:done],
                              model=model.take(np.arange(done)) if done < rows.size else model,
-                             response=response[:done], zf=zf[:done], zz=zz[:done])
+                             response=response[:done], zf=zf[:done], zz=zz[:done],
+                             learnt=learnt[:done])
         self.guessed += done
         return done
 
@@ -915,6 +930,8 @@ class Tracker:
         new.init(self._cut(feats, self.dyn.pos[which], self.dyn.wh[which], off))
         rows = np.flatnonzero(which)
         self.model.assign(rows, new)
+        if self._as_guessed is not None:  # not the guess's any more
+            self._as_guessed = np.setdiff1d(self._as_guessed, self.dyn.ids[rows])
         self._origin[rows] = np.rint(self.dyn.pos[rows]).astype(np.int64)
 
     def _learn_new(self, xy: np.ndarray, wh: np.ndarray) -> None:
@@ -999,7 +1016,24 @@ class Tracker:
 
     def learn(self, ok: np.ndarray) -> None:
         """Update the appearance models of the targets in ``ok`` ``(N,)`` at their current
-        positions, from the last proposed frame's features."""
+        positions, from the last proposed frame's features (after :meth:`respond_ahead`,
+        noting which models are then the guess's)."""
+        g = self._guess
+        written = np.zeros(len(self.dyn), bool)  # models changed here
+        copied = np.zeros(len(self.dyn), bool)  # given the guess's learnt model
+        try:
+            self._learn(ok, g, written, copied)
+        finally:
+            if g is not None:  # which models are now the guess's, bit for bit
+                j, found = g.rows(self.dyn.ids)
+                same = found & ((~g.learnt[j] & ~written) | copied)
+                self._as_guessed = np.sort(self.dyn.ids[same])
+
+    def _learn(self, ok: np.ndarray, g: _Guess | None, written: np.ndarray,
+               copied: np.ndarray) -> None:
+        """:meth:`learn`, marking the rows whose models it changes in ``written`` and
+        those it gave the learnt model of the guess ``g`` (the same filters blended into
+        the same model: a copy, not the blend again) in ``copied``."""
         a = self.config.appearance
         ahead, self._ahead = self._ahead, None
         if a.learning_rate <= 0 or not len(self.dyn) or not ok.any() or self._feats is None:
@@ -1013,12 +1047,20 @@ class Tracker:
             order = np.argsort(ids, kind="stable")
             at = order[np.clip(np.searchsorted(ids[order], self.dyn.ids), 0, len(ids) - 1)]
             hit = ok & (ids[at] == self.dyn.ids) & np.all(px[at] == np.floor(pos + 0.5), axis=1)
+            if g is not None:  # blended with these filters by the guess already
+                j, found = g.rows(self.dyn.ids)
+                copied[:] = hit & found & g.learnt[j]
+                rows = np.flatnonzero(copied)
+                self.model.assign(rows, g.model, j[rows])
+                hit = hit & ~copied
             rows = np.flatnonzero(hit)
             self.model.update_prepared(filters, rows, at[rows] if src is None else src[at[rows]],
                                        rate=a.learning_rate)
-            ok = ok & ~hit
+            written |= hit | copied
+            ok = ok & ~hit & ~copied
             if not ok.any():
                 return
+        written |= ok
         # a target whose rounded position is its search window's centre learns from the
         # features the search already computed; the others from a new cut
         same = np.all(np.floor(pos + 0.5) == self._origin, axis=1)
