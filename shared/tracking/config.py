@@ -310,8 +310,8 @@ class PipelineConfig(_Model):
                                 "way, a worker responds on the next crop for its own targets, "
                                 "guessing the state keeps its answers; the search takes only "
                                 "what the state bears out, bit for bit (docs/PIPELINE.md, 'One "
-                                "frame'). Off: on emulated hosts the guess costs as much CPU "
-                                "as it saves (docs/PIPELINE.md, 'Session 16')")
+                                "frame'). Off: on emulated hosts under a CPU quota the guess "
+                                "costs more than it saves (docs/PIPELINE.md, 'Session 16')")
     checkpoint_every: int = Field(10, ge=1, le=100_000, description="frames: each tile's "
                                   "region's models go to the merger this often (what a "
                                   "worker taking the tile over starts from)")
