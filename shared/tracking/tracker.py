@@ -593,11 +593,11 @@ class Tracker:
         :meth:`search` takes a response only where the window and the box turn out as
         guessed and :meth:`learn` left the model as guessed (the same filters blended into
         the same model, which it then copies; or neither learnt), so the tracks do not
-        change. In chunks of
-        ``chunk`` targets, until ``stop()`` (the state is in). Returns the targets
-        responded; none (0) without a look at these pixels, a learning ahead to guess
-        with, a KCF model, or with windows at their targets' own scale or the flow's
-        move for every target (``appearance.scale``, ``motion.flow = "always"``)."""
+        change. In chunks of ``chunk`` targets, until ``stop()`` (the state is in).
+        Returns the targets responded; none (0) without a look at these pixels, a
+        learning ahead to guess with, a KCF model, or with windows at their targets' own
+        scale or the flow's move for every target (``appearance.scale``, ``motion.flow =
+        "always"``)."""
         self._guess = self._as_guessed = None
         look, a, d = self._look, self.config.appearance, self.dyn
         rows = np.asarray(rows, np.int64).reshape(-1)
