@@ -58,7 +58,7 @@ def _install() -> None:
             cpusplit.wrap(owner, n, f"{owner.__name__}.{n}", always=True)
     for module, names in ((tracker, ("features", "candidates", "solve_bqp", "grey", "_joined",
                                      "_assemble", "subpixel_shift", "candidate_pairs")),
-                          (tiled, ("_replica_candidates", "_lookup", "_subset", "_block_rows",
+                          (tiled, ("_replica_candidates", "index_of", "_subset", "_block_rows",
                                    "_in_region", "subpixel_shift", "tile_parts")),
                           (dynamics, ("coherence", "neighbour_weights"))):
         for n in names:

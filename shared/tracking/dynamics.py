@@ -18,10 +18,20 @@ from scipy.spatial import cKDTree
 from crowdtrack.tracking.config import TrackerConfig
 from crowdtrack.tracking.groups import coherence, group_edges, neighbour_weights
 
-__all__ = ["PER_TARGET", "Dynamics"]
+__all__ = ["PER_TARGET", "Dynamics", "index_of"]
 
 #: arrays with targets on axis 0, as they travel in :meth:`Dynamics.state`
 PER_TARGET = ("ids", "pos", "wh", "vel", "low", "score", "age", "history", "hits")
+
+
+def index_of(ids: np.ndarray, wanted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Index into ``ids`` ``(N,)`` (distinct) of each of ``wanted`` ``(K,)``, and whether it
+    was found (``(K,)`` int64, ``(K,)`` bool; the index is meaningless where not)."""
+    if not len(ids):
+        return np.zeros(len(wanted), np.int64), np.zeros(len(wanted), bool)
+    order = np.argsort(ids, kind="stable")
+    where = np.minimum(np.searchsorted(ids[order], wanted), len(ids) - 1)
+    return order[where], ids[order][where] == wanted
 
 
 class Dynamics:

@@ -41,7 +41,7 @@ from crowdtrack.tracking.appearance import KCF, NCC
 from crowdtrack.tracking.camera import AUTO_ANCHOR, window_anchor
 from crowdtrack.tracking.candidates import Candidates, subpixel_shift
 from crowdtrack.tracking.config import TrackerConfig
-from crowdtrack.tracking.dynamics import PER_TARGET, Dynamics
+from crowdtrack.tracking.dynamics import PER_TARGET, Dynamics, index_of
 from crowdtrack.tracking.entries import MotionPeaks, Peaks, detect, head_climb, user_id_problem
 from crowdtrack.tracking.flow import FlowMoves
 from crowdtrack.tracking.pairwise import pair_matrix, proximity_pairs
@@ -108,16 +108,6 @@ def neighbours(grid: Grid, tile: int, halo: float) -> list[int]:
 def _overlap(a, b, gap: float) -> bool:
     """Whether rectangles ``a`` and ``b`` ``(x0, y0, x1, y1)`` come within ``gap`` px."""
     return a[0] < b[2] + gap and b[0] < a[2] + gap and a[1] < b[3] + gap and b[1] < a[3] + gap
-
-
-def _lookup(ids: np.ndarray, wanted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Index into ``ids`` of each of ``wanted``, and whether it was found."""
-    order = np.argsort(ids, kind="stable")
-    where = np.minimum(np.searchsorted(ids[order], wanted), max(len(ids) - 1, 0))
-    if not len(ids):
-        return np.zeros(len(wanted), np.int64), np.zeros(len(wanted), bool)
-    found = ids[order][where] == wanted
-    return order[where], found
 
 
 def model_check(config: TrackerConfig, size: float):
@@ -263,7 +253,7 @@ class TileTracker:
             ids, model = checkpoint[:2]
             cls_ = KCF if config.appearance.model == "kcf" else NCC
             saved = cls_.from_state(model)
-            where, found = _lookup(np.asarray(ids, np.int64), obj.tracker.dyn.ids)
+            where, found = index_of(np.asarray(ids, np.int64), obj.tracker.dyn.ids)
             if len(checkpoint) > 2 and checkpoint[2] is not None:  # blank rows: replicas
                 found &= np.asarray(checkpoint[2], bool).reshape(-1)[where]
             obj.tracker.model.assign(np.flatnonzero(found), saved, where[found])
@@ -468,7 +458,7 @@ class TileTracker:
         t = self.tracker
         owned_before = self._owned
         self._answer = None
-        at, found = _lookup(state["ids"], t.dyn.ids)
+        at, found = index_of(state["ids"], t.dyn.ids)
         if not found.all():
             keep = np.flatnonzero(found)
             t.select(keep)
@@ -485,7 +475,7 @@ class TileTracker:
     def handoff(self, ids: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray] | None]:
         """The appearance models of the targets ``ids``: ``(ids, model state)`` — one
         model holding them in that order (:meth:`KCF.state`), None for none."""
-        at, found = _lookup(self.tracker.dyn.ids, np.asarray(ids, np.int64))
+        at, found = index_of(self.tracker.dyn.ids, np.asarray(ids, np.int64))
         at = at[found]
         if not at.size:
             return np.zeros(0, np.int64), None
@@ -495,7 +485,7 @@ class TileTracker:
         """Ids entering this tile's region with ``state``: their models must come from
         their owners before :meth:`admit`."""
         inside = self.region(state["pos"])
-        _, known = _lookup(self.tracker.dyn.ids, state["ids"])
+        _, known = index_of(self.tracker.dyn.ids, state["ids"])
         return np.asarray(state["ids"])[inside & ~known]
 
     def needs_models(self, state: Mapping[str, np.ndarray]) -> np.ndarray:
@@ -505,7 +495,7 @@ class TileTracker:
         ids = np.asarray(state["ids"])
         if not ids.size:
             return ids
-        at, known = _lookup(self.tracker.dyn.ids, ids)
+        at, known = index_of(self.tracker.dyn.ids, ids)
         had = known & (self._owned[at] if len(self._owned) else False)
         return ids[self.owns(state["pos"]) & ~had & (np.asarray(state["age"]) > 0)]
 
@@ -529,14 +519,14 @@ class TileTracker:
         if missing and not relearn:
             raise KeyError(f"tile {self.tile}: no model for entering targets {missing[:5]}")
         # targets held as replicas that this tile now owns: their owners' models
-        _, rows = _lookup(np.asarray(sorted(wanted), np.int64), t.dyn.ids)
+        _, rows = index_of(np.asarray(sorted(wanted), np.int64), t.dyn.ids)
         rows = np.flatnonzero(rows)
         if rows.size:
             self._take_models(rows, models)
         new = self.needs(state)
         if not new.size:
             return
-        at, _ = _lookup(state["ids"], new)
+        at, _ = index_of(state["ids"], new)
         born = np.asarray(state["age"])[at] == 0  # born on this frame: nobody has a model
         if born.any():
             b = at[born]
@@ -650,7 +640,7 @@ def _replica_candidates(ids: np.ndarray, predicted: np.ndarray, ghosts
         pos = np.concatenate([g.pos for g in sets]).reshape(-1, 2)
         cost = np.concatenate([g.cost for g in sets])
         origin = np.concatenate([g.origin for g in sets]).reshape(-1, 2)
-        at, found = _lookup(np.concatenate([g.ids for g in sets]), np.asarray(ids, np.int64))
+        at, found = index_of(np.concatenate([g.ids for g in sets]), np.asarray(ids, np.int64))
         k = np.where(found, sizes[at], 1)
     else:
         sizes, cost = np.zeros(0, np.int64), np.zeros(0)
@@ -708,7 +698,7 @@ def iter_tile_parts(state: Mapping[str, np.ndarray], grid: Grid, halo: float
     edge_len = np.asarray(state["edge_len"], float).reshape(-1)
     per_target = [k for k in state if k not in ("edges", "edge_len", "ended", "frame")]
     # each edge's ends as rows of the state (-1: not a target of it): once for all tiles
-    at_end, found = _lookup(np.asarray(state["ids"], np.int64), edges.reshape(-1))
+    at_end, found = index_of(np.asarray(state["ids"], np.int64), edges.reshape(-1))
     known = found.reshape(-1, 2).all(axis=1)
     ends = np.where(known[:, None], at_end.reshape(-1, 2), 0)
     for t in range(grid.tiles):
@@ -912,7 +902,7 @@ class TileMerger:
         answered = np.zeros(len(d), bool)
         foreign = 0
         for tile, a in answers.items():
-            at, found = _lookup(d.ids, a.ids)
+            at, found = index_of(d.ids, a.ids)
             mine = found & (owner[at] == tile)
             foreign += int((~mine).sum())
             pos[at[mine]], score[at[mine]] = a.pos[mine], a.score[mine]

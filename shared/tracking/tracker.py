@@ -45,7 +45,7 @@ from crowdtrack.tracking.candidates import (
     subpixel_shift,
 )
 from crowdtrack.tracking.config import TrackerConfig
-from crowdtrack.tracking.dynamics import Dynamics
+from crowdtrack.tracking.dynamics import Dynamics, index_of
 from crowdtrack.tracking.entries import MotionPeaks, Peaks, detect, head_climb, user_id_problem
 from crowdtrack.tracking.flow import FlowMoves, grey
 from crowdtrack.tracking.occlusion import StaticAge
@@ -187,11 +187,7 @@ class _Guess:
 
     def rows(self, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Index of each of ``ids`` here, and whether it was guessed."""
-        if not len(self.ids):
-            return np.zeros(len(ids), np.int64), np.zeros(len(ids), bool)
-        order = np.argsort(self.ids)
-        j = order[np.minimum(np.searchsorted(self.ids[order], ids), len(order) - 1)]
-        return j, self.ids[j] == ids
+        return index_of(self.ids, ids)
 
 
 def _joined(a: Search, b: Search) -> Search:
@@ -925,11 +921,8 @@ class Tracker:
         models learnt from the last frame's pixels at their current positions."""
         if not which.any():
             return
-        feats, off = self._feats
-        new = make_model(self.config, self.window, self.size)
-        new.init(self._cut(feats, self.dyn.pos[which], self.dyn.wh[which], off))
         rows = np.flatnonzero(which)
-        self.model.assign(rows, new)
+        self.model.assign(rows, self._learnt(self.dyn.pos[which], self.dyn.wh[which]))
         if self._as_guessed is not None:  # not the guess's any more
             self._as_guessed = np.setdiff1d(self._as_guessed, self.dyn.ids[rows])
         self._origin[rows] = np.rint(self.dyn.pos[rows]).astype(np.int64)
@@ -937,9 +930,7 @@ class Tracker:
     def _learn_new(self, xy: np.ndarray, wh: np.ndarray) -> None:
         """Append models learnt from the last frame's pixels at ``xy`` ``(K, 2)`` px for
         targets of box sizes ``wh`` ``(K, 2)``."""
-        feats, off = self._feats
-        new = make_model(self.config, self.window, self.size)
-        new.init(self._cut(feats, xy, wh, off))
+        new = self._learnt(xy, wh)
         if len(self.model):
             self.model.extend(new)
         else:
@@ -952,10 +943,15 @@ class Tracker:
         self._extend_blank(len(learn))
         rows = np.flatnonzero(learn)
         if rows.size:
-            feats, off = self._feats
-            new = make_model(self.config, self.window, self.size)
-            new.init(self._cut(feats, xy[rows], wh[rows], off))
-            self.model.assign(first + rows, new)
+            self.model.assign(first + rows, self._learnt(xy[rows], wh[rows]))
+
+    def _learnt(self, xy: np.ndarray, wh: np.ndarray) -> KCF | NCC:
+        """A model of targets at ``xy`` ``(K, 2)`` px with boxes ``wh`` learnt from the
+        last frame's pixels."""
+        feats, off = self._feats
+        new = make_model(self.config, self.window, self.size)
+        new.init(self._cut(feats, xy, wh, off))
+        return new
 
     def relearn(self, state) -> None:
         """Append targets (per-target arrays as in :meth:`Dynamics.state`) whose models are
