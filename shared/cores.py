@@ -4,6 +4,8 @@
 pod with a CPU limit) or on an emulated host of ``crowdtrack bench scale`` may run on
 fewer: its cgroup caps it at ``quota / period`` cores. Thread pools sized by the
 machine's count then only add hand-overs between threads that share the same slice.
+OpenCV's own pool is one of them (:func:`size_opencv`): it counts the machine's cores,
+and its threads spin on ``sched_yield`` after each parallel call before they sleep.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from pathlib import Path
 
 from crowdtrack.errors import CrowdtrackError
 
-__all__ = ["CORES_ENV", "available_cores", "cgroup_cpu_limit", "whole_cores"]
+__all__ = ["CORES_ENV", "available_cores", "cgroup_cpu_limit", "size_opencv", "whole_cores"]
 
 _ROOT = Path("/sys/fs/cgroup")
 
@@ -102,3 +104,20 @@ def available_cores() -> int:
     if limit is not None:
         cores = min(cores, whole_cores(limit))
     return max(1, cores)
+
+
+def size_opencv(threads: int) -> None:
+    """Size OpenCV's thread pool to ``threads`` (1: OpenCV runs on the calling thread).
+
+    OpenCV sizes its pool by the machine's cores, not the process's quota. On a host of
+    0.2 cores (``bench scale``) its second thread bought no speed: it shared the one
+    quota, and after each parallel call it spun on ``sched_yield`` before it slept, which
+    on a busy machine hands the core to another process on every call. At 8 emulated
+    hosts that was about a fifth of the workers' CPU (docs/PIPELINE.md, "Session 17").
+    The pixels OpenCV computes are the same with any count."""
+    import cv2
+
+    if threads < 1:
+        raise CrowdtrackError(f"size_opencv: threads {threads}: give 1 or more")
+    if cv2.getNumThreads() != threads:
+        cv2.setNumThreads(threads)

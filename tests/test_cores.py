@@ -92,3 +92,31 @@ def test_a_process_in_a_capped_cgroup_gets_one_thread(tmp_path):
         text, _ = out.communicate(timeout=120)
     assert out.returncode == 0
     assert text.strip() == "1"
+
+
+def test_a_tracker_sizes_opencv_s_pool_to_its_threads():
+    """OpenCV counts the machine's cores; a tracker gives its pool the process's own
+    (``compute.threads``, 0: the cores it may use). On a host of one core that is no pool
+    at all: no second thread spinning on sched_yield between OpenCV's calls."""
+    code = textwrap.dedent("""
+        import sys
+        import cv2
+        import numpy as np
+        from crowdtrack.io.tables import Seeds
+        from crowdtrack.tracking.config import TrackerConfig
+        from crowdtrack.tracking.tracker import Tracker
+
+        seeds = Seeds(ids=np.array([0]), xy=np.array([[40.0, 40.0]]),
+                      wh=np.full((1, 2), 12.0))
+        frame = np.zeros((80, 80, 3), np.uint8)
+        for threads in map(int, sys.argv[1:]):
+            config = TrackerConfig.model_validate({"compute": {"threads": threads}})
+            Tracker(seeds, frame, config)
+            print(cv2.getNumThreads())
+    """)
+    env = {k: v for k, v in os.environ.items() if k != CORES_ENV}
+    env[CORES_ENV] = "1"
+    out = subprocess.run([sys.executable, "-c", code, "3", "0", "2"], env=env,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["3", "1", "2"]  # 0: the one core CROWDTRACK_CORES gives

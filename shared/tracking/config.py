@@ -276,8 +276,9 @@ class ComputeConfig(_Model):
                          "one per core the process may use: its CPU affinity, capped by its "
                          "cgroup's CPU quota rounded up, as in a container with a CPU limit); "
                          "besides them the next frame is decoded and its features computed "
-                         "on a thread, and the detector's pixel stage runs on another; 1: "
-                         "everything on one thread, stage after stage")
+                         "on a thread, and the detector's pixel stage runs on another; OpenCV's "
+                         "own pool gets as many; 1: everything on one thread, stage after "
+                         "stage")
 
     def thread_count(self) -> int:
         """The threads :attr:`threads` asks for, 0 resolved to the cores this process may

@@ -35,6 +35,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from crowdtrack.bqp import solve_bqp
+from crowdtrack.cores import size_opencv
 from crowdtrack.io.tables import Seeds
 from crowdtrack.tracking.appearance import KCF, NCC
 from crowdtrack.tracking.camera import window_anchor
@@ -315,6 +316,7 @@ class Tracker:
     ) -> None:
         self.config = config
         self.on_problem = on_problem
+        size_opencv(config.compute.thread_count())  # OpenCV's pool: the process's cores
         h, w = first_frame.shape[:2]
         self.width, self.height = image_size or (w + int(origin[0]), h + int(origin[1]))
         self.size = float(np.median(seeds.wh)) if size is None else float(size)
