@@ -97,13 +97,21 @@ def _tiled_run(truth, grid, config, births=None, seeded=None, moves=None, ahead=
         img = draw(_visible(truth, f, n, births), f) if img is None else img
         cut = {k: v for k, v in cut.items() if k[0] == id(img)}
         for t in [t for t, g in (moves or {}).items() if g == f]:
-            ids, model = tiles[t].handoff(tiles[t].ids)  # the hand-over checkpoint
+            # the hand-over checkpoint, as a worker sends it: every target of the region,
+            # the models of the modelled ones (the replicas' are blank)
             modelled = tiles[t].modelled()
-            ck = (ids, unpack_model(pack_model(model)), modelled)
+            _, model = tiles[t].handoff(tiles[t].ids[modelled])
+            ck = (tiles[t].ids.copy(), unpack_model(pack_model(model)), modelled)
             state = tile_parts(out[-1].state, grid, halo)[t] if parts else out[-1].state
+            full = tiles[t].handoff(tiles[t].ids)  # every row: what builds before sent
+            old = TileTracker.resume(t, grid, config, state, *crop(img, t), size, halo,
+                                     (*full, modelled),
+                                     anchor=window_anchor(config, seeds.xy, seeds.wh, H))
             tiles[t] = TileTracker.resume(t, grid, config, state, *crop(img, t), size, halo, ck,
                                           anchor=window_anchor(config, seeds.xy, seeds.wh, H))
-            assert tiles[t].restored == int(modelled.sum())
+            assert tiles[t].restored == old.restored == int(modelled.sum())
+            np.testing.assert_array_equal(tiles[t].ids, old.ids)
+            np.testing.assert_array_equal(tiles[t].tracker.model.xf, old.tracker.model.xf)
         if on_ghosts is None:
             answers = propose_tiles({tt.tile: tt for tt in tiles},
                                     {tt.tile: crop(img, tt.tile) for tt in tiles}, f)
@@ -621,10 +629,26 @@ def test_pipeline_messages_round_trip_and_reject_bad_ones():
                        model=pack_model(model.state()),
                        modelled=np.array([True, False, True])).encode())
     np.testing.assert_array_equal(ck.modelled, [True, False, True])
+    np.testing.assert_array_equal(ck.model_ids(), [7, 8, 9])
     wire = ck.to_wire()
     wire["modelled"] = np.array([True])
     with pytest.raises(WireError, match="modelled"):
         parse(encode(wire))
+    # a checkpoint since session 17: the model holds the modelled rows only
+    two = model.take(np.array([0, 2]))
+    slim = parse(Handoff(stream="s", frame=3, tile=0, ids=np.array([7, 8, 9]),
+                         model=pack_model(two.state()),
+                         modelled=np.array([True, False, True])).encode())
+    np.testing.assert_array_equal(slim.model_ids(), [7, 9])
+    np.testing.assert_array_equal(KCF.from_state(unpack_model(slim.model)).xf, two.xf)
+    for modelled in ([True, True, True], [True, False, False]):  # 2 rows fit neither
+        wire = slim.to_wire()
+        wire["modelled"] = np.array(modelled)
+        with pytest.raises(WireError, match="rows"):
+            parse(encode(wire))
+    none = parse(Handoff(stream="s", frame=3, tile=0, ids=np.array([7, 8]),
+                         modelled=np.array([False, False])).encode())
+    assert none.model is None and none.model_ids().size == 0  # only replicas: no model
 
 
 def test_ghosts_round_trip_and_reject_bad_ones():

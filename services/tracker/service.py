@@ -258,7 +258,8 @@ class _Inbox:
                                     f"grid (0..{self.tiles - 1})")
         if models and isinstance(msg, Handoff) and msg.model is not None:
             check = self.model_check
-            problem = check(msg.ids, unpack_model(msg.model)) if check is not None else None
+            problem = (check(msg.model_ids(), unpack_model(msg.model)) if check is not None
+                       else None)
             if problem:
                 return "invalid model", f"frame {msg.frame}, tile {msg.tile}: {problem}"
         return None
@@ -822,12 +823,15 @@ def _next_frame(ctx: _Context, prev: int) -> int | None:
 
 
 def _checkpoint_msg(ctx: _Context, t: int, frame: int) -> tuple[bytes, int]:
-    """Tile ``t``'s region's models as a Handoff after ``frame``, and how many."""
+    """Tile ``t``'s region's models as a Handoff after ``frame``, and how many: every
+    target of the region in order, the model of the modelled ones only (a replica's is
+    blank here: at 2x4 tiles 3 rows in 10, 8.7 kB each at 12 px people)."""
     tt = ctx.trackers[t]
-    ids, model = tt.handoff(tt.ids)
-    return Handoff(stream=ctx.stream, frame=frame, tile=t, ids=ids,
+    modelled = tt.modelled()
+    _, model = tt.handoff(tt.ids[modelled])
+    return Handoff(stream=ctx.stream, frame=frame, tile=t, ids=tt.ids.copy(),
                    model=pack_model(model) if model is not None else None,
-                   modelled=tt.modelled()).encode(), len(ids)
+                   modelled=modelled).encode(), int(modelled.sum())
 
 
 def _adopt(ctx: _Context, f: int, prev: int) -> None:

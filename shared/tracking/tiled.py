@@ -217,7 +217,8 @@ class TileTracker:
         """Take over ``tile`` mid-stream (its worker died): the region's targets with
         everything from the merger's ``state``, appearance models from the tile's last
         ``checkpoint`` ``(ids, model state[, modelled (K,) bool])`` where it has them
-        (``modelled`` False: a replica's blank model, not taken), the others learnt from
+        (``modelled`` False: a replica's blank model, not taken; the model holds either
+        every one of ``ids`` or only the modelled ones, in order), the others learnt from
         ``crop`` (the frame about to be tracked) at their state positions. The
         detector has no past frame: it finds no motion in the first ``gap`` frames.
 
@@ -250,12 +251,19 @@ class TileTracker:
         obj._detector(size)
         obj.restored = 0
         if checkpoint is not None and checkpoint[1] is not None and len(at):
-            ids, model = checkpoint[:2]
+            ids, model = np.asarray(checkpoint[0], np.int64).reshape(-1), checkpoint[1]
             cls_ = KCF if config.appearance.model == "kcf" else NCC
             saved = cls_.from_state(model)
-            where, found = index_of(np.asarray(ids, np.int64), obj.tracker.dyn.ids)
-            if len(checkpoint) > 2 and checkpoint[2] is not None:  # blank rows: replicas
-                found &= np.asarray(checkpoint[2], bool).reshape(-1)[where]
+            mask = (np.asarray(checkpoint[2], bool).reshape(-1)
+                    if len(checkpoint) > 2 and checkpoint[2] is not None else None)
+            every = len(saved) == len(ids)  # else the model holds the modelled rows only
+            if not every and (mask is None or len(saved) != int(mask.sum())):
+                raise ValueError(f"checkpoint: a model of {len(saved)} targets for "
+                                 f"{len(ids)} ids, {'no' if mask is None else int(mask.sum())}"
+                                 " of them modelled")
+            where, found = index_of(ids if every else ids[mask], obj.tracker.dyn.ids)
+            if every and mask is not None:  # blank rows: replicas
+                found &= mask[where]
             obj.tracker.model.assign(np.flatnonzero(found), saved, where[found])
             obj.restored = int(found.sum())
         obj._owned = obj.owns(obj.tracker.dyn.pos)

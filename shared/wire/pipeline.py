@@ -282,8 +282,9 @@ def pack_model(state: dict[str, np.ndarray]) -> dict[str, Any]:
         a = np.asarray(v)
         if a.ndim == 0:
             out[k] = a.item() if a.dtype.kind != "U" else str(a)
-        elif a.dtype.kind == "c":
-            out[k + ".complex"] = _arr(np.stack([a.real, a.imag], axis=-1).astype("<f4"))
+        elif a.dtype.kind == "c":  # complex64's own bytes, seen as (real, imag) pairs
+            c = np.ascontiguousarray(a, "<c8")  # no copy of a contiguous complex64
+            out[k + ".complex"] = c.view("<f4").reshape(*c.shape, 2)
         else:
             out[k] = _arr(a)
     return out
@@ -311,7 +312,9 @@ class Handoff(Message):
         stream, frame, tile: which tile's hand-off after which frame.
         ids: ``(K,)`` the targets, in the model's order.
         model: :func:`pack_model` of one appearance model holding those K targets
-            (absent when K = 0).
+            (absent when K = 0), or, with ``modelled``, only the modelled ones, in the
+            same order (a checkpoint since session 17: a replica's blank rows are not
+            sent); absent too when none is modelled. :meth:`model_ids` says which.
         modelled: ``(K,)`` bool, the targets whose model the tile holds; a checkpoint's
             others are replicas whose models are blank there (optional: absent means
             all).
@@ -332,22 +335,36 @@ class Handoff(Message):
             out["modelled"] = _arr(np.asarray(self.modelled, "|b1"))
         return out
 
+    def model_ids(self) -> np.ndarray:
+        """``(R,)`` the ids of the model's rows, in order: :attr:`ids`, or those of them
+        :attr:`modelled` when the model holds only those (empty without a model)."""
+        if self.model is None:
+            return self.ids[:0]
+        if self.modelled is not None and _model_rows(self.model) != len(self.ids):
+            return self.ids[self.modelled]
+        return self.ids
+
     @classmethod
     def from_wire(cls, wire: dict[str, Any]) -> Handoff:
         f = Fields(cls.kind, wire)
         ids = f.array("ids", "<i8")
         f.unique("ids", ids)
-        model = f.get("model")
-        if ids.size and not isinstance(model, dict):
-            raise WireError(f"{cls.kind}: field 'model': missing for {ids.size} targets")
-        if ids.size:
-            _check_model(f, model, ids.size)
         modelled = None
         if "modelled" in wire:
             modelled = f.array("modelled", "|b1")
             f.same_length({"ids": ids, "modelled": modelled})
+        held = int(modelled.sum()) if modelled is not None else ids.size
+        model = f.get("model")
+        if held and not isinstance(model, dict):
+            raise WireError(f"{cls.kind}: field 'model': missing for {held} targets")
+        if not held or not ids.size:
+            model = None
+        if model is not None:
+            rows = _model_rows(model)
+            # every row, or (a checkpoint) only the modelled ones
+            _check_model(f, model, ids.size if rows == ids.size else held)
         return cls(stream=f.stream(), frame=f.frame(), tile=f.int("tile", lo=0),
-                   ids=ids, model=model if ids.size else None, modelled=modelled)
+                   ids=ids, model=model, modelled=modelled)
 
 
 @register
@@ -404,6 +421,14 @@ class Ghosts(Message):
             raise WireError(f"{cls.kind}: candidate sizes sum to {int(arrays['sizes'].sum())}, "
                             f"{len(arrays['cost'])} candidates sent")
         return cls(stream=f.stream(), frame=f.frame(), tile=f.int("tile", lo=0), **arrays)
+
+
+def _model_rows(model: dict) -> int | None:
+    """The rows of a packed model: its first array's length (None: it has no array)."""
+    for v in model.values():
+        if isinstance(v, np.ndarray) and v.ndim:
+            return int(v.shape[0])
+    return None
 
 
 def _check_model(f: Fields, model: dict, n: int) -> None:
