@@ -25,8 +25,9 @@ PER_TARGET = ("ids", "pos", "wh", "vel", "low", "score", "age", "history", "hits
 
 
 def index_of(ids: np.ndarray, wanted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Index into ``ids`` ``(N,)`` (distinct) of each of ``wanted`` ``(K,)``, and whether it
-    was found (``(K,)`` int64, ``(K,)`` bool; the index is meaningless where not)."""
+    """Index into ``ids`` ``(N,)`` (distinct) of each of ``wanted`` (any shape, e.g.
+    ``(K,)`` or edges ``(E, 2)``), and whether it was found (int64 and bool of
+    ``wanted``'s shape; the index is meaningless where not)."""
     if not len(ids):
         return np.zeros(len(wanted), np.int64), np.zeros(len(wanted), bool)
     order = np.argsort(ids, kind="stable")
@@ -155,11 +156,9 @@ class Dynamics:
         (edges with an end that is not among the targets are dropped)."""
         if not self.edges.size or not len(self.ids):
             return np.zeros((0, 2), np.int64), np.zeros(0)
-        order = np.argsort(self.ids)
-        where = np.clip(np.searchsorted(self.ids[order], self.edges), 0, len(order) - 1)
-        found = self.ids[order][where] == self.edges
+        at, found = index_of(self.ids, self.edges)
         keep = found.all(axis=1)
-        return order[where[keep]], self.edge_len[keep]
+        return at[keep], self.edge_len[keep]
 
     def update_mask(self) -> np.ndarray:
         """``(N,)`` bool: targets whose appearance model may learn this frame — a strong

@@ -1042,9 +1042,8 @@ class Tracker:
         pos = self.dyn.pos
         if ahead is not None and len(ahead[0]):  # learnt ahead where the target ended on
             ids, px, filters, src = ahead       # the pixel expected
-            order = np.argsort(ids, kind="stable")
-            at = order[np.clip(np.searchsorted(ids[order], self.dyn.ids), 0, len(ids) - 1)]
-            hit = ok & (ids[at] == self.dyn.ids) & np.all(px[at] == np.floor(pos + 0.5), axis=1)
+            at, found = index_of(ids, self.dyn.ids)
+            hit = ok & found & np.all(px[at] == np.floor(pos + 0.5), axis=1)
             if g is not None:  # blended with these filters by the guess already
                 j, found = g.rows(self.dyn.ids)
                 copied[:] = hit & found & g.learnt[j]
