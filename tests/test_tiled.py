@@ -674,6 +674,47 @@ def test_ghosts_round_trip_and_reject_bad_ones():
             parse(encode(wire))
 
 
+def test_a_replica_is_held_at_its_owner_s_best_candidate():
+    """Each ghost is its target's least-cost candidate, and a tile holds its replicas
+    there (one candidate each): ghosts with every candidate (a build before session 18
+    sent them) give the tile the same answer, bit for bit."""
+    truth, config, grid, seeds, size, halo, margin = _two_by_two(frames=3, n=40, seed=5)
+    img, nxt = _frame(truth[0], 0), _frame(truth[1], 1)
+    tiles = {}
+    for t in range(grid.tiles):
+        x0, y0, x1, y1 = grid.crop(t, margin)
+        tiles[t] = TileTracker(t, grid, config, seeds, img[y0:y1, x0:x1], (x0, y0), size, halo)
+    ghosts, full = [], []
+    for t, tt in tiles.items():
+        x0, y0, x1, y1 = grid.crop(t, margin)
+        ghosts.append(tt.prepare(nxt[y0:y1, x0:x1], (x0, y0), 1))
+        s = tt._search  # every candidate of the same targets, as an older build sent them
+        k = np.flatnonzero(np.isin(tt.ids[s.rows], ghosts[-1].ids))
+        rows = np.concatenate([np.arange(a, a + n) for a, n in zip(s.cand.starts[k],
+                                                                   s.cand.sizes[k], strict=True)]
+                              or [np.zeros(0, int)])
+        full.append(GhostSet(tile=t, frame=1, ids=tt.ids[s.rows[k]], origin=s.origin[k],
+                             sizes=s.cand.sizes[k], pos=s.cand.pos[rows], cost=s.cand.cost[rows]))
+        g = ghosts[-1]
+        np.testing.assert_array_equal(g.sizes, np.ones(len(g.ids)))
+        for i, block in enumerate(np.split(np.arange(len(full[-1].cost)),
+                                           np.cumsum(full[-1].sizes)[:-1])):
+            best = block[np.argmin(full[-1].cost[block])]
+            np.testing.assert_array_equal(g.pos[i], full[-1].pos[best])
+            assert g.cost[i] == full[-1].cost[best]
+    assert sum(len(g.ids) for g in ghosts) > 0
+    assert any(int(f.sizes.max(initial=1)) > 1 for f in full)
+    t = max(tiles, key=lambda u: int((~tiles[u].modelled()).sum()))
+    tt = tiles[t]
+    s, owned = tt._search, tt._owned
+    a = tt.finish(ghosts)
+    tt._search, tt._owned, tt._frame = s, owned, 1
+    b = tt.finish(full)
+    np.testing.assert_array_equal(a.ids, b.ids)
+    np.testing.assert_array_equal(a.pos, b.pos)
+    assert tt.missing_ghosts == 0
+
+
 def test_a_replica_without_its_owners_ghosts_is_fixed_at_its_prediction():
     """A tile solved without a neighbour's ghosts (a lost message): its replicas take one
     candidate each, at their predicted positions, and the owned targets still answer."""

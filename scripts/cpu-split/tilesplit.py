@@ -71,16 +71,8 @@ def _run(args: argparse.Namespace) -> int:
     from crowdtrack.io.tables import read_seeds
     from crowdtrack.io.video import open_video
     from crowdtrack.scenes.scene import find_scene
-    from crowdtrack.tiling import Grid, balanced_tiling, parse_tiles
     from crowdtrack.tracking.config import TrackerConfig
-    from crowdtrack.tracking.tiled import (
-        TileMerger,
-        TileTracker,
-        crop_margin,
-        halo_width,
-        stream_size,
-        tile_parts,
-    )
+    from crowdtrack.tracking.tiled import crop_margin, halo_width, stream_size
 
     if args.split:
         _install()
@@ -92,36 +84,67 @@ def _run(args: argparse.Namespace) -> int:
     cfg = TrackerConfig.model_validate({"compute": {"threads": 1}})
     size = stream_size(seeds)
     halo, margin = halo_width(cfg, size), crop_margin(cfg, size)
-    rows, cols = parse_tiles(args.tiles)
-    grid = (Grid(info.width, info.height, rows, cols) if args.even or rows * cols == 1 else
+    specs = [t.strip() for t in args.tiles.split(",") if t.strip()]
+    runs = [_GridRun(spec, args, cfg, seeds, info, frames, size, halo, margin) for spec in specs]
+    for f in range(1, len(frames)):
+        for r in runs:  # frame by frame, so that the machine's drift hits every grid alike
+            r.step(f)
+    n = len(frames) - 1
+    for r in runs:
+        r.report(n, len(seeds.ids), base=runs[0] if len(runs) > 1 else None)
+    if args.dump:
+        if len(runs) > 1:
+            print("--dump takes one grid", file=sys.stderr)
+            return 2
+        np.savez(args.dump, *runs[0].merged)
+    return 0
+
+
+class _GridRun:
+    """One grid's tiles and merger, stepped a frame at a time, with its own clocks."""
+
+    def __init__(self, spec, args, cfg, seeds, info, frames, size, halo, margin):
+        from crowdtrack.tiling import Grid, balanced_tiling, parse_tiles
+        from crowdtrack.tracking.tiled import TileMerger, TileTracker
+
+        self.spec, self.args, self.frames, self.halo, self.margin = spec, args, frames, halo, margin
+        rows, cols = parse_tiles(spec)
+        self.grid = grid = (
+            Grid(info.width, info.height, rows, cols) if args.even or rows * cols == 1 else
             balanced_tiling(seeds.xy, rows, cols, info.width, info.height, halo=halo)
             .grid(info.width, info.height))
+        self.cut = {}
+        self.tiles = [TileTracker(t, grid, cfg, seeds, *self.crop(frames[0], t), size, halo)
+                      for t in range(grid.tiles)]
+        self.merger = TileMerger(seeds, cfg, grid, size)
+        self.steps: Counter = Counter()
+        self.split: Counter = Counter()
+        self.calls: Counter = Counter()
+        self.total = 0.0
+        self.merged = []
 
-    cut = {}
-
-    def crop(img, t):  # one array for each crop, contiguous, as a worker's inbox holds it
+    def crop(self, img, t):  # one array for each crop, contiguous, as a worker's inbox holds it
+        cut = self.cut
         if (id(img), t) not in cut:
             recent = list(dict.fromkeys(k[0] for k in cut))[-1:] + [id(img)]
             for k in [k for k in cut if k[0] not in recent]:  # this frame's and the next's
                 del cut[k]
-            x0, y0, x1, y1 = grid.crop(t, margin)
+            x0, y0, x1, y1 = self.grid.crop(t, self.margin)
             cut[id(img), t] = np.ascontiguousarray(img[y0:y1, x0:x1]), (x0, y0)
         return cut[id(img), t]
 
-    tiles = [TileTracker(t, grid, cfg, seeds, *crop(frames[0], t), size, halo)
-             for t in range(grid.tiles)]
-    merger = TileMerger(seeds, cfg, grid, size)
-    steps: Counter = Counter()
-
-    def clock(name, fn, *a, **k):
+    def clock(self, name, fn, *a, **k):
         t0 = time.thread_time()
         out = fn(*a, **k)
-        steps[name] += time.thread_time() - t0
+        self.steps[name] += time.thread_time() - t0
         return out
 
-    merged = []
-    start = time.thread_time()
-    for f in range(1, len(frames)):
+    def step(self, f: int) -> None:
+        from crowdtrack.tracking.tiled import tile_parts
+
+        args, frames, tiles, clock, crop = self.args, self.frames, self.tiles, self.clock, self.crop
+        cpu0, calls0 = Counter(cpusplit.CPU), Counter(cpusplit.CALLS)
+        start = time.thread_time()
         sent = []  # the ghosts every tile sent, as the neighbours receive them
         for tt in tiles:
             clock("prepare", tt.prepare, *crop(frames[f], tt.tile), f, on_ghosts=sent.append)
@@ -133,33 +156,36 @@ def _run(args: argparse.Namespace) -> int:
                 clock("look", tt.look, *crop(frames[f + 1], tt.tile))
                 if args.guess:  # and responds ahead, as a worker with one thread
                     clock("respond_ahead", tt.respond_ahead, *crop(frames[f + 1], tt.tile))
-        m = clock("merge", merger.merge, answers)
-        merged.append(np.column_stack([m.state["ids"].astype(np.float64),
-                                       m.state["pos"].reshape(-1, 2)]))
-        parts = (clock("tile_parts", tile_parts, m.state, grid, halo) if grid.tiles > 1
-                 else {0: m.state})
+        m = clock("merge", self.merger.merge, answers)
+        self.merged.append(np.column_stack([m.state["ids"].astype(np.float64),
+                                            m.state["pos"].reshape(-1, 2)]))
+        parts = (clock("tile_parts", tile_parts, m.state, self.grid, self.halo)
+                 if self.grid.tiles > 1 else {0: m.state})
         offers = [clock("handoff", tt.handoff, clock("apply", tt.apply, parts[tt.tile]))
                   for tt in tiles]
         for tt in tiles:
             clock("admit", tt.admit, parts[tt.tile], offers)
-    total = time.thread_time() - start
-    n = len(frames) - 1
-    if args.dump:
-        np.savez(args.dump, *merged)
-    print(f"{args.tiles}: {grid.tiles} tiles ({grid}), {len(seeds.ids)} people, {n} frames: "
-          f"{total:.2f} s CPU, {1000 * total / n:.1f} ms a frame")
-    if args.guess:
-        guessed = sum(tt.tracker.guessed for tt in tiles)
-        reused = sum(tt.tracker.reused for tt in tiles)
-        print(f"  responded ahead {guessed} targets, {reused} taken "
-              f"({100 * reused / max(guessed, 1):.1f} %)")
-    for k, v in steps.most_common():
-        print(f"  {k:12s} {1000 * v / n:8.1f} ms a frame")
-    if args.split:
-        print(f"{'function (exclusive CPU)':40s} {'ms a frame':>10s} {'calls a frame':>13s}")
-        for k, v in cpusplit.CPU.most_common():
-            print(f"{k:40s} {1000 * v / n:10.2f} {cpusplit.CALLS[k] / n:13.1f}")
-    return 0
+        self.total += time.thread_time() - start
+        self.split.update(Counter(cpusplit.CPU) - cpu0)
+        self.calls.update(Counter(cpusplit.CALLS) - calls0)
+
+    def report(self, n: int, people: int, base: _GridRun | None) -> None:
+        total, args = self.total, self.args
+        ratio = (f", {total / base.total:.3f}x {base.spec}"
+                 if base is not None and base is not self else "")
+        print(f"{self.spec}: {self.grid.tiles} tiles ({self.grid}), {people} people, {n} frames: "
+              f"{total:.2f} s CPU, {1000 * total / n:.1f} ms a frame{ratio}")
+        if args.guess:
+            guessed = sum(tt.tracker.guessed for tt in self.tiles)
+            reused = sum(tt.tracker.reused for tt in self.tiles)
+            print(f"  responded ahead {guessed} targets, {reused} taken "
+                  f"({100 * reused / max(guessed, 1):.1f} %)")
+        for k, v in self.steps.most_common():
+            print(f"  {k:12s} {1000 * v / n:8.1f} ms a frame")
+        if args.split:
+            print(f"{'function (exclusive CPU)':40s} {'ms a frame':>10s} {'calls a frame':>13s}")
+            for k, v in self.split.most_common():
+                print(f"{k:40s} {1000 * v / n:10.2f} {self.calls[k] / n:13.1f}")
 
 
 def _compare(a_path: str, b_path: str) -> int:
@@ -178,7 +204,8 @@ def _compare(a_path: str, b_path: str) -> int:
 def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("scene", nargs="?", help="scene directory (crowdtrack synth)")
-    p.add_argument("tiles", nargs="?", help="RxC; cut as run --balance unless --even")
+    p.add_argument("tiles", nargs="?", help="RxC, cut as run --balance unless --even; several "
+                   "(1x1,2x4) run interleaved frame by frame, each against the first")
     p.add_argument("--frames", type=int, default=40, help="frames to track (default 40)")
     p.add_argument("--even", action="store_true", help="even cuts")
     p.add_argument("--split", action="store_true", help="CPU by function")

@@ -5,25 +5,26 @@ move these objects over zenoh. One frame ``f`` goes:
 
 1. every tile's :class:`TileTracker` holds the targets of its *region* — its tile
    grown by the halo — as they were after frame ``f - 1``: the targets it owns
-   (centre inside the tile) and replicas of its neighbours' targets, each with an
-   appearance model identical to the owner's. :meth:`TileTracker.propose` solves
-   the BQP of all of them on the frame's crop and answers for the owned ones
-   (:class:`TileAnswer`; with the candidates of those in another region, for the
-   merger's border resolution);
+   (centre inside the tile) and replicas of its neighbours' targets (state only; their
+   models are their owners'). :meth:`TileTracker.prepare` searches the owned targets
+   on the frame's crop and returns the best candidate of those in another tile's region
+   (:class:`GhostSet`); :meth:`TileTracker.finish` solves the BQP of the owned targets'
+   candidates with each replica held at its owner's best candidate, and answers for the
+   owned ones (:class:`TileAnswer`; with the candidates of those in another region, for
+   the merger's border resolution);
 2. the :class:`TileMerger` takes each target's answer from its owner, re-solves
    targets of different tiles driven onto one spot jointly, advances the global
    :class:`~crowdtrack.tracking.dynamics.Dynamics` exactly as the single-process
    tracker does (velocities, confidence, ends, groups, who may learn) and returns
-   that state;
-3. every tile applies the state (:meth:`TileTracker.apply`): positions, then
-   model updates of owned targets and replicas alike (same pixels, same
-   positions, same decision: the replicas stay copies), and names the owned
-   targets that now enter another tile's region — their models go to that tile
-   (:meth:`TileTracker.handoff`) — and :meth:`TileTracker.admit` takes in the
-   targets entering its own region with the models their owners sent.
+   that state, a part for each tile (:func:`iter_tile_parts`);
+3. every tile applies its part (:meth:`TileTracker.apply`): positions, then the model
+   updates of its owned targets, and names the owned targets that now cross into
+   another tile — their models go to that tile (:meth:`TileTracker.handoff`) — and
+   :meth:`TileTracker.admit` takes in the targets entering its own tile with the models
+   their owners sent.
 
-A target crossing a border therefore keeps its id and its model: the new owner
-has held an exact replica since the target entered its halo.
+A target crossing a border therefore keeps its id and its model: ownership changes,
+nothing is re-seeded (docs/PIPELINE.md, "One frame").
 """
 
 from __future__ import annotations
@@ -363,14 +364,15 @@ class TileTracker:
 
     def _ghosts(self, s: Search | None, k: np.ndarray) -> GhostSet:
         """The targets ``k`` (indices into ``s.rows``) of search ``s`` — owned targets in
-        another tile's region — with their candidates."""
+        another tile's region — each with its best candidate (the least linear cost): where
+        the neighbours' problems hold it (:func:`_replica_candidates`)."""
         d = self.tracker.dyn
         if s is None:
             return GhostSet.empty(self.tile, self._frame)
-        rows = _block_rows(s.cand.starts, s.cand.sizes, k)
+        best = _best_candidates(s.cand.cost, s.cand.starts, s.cand.sizes, k)
         return GhostSet(tile=self.tile, frame=self._frame, ids=d.ids[s.rows[k]].copy(),
-                        origin=s.origin[k].copy(), sizes=s.cand.sizes[k].copy(),
-                        pos=s.cand.pos[rows], cost=s.cand.cost[rows])
+                        origin=s.origin[k].copy(), sizes=np.ones(len(k), np.int64),
+                        pos=s.cand.pos[best], cost=s.cand.cost[best])
 
     def sources(self) -> set[int]:
         """The other tiles whose ghosts this tile's problem needs (those owning its
@@ -382,10 +384,10 @@ class TileTracker:
         return set(int(u) for u in np.unique(self.grid.tile_of(d.pos[rep]))) - {self.tile}
 
     def finish(self, ghosts: list[GhostSet] | tuple[GhostSet, ...] = ()) -> TileAnswer:
-        """Frame's second half: the region's BQP over the owned targets' candidates and
-        the replicas' from their owners' ``ghosts`` (a replica none of them holds is
-        fixed at its prediction: one candidate; counted in :attr:`missing_ghosts`);
-        the answer for the owned targets."""
+        """Frame's second half: the region's BQP over the owned targets' candidates, with
+        each replica fixed at its best candidate from its owner's ``ghosts`` (one
+        candidate; a replica none of them holds at its prediction, counted in
+        :attr:`missing_ghosts`); the answer for the owned targets."""
         d, s = self.tracker.dyn, self._search
         peaks = self._detected()
         frame = self._frame
@@ -601,7 +603,8 @@ class TileTracker:
 class GhostSet:
     """One tile's targets that lie in other tiles' regions, with their candidates for one
     frame: what those tiles' problems need of them, computed once by their owner
-    (docs/PIPELINE.md, "Ghost candidates").
+    (docs/PIPELINE.md, "Ghost candidates"). A tile sends each target's best candidate
+    only (``sizes`` all 1): its neighbours hold their replicas there.
 
     Attributes:
         tile, frame: whose and which frame.
@@ -636,43 +639,43 @@ def _block_rows(starts: np.ndarray, sizes: np.ndarray, blocks: np.ndarray) -> np
     return (first + np.arange(int(k.sum()))).astype(np.int64)
 
 
+def _best_candidates(cost: np.ndarray, starts: np.ndarray, sizes: np.ndarray,
+                     blocks: np.ndarray) -> np.ndarray:
+    """``(len(blocks),)`` index of the least-``cost`` candidate of each of the blocks
+    ``blocks`` (the first of equal ones)."""
+    rows = _block_rows(starts, sizes, blocks)
+    k = np.asarray(sizes)[blocks]
+    if not rows.size or int(k.max()) == 1:
+        return rows
+    which = np.repeat(np.arange(len(k)), k)
+    order = np.lexsort((np.asarray(cost)[rows], which))  # stable: ties by index
+    return rows[order[np.cumsum(k) - k]]
+
+
 def _replica_candidates(ids: np.ndarray, predicted: np.ndarray, ghosts
                         ) -> tuple[Candidates, np.ndarray, int]:
-    """The candidates of the replicas ``ids`` ``(R,)`` (in that order) from ``ghosts``
-    (:class:`GhostSet`), and their windows' centres ``(R, 2)``; a replica none holds gets
-    one candidate at its ``predicted`` position, cost 0. Also how many none held."""
+    """One candidate for each of the replicas ``ids`` ``(R,)`` (in that order): its
+    owner's best from ``ghosts`` (:class:`GhostSet`; a build before session 18 sent
+    every candidate, and the least cost is taken), and their windows' centres ``(R, 2)``;
+    a replica none holds gets its ``predicted`` position, cost 0. Also how many none
+    held."""
     sets = [g for g in ghosts if len(g.ids)]
     n = len(ids)
+    out_pos, out_cost = np.rint(np.asarray(predicted, np.float64)).reshape(-1, 2), np.zeros(n)
+    win = out_pos.astype(np.int64)
+    found = np.zeros(n, bool)
     if sets:
         sizes = np.concatenate([g.sizes for g in sets]).astype(np.int64)
-        pos = np.concatenate([g.pos for g in sets]).reshape(-1, 2)
         cost = np.concatenate([g.cost for g in sets])
-        origin = np.concatenate([g.origin for g in sets]).reshape(-1, 2)
+        best = _best_candidates(cost, np.cumsum(sizes) - sizes, sizes, np.arange(len(sizes)))
         at, found = index_of(np.concatenate([g.ids for g in sets]), np.asarray(ids, np.int64))
-        k = np.where(found, sizes[at], 1)
-    else:
-        sizes, cost = np.zeros(0, np.int64), np.zeros(0)
-        pos = origin = np.zeros((0, 2))
-        at, found = np.zeros(n, np.int64), np.zeros(n, bool)
-        k = np.ones(n, np.int64)
-    starts = np.cumsum(sizes) - sizes
-    out_pos = np.empty((int(k.sum()), 2))
-    out_cost = np.zeros(int(k.sum()))
-    first = (np.cumsum(k) - k).astype(np.int64)
-    f = np.flatnonzero(found)
-    if f.size:
-        dst = _block_rows(first, k, f)
-        src = _block_rows(starts, sizes, at[f])
-        out_pos[dst], out_cost[dst] = pos[src], cost[src]
-    miss = np.flatnonzero(~found)
-    out_pos[first[miss]] = np.rint(predicted[miss])
-    win = np.empty((n, 2), np.int64)
-    if f.size:
-        win[f] = origin[at[f]]
-    win[miss] = np.rint(predicted[miss]).astype(np.int64)
-    cand = Candidates(offset=np.zeros((len(out_cost), 2), np.int64), pos=out_pos,
-                      cost=out_cost, score=np.zeros(len(out_cost)), sizes=k)
-    return cand, win, int(miss.size)
+        f = np.flatnonzero(found)
+        out_pos[f] = np.concatenate([g.pos for g in sets]).reshape(-1, 2)[best[at[f]]]
+        out_cost[f] = cost[best[at[f]]]
+        win[f] = np.concatenate([g.origin for g in sets]).reshape(-1, 2)[at[f]]
+    cand = Candidates(offset=np.zeros((n, 2), np.int64), pos=out_pos, cost=out_cost,
+                      score=np.zeros(n), sizes=np.ones(n, np.int64))
+    return cand, win, int(n - found.sum())
 
 
 def propose_tiles(trackers: Mapping[int, TileTracker], crops: Mapping[int, tuple],
