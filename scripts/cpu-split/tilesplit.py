@@ -84,7 +84,7 @@ def _run(args: argparse.Namespace) -> int:
     cfg = TrackerConfig.model_validate({"compute": {"threads": 1}})
     size = stream_size(seeds)
     halo, margin = halo_width(cfg, size), crop_margin(cfg, size)
-    specs = [t.strip() for t in args.tiles.split(",") if t.strip()]
+    specs = [t.strip() for t in args.tiles.split(" ") if t.strip()]
     runs = [_GridRun(spec, args, cfg, seeds, info, frames, size, halo, margin) for spec in specs]
     for f in range(1, len(frames)):
         for r in runs:  # frame by frame, so that the machine's drift hits every grid alike
@@ -104,12 +104,13 @@ class _GridRun:
     """One grid's tiles and merger, stepped a frame at a time, with its own clocks."""
 
     def __init__(self, spec, args, cfg, seeds, info, frames, size, halo, margin):
-        from crowdtrack.tiling import Grid, balanced_tiling, parse_tiles
+        from crowdtrack.tiling import Grid, balanced_tiling, parse_tiles, parse_tiling
         from crowdtrack.tracking.tiled import TileMerger, TileTracker
 
         self.spec, self.args, self.frames, self.halo, self.margin = spec, args, frames, halo, margin
         rows, cols = parse_tiles(spec)
         self.grid = grid = (
+            parse_tiling(spec).grid(info.width, info.height) if "@" in spec else
             Grid(info.width, info.height, rows, cols) if args.even or rows * cols == 1 else
             balanced_tiling(seeds.xy, rows, cols, info.width, info.height, halo=halo)
             .grid(info.width, info.height))
@@ -118,6 +119,7 @@ class _GridRun:
                       for t in range(grid.tiles)]
         self.merger = TileMerger(seeds, cfg, grid, size)
         self.steps: Counter = Counter()
+        self.per_tile: Counter = Counter()
         self.split: Counter = Counter()
         self.calls: Counter = Counter()
         self.total = 0.0
@@ -136,7 +138,11 @@ class _GridRun:
     def clock(self, name, fn, *a, **k):
         t0 = time.thread_time()
         out = fn(*a, **k)
-        self.steps[name] += time.thread_time() - t0
+        dt = time.thread_time() - t0
+        self.steps[name] += dt
+        owner = getattr(fn, "__self__", None)
+        if isinstance(getattr(owner, "tile", None), int):  # a TileTracker's step
+            self.per_tile[owner.tile] += dt
         return out
 
     def step(self, f: int) -> None:
@@ -182,6 +188,12 @@ class _GridRun:
                   f"({100 * reused / max(guessed, 1):.1f} %)")
         for k, v in self.steps.most_common():
             print(f"  {k:12s} {1000 * v / n:8.1f} ms a frame")
+        if self.grid.tiles > 1:
+            own = [int(tt.modelled().sum()) for tt in self.tiles]
+            rep = [len(tt.ids) - o for tt, o in zip(self.tiles, own, strict=True)]
+            print("  tile  ms a frame  owned  replicas (at the end)")
+            for t in range(self.grid.tiles):
+                print(f"  {t:4d}  {1000 * self.per_tile[t] / n:10.1f}  {own[t]:5d}  {rep[t]:8d}")
         if args.split:
             print(f"{'function (exclusive CPU)':40s} {'ms a frame':>10s} {'calls a frame':>13s}")
             for k, v in self.split.most_common():
@@ -204,8 +216,8 @@ def _compare(a_path: str, b_path: str) -> int:
 def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("scene", nargs="?", help="scene directory (crowdtrack synth)")
-    p.add_argument("tiles", nargs="?", help="RxC, cut as run --balance unless --even; several "
-                   "(1x1,2x4) run interleaved frame by frame, each against the first")
+    p.add_argument("tiles", nargs="?", help="RxC (or RxC@x=..@y=..), cut as run --balance unless --even; several "
+                   "('1x1 2x4') run interleaved frame by frame, each against the first")
     p.add_argument("--frames", type=int, default=40, help="frames to track (default 40)")
     p.add_argument("--even", action="store_true", help="even cuts")
     p.add_argument("--split", action="store_true", help="CPU by function")
