@@ -14,7 +14,13 @@ Usage:
     crowdtrack synth stadium --people 2700 --frames 40 --seed 0 --out st40
     OPENBLAS_NUM_THREADS=1 python scripts/cpu-split/tilesplit.py st40 2x4 [--split]
         [--frames 40] [--even] [--look [--guess]] [--dump states.npz]
+    OPENBLAS_NUM_THREADS=1 python scripts/cpu-split/tilesplit.py st40 "1x1 2x4" --look
     python scripts/cpu-split/tilesplit.py --compare a.npz b.npz
+
+Several grids (separated by spaces; a grid may give its cuts, ``2x4@x=534,1021,1364@y=648``)
+run in one process, frame by frame in turn, so that the machine's drift (a fifth between
+two runs a minute apart) hits them alike: each prints its CPU against the first's, and
+its tiles' CPU with their owned and replica targets.
 
 ``--look``: each tile looks at its next crop (its pixel work) before the state is
 applied, as a worker with one thread does while the state comes in; ``--guess``: it
@@ -216,7 +222,8 @@ def _compare(a_path: str, b_path: str) -> int:
 def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("scene", nargs="?", help="scene directory (crowdtrack synth)")
-    p.add_argument("tiles", nargs="?", help="RxC (or RxC@x=..@y=..), cut as run --balance unless --even; several "
+    p.add_argument("tiles", nargs="?",
+                   help="RxC (or RxC@x=..@y=..), cut as run --balance unless --even; several "
                    "('1x1 2x4') run interleaved frame by frame, each against the first")
     p.add_argument("--frames", type=int, default=40, help="frames to track (default 40)")
     p.add_argument("--even", action="store_true", help="even cuts")
