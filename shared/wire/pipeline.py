@@ -371,8 +371,9 @@ class Handoff(Message):
 @dataclass(frozen=True, eq=False)
 class Ghosts(Message):
     """A tile's targets inside other tiles' regions with their candidates for ``frame``
-    (:class:`crowdtrack.tracking.tiled.GhostSet`): the neighbours' problems take them
-    as they are (docs/PIPELINE.md, "Ghost candidates").
+    (:class:`crowdtrack.tracking.tiled.GhostSet`; since session 18 each target's best
+    one): the neighbours' problems hold them there (docs/PIPELINE.md, "Ghost
+    candidates").
 
     Attributes:
         stream, frame, tile: whose candidates for which frame.
