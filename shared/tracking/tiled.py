@@ -313,8 +313,8 @@ class TileTracker:
         """Frame ``frame``'s first half: search this tile's own targets on its crop
         (responses and candidates, :meth:`Tracker.search`) and run the detector's pixel
         stage (on a thread; after the search with ``compute.threads = 1``). Returns the
-        candidates of the owned targets that lie in another tile's region: those tiles'
-        problems need them (their ghosts). ``feats``: the crop's
+        best candidate of each owned target that lies in another tile's region: those
+        tiles' problems hold them there (their ghosts). ``feats``: the crop's
         :func:`~crowdtrack.tracking.patches.features`, if already computed.
         ``on_ghosts``: called once with the ghosts as soon as they are known — those
         targets are searched first, so the neighbours waiting for them need not wait
