@@ -91,6 +91,9 @@ def _run(args: argparse.Namespace) -> int:
     size = stream_size(seeds)
     halo, margin = halo_width(cfg, size), crop_margin(cfg, size)
     specs = [t.strip() for t in args.tiles.split(" ") if t.strip()]
+    if args.dump and len(specs) > 1:
+        print("--dump takes one grid", file=sys.stderr)
+        return 2
     runs = [_GridRun(spec, args, cfg, seeds, info, frames, size, halo, margin) for spec in specs]
     for f in range(1, len(frames)):
         for r in runs:  # frame by frame, so that the machine's drift hits every grid alike
@@ -99,9 +102,6 @@ def _run(args: argparse.Namespace) -> int:
     for r in runs:
         r.report(n, len(seeds.ids), base=runs[0] if len(runs) > 1 else None)
     if args.dump:
-        if len(runs) > 1:
-            print("--dump takes one grid", file=sys.stderr)
-            return 2
         np.savez(args.dump, *runs[0].merged)
     return 0
 
