@@ -16,6 +16,7 @@ from crowdtrack.tracking.tiled import (
     TileAnswer,
     TileMerger,
     TileTracker,
+    _block_rows,
     crop_margin,
     halo_width,
     propose_tiles,
@@ -690,9 +691,7 @@ def test_a_replica_is_held_at_its_owner_s_best_candidate():
         ghosts.append(tt.prepare(nxt[y0:y1, x0:x1], (x0, y0), 1))
         s = tt._search  # every candidate of the same targets, as an older build sent them
         k = np.flatnonzero(np.isin(tt.ids[s.rows], ghosts[-1].ids))
-        rows = np.concatenate([np.arange(a, a + n) for a, n in zip(s.cand.starts[k],
-                                                                   s.cand.sizes[k], strict=True)]
-                              or [np.zeros(0, int)])
+        rows = _block_rows(s.cand.starts, s.cand.sizes, k)
         full.append(GhostSet(tile=t, frame=1, ids=tt.ids[s.rows[k]], origin=s.origin[k],
                              sizes=s.cand.sizes[k], pos=s.cand.pos[rows], cost=s.cand.cost[rows]))
         g = ghosts[-1]
