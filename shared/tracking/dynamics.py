@@ -31,8 +31,9 @@ def index_of(ids: np.ndarray, wanted: np.ndarray) -> tuple[np.ndarray, np.ndarra
     if not len(ids):
         return np.zeros(len(wanted), np.int64), np.zeros(len(wanted), bool)
     order = np.argsort(ids, kind="stable")
-    where = np.minimum(np.searchsorted(ids[order], wanted), len(ids) - 1)
-    return order[where], ids[order][where] == wanted
+    ordered = ids[order]
+    where = np.minimum(np.searchsorted(ordered, wanted), len(ids) - 1)
+    return order[where], ordered[where] == wanted
 
 
 class Dynamics:

@@ -331,12 +331,12 @@ class TileTracker:
         rows = np.flatnonzero(own)
         early = self._in_other_region(d.pos[rows])  # their candidates are ghosts
         self._border = rows[early]
-        sent = False
+        sent: GhostSet | None = None
 
         def send(g: GhostSet) -> None:
             nonlocal sent
-            if on_ghosts is not None and not sent:
-                sent = True
+            if on_ghosts is not None and sent is None:
+                sent = g
                 on_ghosts(g)
 
         try:
@@ -354,6 +354,8 @@ class TileTracker:
         except BaseException:
             self._peaks = self._detected()
             raise
+        if sent is not None:  # the early part's ghosts: the same targets, in order
+            return sent
         ghosts = self._ghosts(self._search, np.flatnonzero(early))
         send(ghosts)
         return ghosts

@@ -649,7 +649,9 @@ class Tracker:
             cand, full_of_local = s.cand, None
             self._origin = s.origin
         else:
-            comp = np.setdiff1d(np.arange(n), s.rows)
+            other = np.ones(n, bool)
+            other[s.rows] = False
+            comp = np.flatnonzero(other)  # the rows not searched, ascending
             cand, full_of_local = _assemble(s.rows, comp, s.cand, others)
             self._origin = np.empty((n, 2), np.int64)
             self._origin[s.rows], self._origin[comp] = s.origin, others_origin
