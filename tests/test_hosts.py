@@ -6,6 +6,7 @@ Needs root, ip/tc/bridge and a CPU cgroup; skipped elsewhere."""
 from __future__ import annotations
 
 import json
+import os
 import re
 import signal
 import subprocess
@@ -115,6 +116,41 @@ def test_a_weighted_host_runs_first_when_hosts_compete_for_a_core():
             assert (cg / "cpu" / h.netns("light") / "cpu.shares").read_text().strip() == "1024"
 
 
+SCHED = """
+import os, re, threading
+def report():
+    m = re.search(r"^se\\.slice\\s*:\\s*(\\d+)", open("/proc/thread-self/sched").read(), re.M)
+    print(os.sched_getscheduler(0), m.group(1) if m else 0, flush=True)  # real time: none
+report()
+t = threading.Thread(target=report)  # a thread started later runs as its process does
+t.start()
+t.join()
+"""
+
+
+def test_a_host_s_slice_and_real_time_priority_reach_its_threads():
+    # the worker hosts of bench scale --worker-slice-ms run in slices this long; the
+    # services with --services-realtime at SCHED_FIFO; both inherited by every thread
+    with EmulatedHosts(["sliced", "fast", "plain"], slice_ms={"sliced": 20.0},
+                       realtime=["fast"]) as h:
+        got = {}
+        for n in ("sliced", "fast", "plain"):
+            p = h.popen(n, [sys.executable, "-c", SCHED], stdout=subprocess.PIPE, text=True)
+            out, _ = p.communicate(timeout=120)
+            assert p.returncode == 0, out
+            got[n] = [tuple(int(v) for v in line.split()) for line in out.splitlines()]
+        if h.scheduling["sliced"].endswith("ms") and "refused" not in h.scheduling["sliced"]:
+            assert got["sliced"] == [(os.SCHED_OTHER, 20_000_000)] * 2
+            assert h.scheduling["sliced"] == "slice 20 ms"
+        else:  # a kernel before 6.12 keeps its own slice, and the bench says so
+            assert "refused" in h.scheduling["sliced"] or "unknown" in h.scheduling["sliced"]
+        if h.scheduling["fast"] == "realtime":
+            assert [policy for policy, _ in got["fast"]] == [os.SCHED_FIFO] * 2
+        assert [policy for policy, _ in got["plain"]] == [os.SCHED_OTHER] * 2
+        assert got["plain"][0][1] != 20_000_000
+        assert "plain" not in h.scheduling
+
+
 MAKER = """
 import sys, time
 from crowdtrack.bench.hosts import EmulatedHosts
@@ -149,6 +185,10 @@ def test_bad_arguments_name_the_problem():
         EmulatedHosts(["a"], cpu=0.0)
     with pytest.raises(CrowdtrackError, match="weight of a"):
         EmulatedHosts(["a"], weight={"a": 0.0})
+    with pytest.raises(CrowdtrackError, match="slice_ms of a"):
+        EmulatedHosts(["a"], slice_ms=500.0)
+    with pytest.raises(CrowdtrackError, match="unknown hosts"):
+        EmulatedHosts(["a"], realtime=["b"])
     with pytest.raises(CrowdtrackError, match="delay"):
         Link(delay_ms=-1)
 

@@ -315,6 +315,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     "router, ingest and merger hosts against a worker host's 1 when they "
                     "compete for this machine's cores (0.01-100; default 10: each is a host "
                     "of its own, whose work does not wait for the workers'; 1: no priority)")
+    sc.add_argument("--worker-slice-ms", type=float, default=0.0, help="scheduler time "
+                    "slice of the worker hosts' processes, ms (0.1-100; default 0: the "
+                    "kernel's, about 1.4 ms on 2 cores): how long a worker host runs before "
+                    "this machine's core may go to another worker host (Linux 6.12 or later)")
+    sc.add_argument("--services-realtime", action=argparse.BooleanOptionalAction,
+                    default=False, help="run the router, ingest and merger hosts at "
+                    "real-time priority, so that they take a core the moment they want one, "
+                    "as on hosts of their own (default: off, --service-weight alone)")
     sc.add_argument("--delay-ms", type=float, default=0.5, help="one-way delay of each link "
                     "end, ms (default 0.5; needs netem in the kernel)")
     sc.add_argument("--rate-mbit", type=float, default=1000.0, help="rate of each link, "

@@ -34,10 +34,11 @@ import os
 import re
 import shutil
 import signal
+import struct
 import subprocess
 import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -138,6 +139,48 @@ def _cgroup_dirs(kind: str, name: str) -> list[Path]:
     return [_CGROUP / ctl / name for ctl in ("cpu", "cpuacct") if (_CGROUP / ctl).is_dir()]
 
 
+#: a real-time host's most of each core (its cgroup's ``cpu.rt_runtime_us`` over the
+#: period, where the kernel groups real-time tasks): a runaway cannot take the machine
+RT_SHARE = 0.25
+
+
+def _slice_setter(ns: int) -> Callable[[], int]:
+    """A call that sets the calling thread's time slice to ``ns`` (``sched_setattr``
+    with ``SCHED_OTHER`` and ``sched_runtime``: Linux 6.12 or later) and returns the
+    syscall's result, 0 when taken. Made before a fork, called after it (the child
+    imports and allocates nothing)."""
+    import ctypes
+
+    # struct sched_attr: size, policy, flags, nice, priority, runtime, deadline, period,
+    # util_min, util_max
+    attr = ctypes.create_string_buffer(struct.pack("IIQiIQQQII", 56, 0, 0, 0, 0, ns, 0, 0,
+                                                   0, 0), 56)
+    syscall = ctypes.CDLL(None, use_errno=True).syscall
+    return functools.partial(syscall, _SYS_SCHED_SETATTR, 0, attr, 0)
+
+
+_SYS_SCHED_SETATTR = 314  # x86_64
+
+
+def _scheduling(pid: int, realtime: bool, slice_ns: int | None) -> str:
+    """What process ``pid`` runs with: ``"realtime"``, ``"slice N ms"``, or what the
+    kernel kept instead."""
+    try:
+        if realtime:
+            fifo = os.sched_getscheduler(pid) == os.SCHED_FIFO
+            return "realtime" if fifo else "realtime refused: the kernel's default"
+        text = Path(f"/proc/{pid}/sched").read_text()
+    except OSError as exc:
+        return f"unknown ({exc.strerror})"
+    m = re.search(r"^se\.slice\s*:\s*(\d+)", text, re.M)
+    if m is None:
+        return "slice unknown: this kernel reports none"
+    got = int(m.group(1))
+    if got != slice_ns:
+        return f"slice {slice_ns / 1e6:g} ms refused: the kernel's {got / 1e6:g} ms"
+    return f"slice {got / 1e6:g} ms"
+
+
 def _cgroup_pids(dirs: Sequence[Path]) -> list[int]:
     """The processes in the cgroups ``dirs`` (those that exist)."""
     return sorted({int(p) for d in dirs if d.is_dir()
@@ -209,6 +252,18 @@ class EmulatedHosts:
             machine's cores, 1 the kernel's default (a number for all, or a mapping by
             name; a missing name: 1), 0.01-100. It orders who runs first; a quota still
             caps what a host uses.
+        slice_ms: each host's scheduler time slice, ms (a number for all, or a mapping
+            by name; None or a missing name: the kernel's, about 1.4 ms on 2 cores),
+            0.1-100: how long its processes run before the scheduler may give their core
+            to another host's of the same class (``sched_setattr``, Linux 6.12 or later).
+            A real host's core runs nobody else's work; hosts sharing a core in slices
+            this long fill each other's caches less often.
+        realtime: hosts whose processes run at real-time priority (``SCHED_FIFO`` 1,
+            each host at most :data:`RT_SHARE` of each core): they take a core the
+            moment they want one, as on a host of their own, whatever the others'
+            slices.
+
+    :attr:`scheduling` says what the kernel took of ``slice_ms`` and ``realtime``.
 
     Use as a context manager; :meth:`popen` starts a process on a host.
     """
@@ -216,7 +271,9 @@ class EmulatedHosts:
     def __init__(self, names: Sequence[str], *, cpu: float | Mapping[str, float | None] | None
                  = None, link: Link | None = None, net: int = 213,
                  period_ms: float = PERIOD_MS,
-                 weight: float | Mapping[str, float] = 1.0) -> None:
+                 weight: float | Mapping[str, float] = 1.0,
+                 slice_ms: float | Mapping[str, float | None] | None = None,
+                 realtime: Sequence[str] = ()) -> None:
         if not names or len(names) > 200 or len(set(names)) != len(names):
             raise CrowdtrackError("EmulatedHosts: names must be 1-200 distinct host names")
         for n in names:
@@ -234,6 +291,18 @@ class EmulatedHosts:
         for n, w in self.weight.items():
             if not 0.01 <= w <= 100.0:
                 raise CrowdtrackError(f"EmulatedHosts: weight of {n} is {w}: give 0.01-100")
+        slices = slice_ms if isinstance(slice_ms, Mapping) else {n: slice_ms for n in names}
+        self.slice_ms = {n: slices.get(n) for n in names}
+        for n, v in self.slice_ms.items():
+            if v is not None and not 0.1 <= v <= 100.0:
+                raise CrowdtrackError(f"EmulatedHosts: slice_ms of {n} is {v}: give 0.1-100 ms")
+        self.realtime = [n for n in names if n in set(realtime)]
+        unknown = sorted(set(realtime) - set(names))
+        if unknown:
+            raise CrowdtrackError(f"EmulatedHosts: realtime names unknown hosts {unknown}")
+        #: what the kernel took of slice_ms and realtime, by host: "slice 20 ms",
+        #: "realtime", or why not (filled as processes start)
+        self.scheduling: dict[str, str] = {}
         if not 1.0 <= period_ms <= 1000.0:
             raise CrowdtrackError(f"EmulatedHosts: period_ms {period_ms}: give 1-1000 ms")
         self.period_us = round(period_ms * 1000)
@@ -345,9 +414,23 @@ class EmulatedHosts:
         they size their thread pools as on a real host of that many cores."""
         procs = [d / "cgroup.procs" for d in _cgroup_dirs(self._kind, self.netns(name))]
 
+        realtime = name in self.realtime
+        slice_ns = (None if self.slice_ms[name] is None
+                    else round(self.slice_ms[name] * 1e6))
+        if realtime:
+            self._allow_realtime(name)
+        set_slice = None if slice_ns is None or realtime else _slice_setter(slice_ns)
+
         def join() -> None:  # in the child, before exec: its cgroup is inherited from here
             for f in procs:
                 f.write_text(str(os.getpid()))
+            # scheduling, inherited by the threads and children; refused: the kernel's
+            # (the parent reads back what was taken)
+            if realtime:
+                with contextlib.suppress(OSError):
+                    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+            elif set_slice is not None:
+                set_slice()
 
         q = self.cpu.get(name)
         if q is not None:  # its cgroup is out of sight under ip netns exec's own /sys
@@ -357,7 +440,19 @@ class EmulatedHosts:
         p = subprocess.Popen(["ip", "netns", "exec", self.netns(name), *argv],
                              preexec_fn=join, **kwargs)
         self._procs.append(p)
+        if realtime or slice_ns is not None:
+            self.scheduling[name] = _scheduling(p.pid, realtime, slice_ns)
         return p
+
+    def _allow_realtime(self, name: str) -> None:
+        """Let host ``name``'s cgroup run real-time tasks, :data:`RT_SHARE` of each core
+        at most (cgroup v1 with real-time group scheduling: its default is none)."""
+        for d in _cgroup_dirs(self._kind, self.netns(name)):
+            rt = d / "cpu.rt_runtime_us"
+            if rt.exists():
+                period = int((d / "cpu.rt_period_us").read_text())
+                with contextlib.suppress(OSError):  # refused: the process says so
+                    rt.write_text(str(round(RT_SHARE * period)))
 
     def kill(self, name: str) -> list[int]:
         """SIGKILL every process on host ``name`` (a host that dies); returns their pids."""

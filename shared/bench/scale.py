@@ -111,8 +111,11 @@ def _one_run(link, scene, ref, gt, workers: int, args, tmp: Path,
     zconf.write_text('{ transport: { shared_memory: { enabled: false } }, '
                      'scouting: { multicast: { enabled: false } } }\n')
     weight = {n: (1.0 if n.startswith("worker") else args.service_weight) for n in names}
+    slices = {n: (args.worker_slice_ms or None) if n.startswith("worker") else None
+              for n in names}
+    realtime = [n for n in names if not n.startswith("worker")] if args.services_realtime else []
     with EmulatedHosts(names, cpu=cpu, link=link, period_ms=args.cpu_period_ms,
-                       weight=weight) as hosts:
+                       weight=weight, slice_ms=slices, realtime=realtime) as hosts:
         router = f"tcp/{hosts.address('router')}:{_PORT}"
         py = [sys.executable, "-P", "-m", "crowdtrack"]
         logs = {n: (tmp / f"{n}-{tag}.log").open("w") for n in names}
@@ -161,7 +164,7 @@ def _one_run(link, scene, ref, gt, workers: int, args, tmp: Path,
         finally:
             for f in logs.values():
                 f.close()
-        shaping = hosts.shaping
+        shaping, scheduling = hosts.shaping, dict(hosts.scheduling)
 
     s = json.loads(stats.read_text()) if stats.is_file() else {}
     tracks = read_tracks(out)
@@ -183,7 +186,7 @@ def _one_run(link, scene, ref, gt, workers: int, args, tmp: Path,
         / max(frames - 1, 1),
         "worker_cpu_seconds": float(sum(used[n] for n in worker_names)),
         "equivalence": eq, "acc15": evaluate(gt, tracks).accuracy[15],
-        "wall_seconds": wall, "shaping": shaping,
+        "wall_seconds": wall, "shaping": shaping, "scheduling": scheduling,
     }
 
 
@@ -201,6 +204,9 @@ def run_scale(args: argparse.Namespace) -> int:
     if not 0.01 <= args.service_weight <= 100.0:
         raise InputError(f"--service-weight {args.service_weight}: give 0.01-100 (a worker "
                          "host's weight is 1)")
+    if args.worker_slice_ms and not 0.1 <= args.worker_slice_ms <= 100.0:
+        raise InputError(f"--worker-slice-ms {args.worker_slice_ms}: give 0.1-100 ms (0: the "
+                         "kernel's slice)")
     if not 0.0 <= args.paced <= 1.0:
         raise InputError(f"--paced {args.paced}: give a share of the rate reached, 0-1 "
                          "(0: no paced run)")
@@ -278,11 +284,15 @@ def run_scale(args: argparse.Namespace) -> int:
           + (f", {link.delay_ms:g} ms each way (netem)" if shaping == "netem"
              else " (tbf; this kernel has no netem, so no delay)")
           + f"; {os.cpu_count()} real cores")
+    taken = sorted({v for r in runs for v in r.get("scheduling", {}).values()})
+    if taken:
+        print("scheduling: " + "; ".join(taken))
     if args.json:
         write_json(Path(args.json), {
             "benchmark": "scale", "frames": args.frames, "cpu": args.cpu,
             "service_cpu": args.service_cpu, "service_weight": args.service_weight,
-            "cpu_period_ms": args.cpu_period_ms,
+            "cpu_period_ms": args.cpu_period_ms, "worker_slice_ms": args.worker_slice_ms,
+            "services_realtime": args.services_realtime,
             "delay_ms": link.delay_ms,
             "rate_mbit": link.rate_mbit, "shaping": shaping, "paced": args.paced,
             "tiles_per_worker": args.tiles_per_worker, "even": args.even,
