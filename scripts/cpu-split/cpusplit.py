@@ -90,6 +90,8 @@ def install() -> None:
             _START["faults"] = ru.ru_minflt + ru.ru_majflt
             _START["switches"] = ru.ru_nvcsw
             _START["preempted"] = ru.ru_nivcsw
+            _START["wall"] = time.monotonic()
+            _START["queued"] = _queued()
         return frame(*a, **k)
 
     svc._frame = first_frame
@@ -156,12 +158,28 @@ def _report() -> None:
         fh.write(f"extra\tcontext switches, waits\t{ru.ru_nvcsw - _START['switches']}\n")
         fh.write(f"extra\tcontext switches, preempted\t"
                  f"{ru.ru_nivcsw - _START['preempted']}\n")
+        fh.write(f"extra\twall s from frame 0\t{time.monotonic() - _START['wall']:.4f}\n")
+        fh.write(f"extra\trunnable, not running s\t{_queued() - _START['queued']:.4f}\n")
         for k, v in CPU.most_common():
             fh.write(f"cpu\t{k}\t{v:.4f}\n")
         for k, v in _WALL.most_common():
             fh.write(f"wall\t{k}\t{v:.4f}\n")
         for k, v in _threads().most_common():
             fh.write(f"thread\t{k}\t{v:.4f}\n")
+
+
+def _queued() -> float:
+    """Seconds this process's threads have waited on a run queue, runnable but not
+    running (``/proc/<pid>/task/*/schedstat``, its second field), over their lives."""
+    total = 0
+    base = f"/proc/{os.getpid()}/task"
+    for tid in os.listdir(base):
+        try:
+            with open(f"{base}/{tid}/schedstat") as fh:
+                total += int(fh.read().split()[1])
+        except (OSError, IndexError, ValueError):
+            continue  # a thread that ended meanwhile
+    return total / 1e9
 
 
 def _threads() -> Counter:
