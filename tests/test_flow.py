@@ -88,6 +88,26 @@ def test_scaled_patches_at_step_one_are_the_pixels_and_sample_a_ramp_exactly():
         Cut(ramp, c, 16, np.ones(2))
 
 
+def test_scaled_patches_of_a_crop_are_the_full_image_s_bit_for_bit():
+    """A tile's crop starts at an even pixel of the frame: the windows it samples at
+    scale, shifted by the crop's origin, are the frame's, whichever way OpenCV rounds
+    (OpenCV 5's remap interpolates with the float fractions themselves). More windows
+    than one remap call takes (32,767 rows) are sampled block by block."""
+    rng = np.random.default_rng(4)
+    img = rng.random((300, 420, 3)).astype(np.float32)
+    x0, y0 = 134, 88
+    crop = np.ascontiguousarray(img[y0:, x0:])
+    n, window = 1100, 32  # 35,200 rows of coordinates
+    # every window inside the crop (at most 2.6 x 16 px from its centre)
+    centres = np.column_stack([rng.uniform(180, 370, n), rng.uniform(135, 250, n)])
+    step = rng.uniform(0.6, 2.6, n)
+    full = scaled_patches(img, centres, window, step)
+    shifted = scaled_patches(crop, centres - [x0, y0], window, step)
+    np.testing.assert_array_equal(shifted, full)
+    np.testing.assert_array_equal(full[-7:], scaled_patches(img, centres[-7:], window,
+                                                            step[-7:]))
+
+
 def test_candidates_of_scaled_windows_are_in_image_pixels():
     rng = np.random.default_rng(2)
     n, w = 6, 24

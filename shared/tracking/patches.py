@@ -241,6 +241,12 @@ def scaled_patches(image: np.ndarray, centres: np.ndarray, window: int, step: np
     cx = np.floor(np.clip(c[:, 0], -window, w + window) + 0.5)
     cy = np.floor(np.clip(c[:, 1], -window, h + window) + 0.5)
     grid = np.arange(window, dtype=np.float64) - window // 2
+    # Each sample's offset from its (whole-pixel) centre on a grid of 1/512 px: the
+    # coordinates are then exact in float32 wherever remap accepts an image (< 32767 px),
+    # so a crop of the image, whose coordinates differ by a whole (even) number of px,
+    # is sampled at the very same fractions, bit for bit (OpenCV 5 interpolates with the
+    # float fractions themselves, OpenCV 4 with 1/32 steps of them).
+    offsets = np.round(step[:, None] * grid[None, :] * _FRACTIONS) / _FRACTIONS  # (N, W)
     out = np.empty((n, window, window, ch), np.float32)
     low = step >= 2.0
     for pick, src, k in ((~low, img, 1.0), (low, half, 0.5)):
@@ -248,18 +254,30 @@ def scaled_patches(image: np.ndarray, centres: np.ndarray, window: int, step: np
             continue
         if src is None:
             src = _pyr_down(img)
-        i = np.flatnonzero(pick)
-        # pyrDown's pixel j is the full image's 2j: a point x is at x / 2 there
-        sx = (cx[i, None] + step[i, None] * grid[None, :]) * k  # (n, W) column coordinates
-        sy = (cy[i, None] + step[i, None] * grid[None, :]) * k  # (n, W) row coordinates
-        mx = np.broadcast_to(sx[:, None, :], (len(i), window, window)).reshape(-1, window)
-        my = np.broadcast_to(sy[:, :, None], (len(i), window, window)).reshape(-1, window)
-        mx, my = mx.astype(np.float32), my.astype(np.float32)
-        for c0 in range(0, ch, 4):
-            part = np.ascontiguousarray(src[:, :, c0:c0 + 4])
-            got = cv2.remap(part, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            out[i, :, :, c0:c0 + 4] = got.reshape(len(i), window, window, -1)
+        # remap wants fewer than SHRT_MAX rows of coordinates: a block of windows at a time
+        picked = np.flatnonzero(pick)
+        for b in range(0, len(picked), _remap_windows(window)):
+            i = picked[b:b + _remap_windows(window)]
+            # pyrDown's pixel j is the full image's 2j: a point x is at x / 2 there
+            sx = (cx[i, None] + offsets[i]) * k  # (n, W) column coordinates
+            sy = (cy[i, None] + offsets[i]) * k  # (n, W) row coordinates
+            mx = np.broadcast_to(sx[:, None, :], (len(i), window, window)).reshape(-1, window)
+            my = np.broadcast_to(sy[:, :, None], (len(i), window, window)).reshape(-1, window)
+            mx, my = mx.astype(np.float32), my.astype(np.float32)
+            for c0 in range(0, ch, 4):
+                part = np.ascontiguousarray(src[:, :, c0:c0 + 4])
+                got = cv2.remap(part, mx, my, cv2.INTER_LINEAR,
+                                borderMode=cv2.BORDER_REPLICATE)
+                out[i, :, :, c0:c0 + 4] = got.reshape(len(i), window, window, -1)
     return out
+
+
+_FRACTIONS = 512.0  # sample offsets are multiples of 1 / _FRACTIONS px
+
+
+def _remap_windows(window: int) -> int:
+    """How many windows of ``window`` rows one ``cv2.remap`` call takes (< SHRT_MAX rows)."""
+    return max(1, (32766 // window))
 
 
 def _is_fast(n: int) -> bool:
