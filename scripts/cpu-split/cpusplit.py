@@ -29,6 +29,7 @@ from collections import Counter
 CPU: Counter = Counter()
 CALLS: Counter = Counter()
 _WALL: Counter = Counter()
+_DECODED: Counter = Counter()  # messages decoded from frame 0 on, by kind
 _START: dict[str, float] = {}
 _LOCAL = threading.local()
 
@@ -120,6 +121,7 @@ def install() -> None:
         if _START:
             dt = time.thread_time() - t0
             CPU["decode " + (type(out[0]).__name__ if out else "(dropped)")] += dt
+            _DECODED[type(out[0]).__name__ if out else "(dropped)"] += 1
             stack = getattr(_LOCAL, "stack", None)
             if stack:
                 stack[-1] += dt
@@ -160,6 +162,8 @@ def _report() -> None:
                  f"{ru.ru_nivcsw - _START['preempted']}\n")
         fh.write(f"extra\twall s from frame 0\t{time.monotonic() - _START['wall']:.4f}\n")
         fh.write(f"extra\trunnable, not running s\t{_queued() - _START['queued']:.4f}\n")
+        for k, v in _DECODED.most_common():
+            fh.write(f"extra\tmessages decoded, {k}\t{v}\n")
         for k, v in CPU.most_common():
             fh.write(f"cpu\t{k}\t{v:.4f}\n")
         for k, v in _WALL.most_common():

@@ -6,9 +6,9 @@ moves messages. Per frame ``f`` (docs/PROTOCOL.md, "Pipeline"):
 1. wait for the crop of frame ``f`` of every tile served (``frames/<tile>``);
 2. from the second frame on: wait for the merger's :class:`State` of the frame tracked
    before (``p``; ``f - 1`` unless live mode skipped frames), apply it to every tile,
-   publish each tile's :class:`Handoff` of ``p`` (always, possibly
-   empty), wait for the hand-offs carrying the models of the targets entering the
-   tiles' regions, admit them;
+   publish each tile's :class:`Handoff` of ``p`` when targets cross from it into
+   another tile (the models of those), wait for the hand-offs carrying the models of
+   the targets entering the tiles' regions (the state says which), admit them;
 3. propose every tile's answer and publish it (``proposals/<tile>``).
 
 Tiles change hands (docs/PIPELINE.md, "Adding a worker"): a tile whose worker died is
@@ -1012,6 +1012,8 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
         st = {t: inbox.state_of(prev, t).dynamics() for t in trackers}
         for t, tt in trackers.items():
             ids, model = tt.handoff(tt.apply(st[t]))
+            if not len(ids):  # nobody waits for what is not there: the state says who
+                continue      # needs which model (needs_models), so no empty hand-off
             ctx.links.hands[t].put(Handoff(stream=stream, frame=prev, tile=t, ids=ids,
                                            model=pack_model(model) if model is not None
                                            else None).encode())

@@ -6,9 +6,10 @@
   tracker state after a frame (:meth:`crowdtrack.tracking.dynamics.Dynamics.state`
   plus who may learn), from which every tile advances its targets.
 - :class:`Handoff` (``crowdtrack/<stream>/handoff/<tile>``, worker -> workers):
-  appearance models of a tile's targets crossing into another tile, after a frame.
-  Every tile sends one per frame, possibly empty, so receivers know when they have them
-  all. A tile's checkpoint is a Handoff too (``crowdtrack/<stream>/checkpoint/<tile>``).
+  appearance models of a tile's targets crossing into another tile, after a frame;
+  sent when some cross (since session 20: the receivers know from the state which
+  models to wait for). A tile's checkpoint is a Handoff too
+  (``crowdtrack/<stream>/checkpoint/<tile>``).
 - :class:`Ghosts` (``crowdtrack/<stream>/ghosts/<tile>``, worker -> workers): the
   candidates of a tile's targets inside other tiles' regions for one frame, which those
   tiles' problems take instead of searching replicas themselves. Every tile sends one
