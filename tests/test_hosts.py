@@ -220,10 +220,17 @@ def test_bench_scale_on_two_worker_hosts_equals_one_process(tmp_path):
         assert set(r["cpu_cores"]) == {"router", "ingest", "merger",
                                        *[f"worker{w}" for w in range(r["workers"])]}
     assert runs[0]["efficiency"] == 1.0
-    for r in runs:  # the second run, paced at 0.9 of the rate reached
-        assert r["paced"]["rate"] == pytest.approx(0.9 * r["fps"])
-        assert r["paced"]["equivalence"]["within_half_px"] == 1.0
-        assert r["paced"]["latency_p50_frames"] > 0
+    for r in runs:  # then paced at 0.9 of the rate reached, again while not sustained
+        tries = r["paced_tries"]
+        assert 1 <= len(tries) <= 3 and r["paced"] == tries[-1]
+        assert tries[0]["rate"] == pytest.approx(0.9 * r["fps"])
+        for before, after in zip(tries[:-1], tries[1:], strict=True):
+            assert not before["sustained"]
+            assert after["rate"] == pytest.approx(0.9 * before["fps"])
+        for t in tries:
+            assert t["sustained"] == (t["fps"] >= 0.93 * t["rate"])
+            assert t["equivalence"]["within_half_px"] == 1.0
+            assert t["latency_p50_frames"] > 0
     assert (tmp_path / "scale.png").stat().st_size > 0
     # bench scale removed its hosts before exiting
     assert not [n for n in _namespaces("ctb") if n.split("-")[0] == f"ctb{p.pid}"]

@@ -16,7 +16,9 @@ no scouting). Reported per run:
   and p99, also in frame intervals at the rate reached. Unpaced, ingest keeps its
   credit window (4 frames) full, so a frame waits behind the others; so each count is
   run a second time with ingest paced at ``--paced`` (default 0.9) of the rate reached
-  (the sustained rate), and that run's p50 is reported too;
+  (the sustained rate), and that run's p50 is reported too. A paced run that reaches
+  less than 0.93 of its pace did not sustain it (the machine slowed since: frames
+  queued), so it is run again at ``--paced`` of what it reached, 3 runs at most;
 - each host's CPU use from the first frame's tracks to the end (start-up left out), in
   cores and as a share of its quota (the merger and ingest must not be the bottleneck),
   and the workers' CPU time in all against one worker's (what tiling adds);
@@ -72,6 +74,41 @@ def _quota(text: str | None, what: str) -> float | None:
     if not 0.01 <= q <= 64:
         raise InputError(f"--{what} {text}: give 0.01-64 cores, or none")
     return q
+
+
+SUSTAINED = 0.93  # a paced run that reaches less of its pace did not keep up with it
+PACED_TRIES = 3  # paced runs per count at most
+
+
+def _paced(link, scene, ref, gt_cut, k: int, args: argparse.Namespace, tmp: Path,
+           rate: float) -> list[dict]:
+    """The paced runs of ``k`` worker hosts, for the latency at the sustained rate: ingest
+    paced at ``rate`` frames/s, and again at ``args.paced`` of the rate a run reached
+    while that falls below :data:`SUSTAINED` of its pace (this machine slowed since the
+    unpaced rounds, so frames queued: its latency is a queue's, not the pipeline's), at
+    most :data:`PACED_TRIES` runs. Each run's summary, the last one standing for ``k``."""
+    out = []
+    for _ in range(PACED_TRIES):
+        p = _one_run(link, scene, ref, gt_cut, k, args, tmp, rate=rate)
+        got = {k2: p[k2] for k2 in ("fps", "latency_p50_ms", "latency_p99_ms",
+                                    "latency_p50_frames", "cpu_cores", "equivalence")}
+        got.update(rate=rate, sustained=bool(p["fps"] >= SUSTAINED * rate))
+        out.append(got)
+        print(f"scale: {k} worker hosts paced at {rate:.2f} frames/s: {p['fps']:.2f} "
+              + ("(sustained)" if got["sustained"] else "(not sustained)"),
+              file=sys.stderr, flush=True)
+        if got["sustained"] or p["fps"] <= 0:
+            break
+        rate = args.paced * p["fps"]
+    return out
+
+
+def _paced_cell(paced: dict | None):
+    """The table's paced p50: frame intervals, ``*`` marking a rate not sustained."""
+    if not paced or paced["latency_p50_frames"] is None:
+        return "-"
+    value = float(paced["latency_p50_frames"])
+    return value if paced["sustained"] else f"{value:.3g}*"
 
 
 def _one_run(link, scene, ref, gt, workers: int, args, tmp: Path,
@@ -237,12 +274,9 @@ def run_scale(args: argparse.Namespace) -> int:
                 r["rounds_fps"] = [t["fps"] for t in tries[k]]
                 r["rounds_worker_cpu_seconds"] = [t["worker_cpu_seconds"] for t in tries[k]]
                 if args.paced > 0 and r["fps"] > 0:
-                    p = _one_run(link, scene, ref, gt_cut, k, args, tmp,
-                                 rate=args.paced * r["fps"])
-                    r["paced"] = {k2: p[k2] for k2 in (
-                        "fps", "latency_p50_ms", "latency_p99_ms", "latency_p50_frames",
-                        "cpu_cores", "equivalence")}
-                    r["paced"]["rate"] = args.paced * r["fps"]
+                    r["paced_tries"] = _paced(link, scene, ref, gt_cut, k, args, tmp,
+                                              args.paced * r["fps"])
+                    r["paced"] = r["paced_tries"][-1]
                 if k == 1:
                     base = (r["fps"], float(np.median(r["rounds_worker_cpu_seconds"])))
                 r["efficiency"] = (r["fps"] / (k * base[0])) if base else None
@@ -255,8 +289,7 @@ def run_scale(args: argparse.Namespace) -> int:
                     len(seeds.ids), k, r["tiles"], r["frames"], r["fps"],
                     "-" if r["efficiency"] is None else r["efficiency"],
                     "-" if r["latency_p50_frames"] is None else r["latency_p50_frames"],
-                    "-" if not r.get("paced") or r["paced"]["latency_p50_frames"] is None
-                    else r["paced"]["latency_p50_frames"],
+                    _paced_cell(r.get("paced")),
                     r["cpu_cores"]["merger"], r["cpu_cores"]["ingest"],
                     float(np.mean([v for h, v in r["cpu_cores"].items()
                                    if h.startswith("worker")])),
@@ -272,8 +305,12 @@ def run_scale(args: argparse.Namespace) -> int:
     print(format_table(headers, rows))
     shaping = runs[0]["shaping"] if runs else "-"
     if args.paced > 0:
-        print(f"paced p50: ingest paced at {args.paced:g} of the frames/s reached; latency in "
-              "frame intervals of that rate")
+        print(f"paced p50: ingest paced at {args.paced:g} of the frames/s reached, again at "
+              f"{args.paced:g} of the paced run's own rate while it falls below "
+              f"{SUSTAINED:g} of its pace (the machine slowed: not sustained), at most "
+              f"{PACED_TRIES} runs; latency in frame intervals of the rate paced"
+              + ("" if all(r["paced"]["sustained"] for r in runs if r.get("paced"))
+                 else "; * not sustained in the last run either"))
     if args.repeat > 1:
         print(f"each count run {args.repeat} times, rounds interleaved: the row is the run of "
               "median frames/s; worker CPU vs 1 host compares medians")
