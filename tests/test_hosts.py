@@ -227,8 +227,9 @@ def test_bench_scale_on_two_worker_hosts_equals_one_process(tmp_path):
         for before, after in zip(tries[:-1], tries[1:], strict=True):
             assert not before["sustained"]
             assert after["rate"] == pytest.approx(0.9 * before["fps"])
-        for t in tries:
-            assert t["sustained"] == (t["fps"] >= 0.93 * t["rate"])
+        for t in tries:  # kept up: its latency did not grow by half a frame interval
+            assert t["sustained"] == (t["latency_last_ms"]
+                                      <= t["latency_first_ms"] + 500.0 / t["rate"])
             assert t["equivalence"]["within_half_px"] == 1.0
             assert t["latency_p50_frames"] > 0
     assert (tmp_path / "scale.png").stat().st_size > 0

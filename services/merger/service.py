@@ -115,6 +115,13 @@ class MergerCounters:
             "fps": self.frames / max(self.seconds, 1e-9),
             "latency_p50_ms": float(np.percentile(lat, 50) * 1e3) if lat.size else None,
             "latency_p99_ms": float(np.percentile(lat, 99) * 1e3) if lat.size else None,
+            # the first and the last third's medians: a pipeline that keeps up with its
+            # source has the same latency at the end as at the start, one that does not
+            # queues frames and its latency grows
+            "latency_first_ms": (float(np.median(lat[:len(lat) // 3]) * 1e3)
+                                 if len(lat) >= 3 else None),
+            "latency_last_ms": (float(np.median(lat[-(len(lat) // 3):]) * 1e3)
+                                if len(lat) >= 3 else None),
             "proposal_bytes_per_frame": {str(k): v / max(self.frames, 1)
                                          for k, v in sorted(self.bytes_in.items())},
             "state_bytes_per_frame": self.state_bytes / max(self.frames, 1),

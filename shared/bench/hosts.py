@@ -31,6 +31,7 @@ import contextlib
 import functools
 import json
 import os
+import platform
 import re
 import shutil
 import signal
@@ -155,11 +156,16 @@ def _slice_setter(ns: int) -> Callable[[], int]:
     # util_min, util_max
     attr = ctypes.create_string_buffer(struct.pack("IIQiIQQQII", 56, 0, 0, 0, 0, ns, 0, 0,
                                                    0, 0), 56)
+    number = _SYS_SCHED_SETATTR.get(platform.machine())
+    if number is None:
+        raise CrowdtrackError(f"a worker slice needs sched_setattr, whose number on "
+                              f"{platform.machine()} is not known here (x86_64, aarch64): "
+                              "leave the slice at the kernel's")
     syscall = ctypes.CDLL(None, use_errno=True).syscall
-    return functools.partial(syscall, _SYS_SCHED_SETATTR, 0, attr, 0)
+    return functools.partial(syscall, number, 0, attr, 0)
 
 
-_SYS_SCHED_SETATTR = 314  # x86_64
+_SYS_SCHED_SETATTR = {"x86_64": 314, "aarch64": 274}  # the syscall's number, by machine
 
 
 def _scheduling(pid: int, realtime: bool, slice_ns: int | None) -> str:

@@ -16,9 +16,10 @@ no scouting). Reported per run:
   and p99, also in frame intervals at the rate reached. Unpaced, ingest keeps its
   credit window (4 frames) full, so a frame waits behind the others; so each count is
   run a second time with ingest paced at ``--paced`` (default 0.9) of the rate reached
-  (the sustained rate), and that run's p50 is reported too. A paced run that reaches
-  less than 0.93 of its pace did not sustain it (the machine slowed since: frames
-  queued), so it is run again at ``--paced`` of what it reached, 3 runs at most;
+  (the sustained rate), and that run's p50 is reported too. A paced run whose latency
+  grows (its last third of frames half a frame interval or more above its first third:
+  the machine slowed since, frames queue) did not sustain the pace, so it is run again
+  at ``--paced`` of what it reached, 3 runs at most;
 - each host's CPU use from the first frame's tracks to the end (start-up left out), in
   cores and as a share of its quota (the merger and ingest must not be the bottleneck),
   and the workers' CPU time in all against one worker's (what tiling adds);
@@ -76,23 +77,36 @@ def _quota(text: str | None, what: str) -> float | None:
     return q
 
 
-SUSTAINED = 0.93  # a paced run that reaches less of its pace did not keep up with it
+SUSTAINED = 0.5  # frame intervals of the pace the latency may grow by in a sustained run
 PACED_TRIES = 3  # paced runs per count at most
+
+
+def _sustained(run: dict, rate: float) -> bool:
+    """Whether a run paced at ``rate`` frames/s kept up: the median latency of its last
+    third of frames at most :data:`SUSTAINED` frame intervals above its first third's.
+    One that does not keep up queues frames (up to ingest's credit window), and their
+    latency grows; its frames/s is no test, as it falls short of the pace by the start-up
+    of a short run too."""
+    first, last = run.get("latency_first_ms"), run.get("latency_last_ms")
+    if first is None or last is None:
+        return False
+    return last <= first + SUSTAINED * 1e3 / rate
 
 
 def _paced(link, scene, ref, gt_cut, k: int, args: argparse.Namespace, tmp: Path,
            rate: float) -> list[dict]:
     """The paced runs of ``k`` worker hosts, for the latency at the sustained rate: ingest
     paced at ``rate`` frames/s, and again at ``args.paced`` of the rate a run reached
-    while that falls below :data:`SUSTAINED` of its pace (this machine slowed since the
-    unpaced rounds, so frames queued: its latency is a queue's, not the pipeline's), at
-    most :data:`PACED_TRIES` runs. Each run's summary, the last one standing for ``k``."""
+    while it does not keep up (:func:`_sustained`: this machine slowed since the unpaced
+    rounds, so frames queued and its latency is a queue's, not the pipeline's), at most
+    :data:`PACED_TRIES` runs. Each run's summary, the last one standing for ``k``."""
     out = []
     for _ in range(PACED_TRIES):
         p = _one_run(link, scene, ref, gt_cut, k, args, tmp, rate=rate)
         got = {k2: p[k2] for k2 in ("fps", "latency_p50_ms", "latency_p99_ms",
-                                    "latency_p50_frames", "cpu_cores", "equivalence")}
-        got.update(rate=rate, sustained=bool(p["fps"] >= SUSTAINED * rate))
+                                    "latency_p50_frames", "latency_first_ms",
+                                    "latency_last_ms", "cpu_cores", "equivalence")}
+        got.update(rate=rate, sustained=_sustained(p, rate))
         out.append(got)
         print(f"scale: {k} worker hosts paced at {rate:.2f} frames/s: {p['fps']:.2f} "
               + ("(sustained)" if got["sustained"] else "(not sustained)"),
@@ -213,6 +227,8 @@ def _one_run(link, scene, ref, gt, workers: int, args, tmp: Path,
     return {
         "workers": workers, "tiles": tiles, "frames": frames, "fps": fps,
         "latency_p50_ms": p50, "latency_p99_ms": s.get("latency_p99_ms"),
+        "latency_first_ms": s.get("latency_first_ms"),
+        "latency_last_ms": s.get("latency_last_ms"),
         "latency_p50_frames": (p50 * fps / 1e3) if p50 is not None else None,
         "cpu_cores": {n: used[n] / wall for n in names},
         "cpu_share_of_quota": {n: (used[n] / wall / cpu[n]) if cpu[n] else None
@@ -306,9 +322,10 @@ def run_scale(args: argparse.Namespace) -> int:
     shaping = runs[0]["shaping"] if runs else "-"
     if args.paced > 0:
         print(f"paced p50: ingest paced at {args.paced:g} of the frames/s reached, again at "
-              f"{args.paced:g} of the paced run's own rate while it falls below "
-              f"{SUSTAINED:g} of its pace (the machine slowed: not sustained), at most "
-              f"{PACED_TRIES} runs; latency in frame intervals of the rate paced"
+              f"{args.paced:g} of the paced run's own rate while its latency grows (the "
+              f"last third of its frames' over {SUSTAINED:g} frame intervals above the "
+              f"first third's: the machine slowed, frames queue), at most {PACED_TRIES} "
+              "runs; latency in frame intervals of the rate reached"
               + ("" if all(r["paced"]["sustained"] for r in runs if r.get("paced"))
                  else "; * not sustained in the last run either"))
     if args.repeat > 1:
