@@ -255,9 +255,9 @@ def scaled_patches(image: np.ndarray, centres: np.ndarray, window: int, step: np
         if src is None:
             src = _pyr_down(img)
         # remap wants fewer than SHRT_MAX rows of coordinates: a block of windows at a time
-        picked = np.flatnonzero(pick)
-        for b in range(0, len(picked), _remap_windows(window)):
-            i = picked[b:b + _remap_windows(window)]
+        picked, block = np.flatnonzero(pick), _remap_windows(window)
+        for b in range(0, len(picked), block):
+            i = picked[b:b + block]
             # pyrDown's pixel j is the full image's 2j: a point x is at x / 2 there
             sx = (cx[i, None] + offsets[i]) * k  # (n, W) column coordinates
             sy = (cy[i, None] + offsets[i]) * k  # (n, W) row coordinates
@@ -277,7 +277,7 @@ _FRACTIONS = 512.0  # sample offsets are multiples of 1 / _FRACTIONS px
 
 def _remap_windows(window: int) -> int:
     """How many windows of ``window`` rows one ``cv2.remap`` call takes (< SHRT_MAX rows)."""
-    return max(1, (32766 // window))
+    return max(1, 32766 // window)
 
 
 def _is_fast(n: int) -> bool:
