@@ -128,6 +128,7 @@ class _GridRun:
         self.per_tile: Counter = Counter()
         self.split: Counter = Counter()
         self.calls: Counter = Counter()
+        self.step_calls: Counter = Counter()  # --calls: function calls made by each step
         self.total = 0.0
         self.merged = []
 
@@ -142,8 +143,21 @@ class _GridRun:
         return cut[id(img), t]
 
     def clock(self, name, fn, *a, **k):
+        if self.args.calls:  # every Python and C function the step calls, counted
+            n = [0]
+
+            def count(frame, event, arg):
+                if event == "call" or event == "c_call":
+                    n[0] += 1
+
+            sys.setprofile(count)
         t0 = time.thread_time()
-        out = fn(*a, **k)
+        try:
+            out = fn(*a, **k)
+        finally:
+            if self.args.calls:
+                sys.setprofile(None)
+                self.step_calls[name] += n[0]
         dt = time.thread_time() - t0
         self.steps[name] += dt
         owner = getattr(fn, "__self__", None)
@@ -193,7 +207,12 @@ class _GridRun:
             print(f"  responded ahead {guessed} targets, {reused} taken "
                   f"({100 * reused / max(guessed, 1):.1f} %)")
         for k, v in self.steps.most_common():
-            print(f"  {k:12s} {1000 * v / n:8.1f} ms a frame")
+            calls = (f" {self.step_calls[k] / n:9.0f} calls a frame"
+                     f" ({self.step_calls[k] / n / self.grid.tiles:7.0f} a tile)"
+                     if args.calls else "")
+            print(f"  {k:12s} {1000 * v / n:8.1f} ms a frame{calls}")
+        if args.calls:
+            print(f"  {'all steps':12s} {sum(self.step_calls.values()) / n:20.0f} calls a frame")
         if self.grid.tiles > 1:
             own = [int(tt.modelled().sum()) for tt in self.tiles]
             rep = [len(tt.ids) - o for tt, o in zip(self.tiles, own, strict=True)]
@@ -232,6 +251,8 @@ def main(argv: list[str]) -> int:
                    help="look at the next crops before the state is applied")
     p.add_argument("--guess", action="store_true", help="with --look: respond ahead too "
                    "(TileTracker.respond_ahead)")
+    p.add_argument("--calls", action="store_true", help="count the Python and C function "
+                   "calls of each step (exact; the clocks then measure the counting too)")
     p.add_argument("--dump", help="write the merged positions of every frame here (.npz)")
     p.add_argument("--compare", nargs=2, metavar="NPZ", help="compare two --dump files")
     args = p.parse_args(argv)

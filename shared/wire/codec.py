@@ -13,7 +13,6 @@ text (``use_bin_type``), bin bytes, ints, floats, lists, maps, nil, bools.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import msgpack
@@ -25,6 +24,7 @@ __all__ = ["DTYPES", "WireError", "decode", "encode"]
 DTYPES = frozenset({
     "|b1", "|i1", "|u1", "<i2", "<u2", "<i4", "<u4", "<i8", "<u8", "<f2", "<f4", "<f8",
 })
+_DT = {name: np.dtype(name) for name in DTYPES}  # made once, looked up per array
 _ND_KEYS = frozenset({"nd", "dtype", "shape", "data"})
 _MAX_DIMS = 8
 #: msgpack containers larger than these are refused while decoding: a plain list costs
@@ -79,16 +79,19 @@ def _unpack_array(m: dict[str, Any]) -> np.ndarray:
     if not isinstance(dtype, str) or dtype not in DTYPES:
         raise WireError(f"array dtype {dtype!r} is not one of {', '.join(sorted(DTYPES))}",
                         "undecodable")
-    if (not isinstance(shape, list) or len(shape) > _MAX_DIMS
-            or not all(isinstance(n, int) and not isinstance(n, bool) and n >= 0
-                       for n in shape)):
+    if not isinstance(shape, list) or len(shape) > _MAX_DIMS:
         raise WireError(f"array shape {shape!r} is not a list of at most {_MAX_DIMS} "
                         "non-negative ints", "undecodable")
+    count = 1
+    for n in shape:  # exact ints (not bools), >= 0
+        if type(n) is not int or n < 0:
+            raise WireError(f"array shape {shape!r} is not a list of at most {_MAX_DIMS} "
+                            "non-negative ints", "undecodable")
+        count *= n
     if not isinstance(data, bytes):
         raise WireError(f"array data is {type(data).__name__}, expected bin bytes",
                         "undecodable")
-    dt = np.dtype(dtype)
-    count = math.prod(shape)
+    dt = _DT[dtype]
     if count * dt.itemsize != len(data):
         raise WireError(f"array of shape {tuple(shape)} and dtype {dtype} needs "
                         f"{count * dt.itemsize} bytes, the message has {len(data)}",

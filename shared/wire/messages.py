@@ -16,6 +16,7 @@ Adding a message kind: a frozen dataclass subclass of :class:`Message` with a
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Iterable
@@ -81,6 +82,12 @@ def state_codes(names: Iterable[str]) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- validation
+
+
+@functools.cache
+def _dtype(name: str) -> np.dtype:
+    """numpy's dtype of a type string (made once: every array field of every message)."""
+    return np.dtype(name)
 
 
 class Fields:
@@ -172,7 +179,7 @@ class Fields:
         if shape is not None:
             ndim = len(shape)
         v = self.get(name)
-        want = np.dtype(dtype)
+        want = _dtype(dtype)
         if isinstance(v, np.ndarray):
             if v.dtype != want:
                 raise self.error(name, f"array of dtype {v.dtype.str}, expected {want.str}")
@@ -200,15 +207,17 @@ class Fields:
             raise self.error(name, f"{type(v).__name__} is not an array")
         if a.ndim != ndim:
             raise self.error(name, f"{a.ndim}-d array of shape {a.shape}, expected {ndim}-d")
-        if shape is not None and any(n is not None and a.shape[i] != n
-                                     for i, n in enumerate(shape)):
-            want_shape = "(" + ", ".join("N" if n is None else str(n) for n in shape) + ")"
-            raise self.error(name, f"array of shape {a.shape}, expected {want_shape}")
-        if finite and want.kind == "f" and a.size:
+        if shape is not None:
+            for got, n in zip(a.shape, shape, strict=True):
+                if n is not None and got != n:
+                    want_shape = ("(" + ", ".join("N" if n is None else str(n) for n in shape)
+                                  + ")")
+                    raise self.error(name, f"array of shape {a.shape}, expected {want_shape}")
+        # one pass over a float array; the offending value is looked for only on failure
+        if finite and want.kind == "f" and a.size and not np.isfinite(a).all():
             bad = np.flatnonzero(~np.isfinite(a.reshape(-1)))
-            if bad.size:
-                raise self.error(name, f"non-finite value {a.reshape(-1)[bad[0]]} at index "
-                                 f"{int(bad[0])} ({bad.size} in all)")
+            raise self.error(name, f"non-finite value {a.reshape(-1)[bad[0]]} at index "
+                             f"{int(bad[0])} ({bad.size} in all)")
         return a
 
     def same_length(self, arrays: dict[str, np.ndarray]) -> int:
@@ -223,9 +232,9 @@ class Fields:
         """Every value of ``a`` distinct."""
         if a.size > 1:
             s = np.sort(a)
-            dup = np.flatnonzero(s[1:] == s[:-1])
-            if dup.size:
-                raise self.error(name, f"duplicate value {s[dup[0]]}")
+            same = s[1:] == s[:-1]
+            if same.any():
+                raise self.error(name, f"duplicate value {s[np.flatnonzero(same)[0]]}")
 
     def positive(self, name: str, a: np.ndarray) -> None:
         """Every value of ``a`` > 0."""
