@@ -92,7 +92,13 @@ def _ptr(a: np.ndarray, dtype, what: str) -> int:
     if a.dtype != dtype or not a.flags.c_contiguous:
         raise TypeError(f"{what}: expected a C-contiguous {np.dtype(dtype)} array, got "
                         f"{a.dtype} {'C' if a.flags.c_contiguous else 'strided'}")
-    return a.ctypes.data
+    return _addr(a)
+
+
+def _addr(a: np.ndarray) -> int:
+    """The address of ``a``'s first element: ``a.ctypes.data`` without the Python object
+    that attribute builds (a tile's frame hands some 150 arrays to the kernels)."""
+    return a.__array_interface__["data"][0]
 
 
 def _f32(a) -> np.ndarray:
@@ -113,7 +119,7 @@ def cut_windowed(image: np.ndarray, cx: np.ndarray, cy: np.ndarray, hann: np.nda
     norms = np.empty(cx.size, np.float32)
     if _cut(_ptr(image, np.float32, "image"), hi, wi, nc, _ptr(cx, np.int64, "cx"),
             _ptr(cy, np.int64, "cy"), cx.size, w, _ptr(hann, np.float32, "hann"),
-            out.ctypes.data, norms.ctypes.data):
+            _addr(out), _addr(norms)):
         raise ValueError(f"cut_windowed: window {w} or {nc} channels beyond the kernel's limits")
     return out, norms
 
@@ -124,8 +130,8 @@ def window_patches(patches: np.ndarray, hann: np.ndarray) -> tuple[np.ndarray, n
     n, w, _, nc = p.shape
     out = np.empty((n, nc, w, w), np.float32)
     norms = np.empty(n, np.float32)
-    if _window(p.ctypes.data, n, w, nc, _ptr(hann, np.float32, "hann"), out.ctypes.data,
-               norms.ctypes.data):
+    if _window(_addr(p), n, w, nc, _ptr(hann, np.float32, "hann"), _addr(out),
+               _addr(norms)):
         raise ValueError(f"window_patches: window {w} or {nc} channels beyond the limits")
     return out, norms
 
@@ -137,7 +143,7 @@ def cross_power(zf: np.ndarray, xf: np.ndarray) -> np.ndarray:
         raise ValueError(f"cross_power: shapes {zf.shape} and {xf.shape} differ")
     out = np.empty((n, w, h), np.complex64)
     _cross(_ptr(zf, np.complex64, "zf"), _ptr(xf, np.complex64, "xf"), n, nc, w * h,
-           out.ctypes.data)
+           _addr(out))
     return out
 
 
@@ -145,7 +151,7 @@ def auto_power(zf: np.ndarray) -> np.ndarray:
     """``sum_c |zf[:, c]|^2`` ``(N, W, H)`` complex64 (zero imaginary part)."""
     n, nc, w, h = zf.shape
     out = np.empty((n, w, h), np.complex64)
-    _auto(_ptr(zf, np.complex64, "zf"), n, nc, w * h, out.ctypes.data)
+    _auto(_ptr(zf, np.complex64, "zf"), n, nc, w * h, _addr(out))
     return out
 
 
@@ -154,7 +160,7 @@ def model_norms(xf: np.ndarray, parseval: np.ndarray) -> np.ndarray:
     n, nc, w, h = xf.shape
     out = np.empty(n, np.float32)
     if _norms(_ptr(xf, np.complex64, "xf"), n, nc, w, h, _ptr(parseval, np.float32, "parseval"),
-              out.ctypes.data):
+              _addr(out)):
         raise ValueError(f"model_norms: spectra {h} wide beyond the kernel's limit")
     return out
 
@@ -174,9 +180,9 @@ def blend_model(xfc: np.ndarray, alphaf: np.ndarray, xx: np.ndarray, rows: np.nd
     if xfc.shape[1:] != new_xf.shape[1:] or alphaf.shape[1:] != (w, h):
         raise ValueError("blend_model: model and new spectra differ in shape")
     _blend(_ptr(xfc, np.complex64, "xfc"), _ptr(alphaf, np.float32, "alphaf"),
-           _ptr(xx, np.float32, "xx"), rows.ctypes.data, k, nc, w, h,
+           _ptr(xx, np.float32, "xx"), _addr(rows), k, nc, w, h,
            _ptr(new_xf, np.complex64, "new_xf"), _ptr(new_alpha, np.float32, "new_alpha"),
-           rates.ctypes.data, _ptr(parseval, np.float32, "parseval"))
+           _addr(rates), _ptr(parseval, np.float32, "parseval"))
 
 
 def gauss_arg(xz: np.ndarray, xx: np.ndarray, zz: np.ndarray, scale: float) -> None:
@@ -186,7 +192,7 @@ def gauss_arg(xz: np.ndarray, xx: np.ndarray, zz: np.ndarray, scale: float) -> N
     xx, zz = _f32(xx), _f32(zz)
     if xx.size != n or zz.size != n:
         raise ValueError("gauss_arg: norms and correlations differ in length")
-    _gauss(_ptr(xz, np.float32, "xz"), xx.ctypes.data, zz.ctypes.data, n, xz.size // max(n, 1),
+    _gauss(_ptr(xz, np.float32, "xz"), _addr(xx), _addr(zz), n, xz.size // max(n, 1),
            float(scale))
 
 
@@ -211,15 +217,15 @@ def pair_rows(pos, starts, sizes, near_ptr, near, edge_ptr, edge_to, edge_len, a
     cursor = np.empty(m, np.int64)
     box = np.empty(4 * n)
     indptr = np.zeros(m + 1, np.int64)
-    args = (pos.ctypes.data, starts.ctypes.data, sizes.ctypes.data, n, near_ptr.ctypes.data,
-            near.ctypes.data, edge_ptr.ctypes.data, edge_to.ctypes.data, edge_len.ctypes.data,
-            anchor.ctypes.data, int(prox), sigma, cutoff, weight, keep_close, int(group),
-            g_sigma, g_weight, keep_min, indptr.ctypes.data)
-    _pairs(*args, None, None, cursor.ctypes.data, box.ctypes.data)
+    args = (_addr(pos), _addr(starts), _addr(sizes), n, _addr(near_ptr),
+            _addr(near), _addr(edge_ptr), _addr(edge_to), _addr(edge_len),
+            _addr(anchor), int(prox), sigma, cutoff, weight, keep_close, int(group),
+            g_sigma, g_weight, keep_min, _addr(indptr))
+    _pairs(*args, None, None, _addr(cursor), _addr(box))
     np.cumsum(indptr, out=indptr)
     indices = np.empty(int(indptr[-1]), np.int64)
     data = np.empty(int(indptr[-1]), np.float64)
-    _pairs(*args, indices.ctypes.data, data.ctypes.data, cursor.ctypes.data, box.ctypes.data)
+    _pairs(*args, _addr(indices), _addr(data), _addr(cursor), _addr(box))
     return indptr, indices, data
 
 
@@ -244,9 +250,9 @@ def select_candidates(response: np.ndarray, rowcost: np.ndarray, colcost: np.nda
     cost = np.empty(cap)
     score = np.empty(cap)
     sizes = np.empty(n, np.int64)
-    m = _select(resp.ctypes.data, n, w, rowcost.ctypes.data, colcost.ctypes.data,
-                radius.ctypes.data, int(extrema), int(step), rc.ctypes.data, cost.ctypes.data,
-                score.ctypes.data, sizes.ctypes.data)
+    m = _select(_addr(resp), n, w, _addr(rowcost), _addr(colcost),
+                _addr(radius), int(extrema), int(step), _addr(rc), _addr(cost),
+                _addr(score), _addr(sizes))
     if m == -2:
         raise MemoryError("select_candidates: no memory for a search region")
     if m < 0:
@@ -278,9 +284,9 @@ def block_graph(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray,
     gptr = np.empty(nb + 1, np.int64)
     gidx = np.empty(max(int(indptr[-1]), 1), np.int64)
     stamp = np.empty(max(nb, 1), np.int64)
-    within = _graph(indptr.ctypes.data, indices.ctypes.data, data.ctypes.data,
-                    block_of.ctypes.data, starts.ctypes.data, sizes.ctypes.data, nb,
-                    gptr.ctypes.data, gidx.ctypes.data, stamp.ctypes.data)
+    within = _graph(_addr(indptr), _addr(indices), _addr(data),
+                    _addr(block_of), _addr(starts), _addr(sizes), nb,
+                    _addr(gptr), _addr(gidx), _addr(stamp))
     return gptr, gidx[:gptr[-1]].copy(), int(within)
 
 
@@ -305,7 +311,7 @@ def pair_moves(Q, a: np.ndarray, choice: np.ndarray, top: np.ndarray, edges: np.
     best_a = np.empty(ne, np.int64)
     best_b = np.empty(ne, np.int64)
     gain = np.empty(ne)
-    _moves(indptr.ctypes.data, indices.ctypes.data, data.ctypes.data, a.ctypes.data,
-           choice.ctypes.data, top.ctypes.data, k, edges.ctypes.data, ne, best_a.ctypes.data,
-           best_b.ctypes.data, gain.ctypes.data)
+    _moves(_addr(indptr), _addr(indices), _addr(data), _addr(a),
+           _addr(choice), _addr(top), k, _addr(edges), ne, _addr(best_a),
+           _addr(best_b), _addr(gain))
     return best_a, best_b, gain

@@ -89,6 +89,8 @@ class Problem:
 
 
 def _as_matrix(Q) -> sp.csr_matrix | np.ndarray:
+    if type(Q) is sp.csr_matrix and Q.dtype == np.float64:
+        return Q  # what the conversion below would make: the same arrays, no new object
     if sp.issparse(Q):
         return sp.csr_matrix(Q, dtype=np.float64)
     try:

@@ -32,10 +32,26 @@ def _structure(problem: Problem) -> tuple[sp.csr_matrix | np.ndarray, sp.csr_mat
     elif within_count:
         rows = np.repeat(np.arange(Q.shape[0]), np.diff(Q.indptr))
         same = problem.block_of[rows] == problem.block_of[Q.indices]
-        within = sp.csr_matrix((Q.data[same], (rows[same], Q.indices[same])), shape=Q.shape)
+        if Q.has_canonical_format:  # already in the order the COO route would sort it to
+            indptr = np.zeros(Q.shape[0] + 1, Q.indptr.dtype)
+            np.cumsum(np.bincount(rows[same], minlength=Q.shape[0]), out=indptr[1:])
+            within = sp.csr_matrix((Q.data[same], Q.indices[same], indptr), shape=Q.shape)
+            within.has_canonical_format = True
+        else:
+            within = sp.csr_matrix((Q.data[same], (rows[same], Q.indices[same])),
+                                   shape=Q.shape)
     else:
         within = sp.csr_matrix(Q.shape)
     return within, graph
+
+
+def _upper_edges(graph: sp.csr_matrix) -> np.ndarray:
+    """``(E, 2)`` int64 ``(a, b)`` with ``a < b`` of every entry of the block graph, in its
+    row-major order (``sp.triu(graph, k=1).tocoo()``'s, without its conversions)."""
+    rows = np.repeat(np.arange(graph.shape[0], dtype=np.int64), np.diff(graph.indptr))
+    cols = graph.indices.astype(np.int64)
+    upper = cols > rows
+    return np.stack([rows[upper], cols[upper]], axis=1)
 
 
 def _independent(rank: np.ndarray, touched: list[np.ndarray], graph: sp.csr_matrix) -> np.ndarray:
@@ -95,8 +111,7 @@ class LocalSearch:
         Q = problem.Q
         self.diag = Q.diagonal() if sp.issparse(Q) else np.diag(Q).copy()
         self.Qw, self.graph = _structure(problem)
-        upper = sp.triu(self.graph, k=1).tocoo()
-        self.edges = np.stack([upper.row, upper.col], axis=1).astype(np.int64)
+        self.edges = _upper_edges(self.graph)
         if (not sp.issparse(Q) or not Q.has_canonical_format) and self.edges.size:
             # pair moves look entries up by binary search: sorted, no duplicates
             Qc = sp.csr_matrix(Q, copy=True)

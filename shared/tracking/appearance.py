@@ -90,6 +90,55 @@ _CHUNK_BYTES = 2 << 20  # features per chunk of targets: big batches, cache-size
 _POOLS: dict[int, ThreadPoolExecutor] = {}
 
 
+try:  # scipy.fft's compiled kernel, called as scipy.fft calls it, below its dispatch
+    from scipy.fft._pocketfft import pypocketfft as _pocketfft
+except ImportError:  # another scipy layout: its public functions only
+    _pocketfft = None
+_REAL = (np.dtype(np.float32), np.dtype(np.float64))
+_COMPLEX = (np.dtype(np.complex64), np.dtype(np.complex128))
+
+
+def _direct(a: np.ndarray, kinds: tuple[np.dtype, ...]) -> bool:
+    return (_FAST_FFT and a.dtype in kinds and a.dtype.isnative and a.flags.aligned
+            and a.ndim >= 2)
+
+
+def _rfft2(a: np.ndarray) -> np.ndarray:
+    """``scipy.fft.rfft2(a, axes=(-2, -1), workers=1)``, bit for bit: the kernel scipy
+    calls, without the 25-odd Python calls of its dispatch and checks (a tile's frame
+    makes some 30 transforms of small chunks)."""
+    if _direct(a, _REAL):
+        return _pocketfft.r2c(a, (a.ndim - 2, a.ndim - 1), True, 0, None, 1)
+    return sfft.rfft2(a, axes=(-2, -1), workers=1)
+
+
+def _irfft2(a: np.ndarray, w: int) -> np.ndarray:
+    """``scipy.fft.irfft2(a, s=(w, w), axes=(-2, -1), workers=1)``, bit for bit (as
+    :func:`_rfft2`): ``(..., w, w // 2 + 1)`` spectra to ``(..., w, w)``."""
+    if _direct(a, _COMPLEX) and a.shape[-2:] == (w, w // 2 + 1):
+        return _pocketfft.c2r(a, (a.ndim - 2, a.ndim - 1), w, False, 2, None, 1)
+    return sfft.irfft2(a, s=(w, w), axes=(-2, -1), workers=1)
+
+
+def _check_direct_fft() -> bool:
+    """Whether the direct calls give scipy.fft's results exactly (else they are not used)."""
+    if _pocketfft is None:
+        return False
+    x = np.random.default_rng(0).random((2, 3, 8, 8)).astype(np.float32)
+    try:
+        f = _pocketfft.r2c(x, (2, 3), True, 0, None, 1)
+        y = _pocketfft.c2r(f, (2, 3), 8, False, 2, None, 1)
+    except (TypeError, ValueError, RuntimeError):
+        return False
+    want = sfft.rfft2(x, axes=(-2, -1), workers=1)
+    return (f.dtype == want.dtype and np.array_equal(f, want)
+            and np.array_equal(y, sfft.irfft2(want, s=(8, 8), axes=(-2, -1), workers=1)))
+
+
+_FAST_FFT = True
+_FAST_FFT = _check_direct_fft()
+
+
 def _pool(workers: int) -> ThreadPoolExecutor:
     pool = _POOLS.get(workers)
     if pool is None:
@@ -241,10 +290,10 @@ class _Batched:
         return len(self)
 
     def _fft(self, a: np.ndarray) -> np.ndarray:
-        return sfft.rfft2(a, axes=(-2, -1), workers=1)
+        return _rfft2(a)
 
     def _ifft(self, a: np.ndarray) -> np.ndarray:
-        return sfft.irfft2(a, s=(self.window, self.window), axes=(-2, -1), workers=1)
+        return _irfft2(a, self.window)
 
     def _parallel(self, job: Callable[[slice], None], n: int, per_target: int) -> None:
         """Run ``job`` on contiguous slices covering ``range(n)``: chunks of about

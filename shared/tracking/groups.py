@@ -88,7 +88,14 @@ def neighbour_weights(
     i, j, d = i[near], j[near], d[near]
     w = np.exp(-(d - d.min()) / scale)  # shifting d changes no normalised weight
     sums = np.bincount(i, weights=w, minlength=n)
-    return sp.csr_matrix((w / sums[i], (i, j)), shape=(n, n))
+    # CSR as scipy's COO route builds it (each row's columns ascending; the pairs are
+    # distinct), without that route's conversions
+    order = np.lexsort((j, i))
+    indptr = np.zeros(n + 1, np.int64)
+    np.cumsum(np.bincount(i, minlength=n), out=indptr[1:])
+    W = sp.csr_matrix(((w / sums[i])[order], j[order], indptr), shape=(n, n))
+    W.has_canonical_format = True
+    return W
 
 
 def group_edges(
