@@ -458,6 +458,22 @@ HOT i64 ct_block_graph(const int32_t *indptr, const int32_t *indices, const doub
     return within;
 }
 
+/* y = A x for a CSR matrix A (int32 indices) of n rows and x of m entries: each row's products summed in
+   stored order from 0.0, as scipy's csr_matvec does (the same bits; no contraction). */
+int ct_csr_matvec(const int32_t *indptr, const int32_t *indices, const double *data,
+                  const double *x, i64 n, i64 m, double *y) {
+    for (i64 i = 0; i < n; i++) {
+        double sum = 0.0;
+        for (i64 e = indptr[i]; e < indptr[i + 1]; e++) {
+            const int32_t j = indices[e];
+            if (j < 0 || j >= m) return 1;  /* a column beyond x: refused, not read */
+            sum += data[e] * x[j];
+        }
+        y[i] = sum;
+    }
+    return 0;
+}
+
 /* Q[r, c] of a CSR matrix with sorted int32 column indices (0 where not stored). */
 static inline double csr_at(const int32_t *indptr, const int32_t *indices, const double *data,
                             i64 r, i64 c) {

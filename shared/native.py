@@ -22,6 +22,7 @@ __all__ = [
     "blend_model",
     "block_graph",
     "cross_power",
+    "csr_matvec",
     "cut_windowed",
     "gauss_arg",
     "model_norms",
@@ -85,6 +86,7 @@ _pairs = _sig("ct_pair_rows", None, _P, _P, _P, _I, _P, _P, _P, _P, _P, _P, ctyp
 
 _graph = _sig("ct_block_graph", _I, _P, _P, _P, _P, _P, _P, _I, _P, _P, _P)
 _moves = _sig("ct_pair_moves", None, _P, _P, _P, _P, _P, _P, _I, _P, _I, _P, _P, _P)
+_matvec = _sig("ct_csr_matvec", ctypes.c_int, _P, _P, _P, _P, _I, _I, _P)
 _select = _sig("ct_select_candidates", _I, _P, _I, _I, _P, _P, _P, _I, _I, _P, _P, _P, _P)
 
 
@@ -265,6 +267,23 @@ def _csr32(indptr: np.ndarray, indices: np.ndarray) -> tuple[np.ndarray, np.ndar
     if indptr.size and indptr[-1] >= 2**31:
         raise ValueError("a CSR matrix of 2**31 or more stored entries is beyond the kernels")
     return (np.ascontiguousarray(indptr, np.int32), np.ascontiguousarray(indices, np.int32))
+
+
+def csr_matvec(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, x: np.ndarray
+               ) -> np.ndarray:
+    """``A @ x`` ``(n,)`` float64 for the CSR matrix ``A`` of ``n = indptr.size - 1`` rows
+    (``data`` float64) and ``x`` ``(m,)`` float64: scipy's product, bit for bit, without
+    its dispatch."""
+    indptr, indices = _csr32(indptr, indices)
+    data = np.ascontiguousarray(data, np.float64)
+    x = np.ascontiguousarray(x, np.float64)
+    n = indptr.size - 1
+    if n < 0 or (n and (indices.size < indptr[-1] or data.size < indptr[-1])):
+        raise ValueError("csr_matvec: CSR arrays disagree")
+    y = np.empty(n, np.float64)
+    if _matvec(_addr(indptr), _addr(indices), _addr(data), _addr(x), n, x.size, _addr(y)):
+        raise ValueError(f"csr_matvec: a column index beyond x's {x.size} entries")
+    return y
 
 
 def block_graph(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray,

@@ -191,3 +191,72 @@ def test_threads_change_nothing_in_the_tracks():
         np.testing.assert_array_equal(a.ids, b.ids)
         np.testing.assert_array_equal(a.xy, b.xy)
         np.testing.assert_array_equal(a.score, b.score)
+
+
+def test_csr_matvec_gives_scipy_s_product_bit_for_bit_and_refuses_a_column_beyond_x():
+    from crowdtrack.bqp._problem import dot
+    from crowdtrack.native import csr_matvec
+
+    rng = np.random.default_rng(3)
+    for trial in range(60):
+        n, m = (int(v) for v in rng.integers(1, 300, 2))
+        A = sp.random(n, m, density=float(rng.random()) * 0.2, random_state=trial,
+                      format="csr")
+        A.data = rng.standard_normal(A.nnz) * rng.choice([1e-3, 1.0, 1e3], A.nnz)
+        x = rng.standard_normal(m) * 100.0
+        want = np.asarray(A @ x).ravel()
+        assert np.array_equal(csr_matvec(A.indptr, A.indices, A.data, x), want)
+        assert np.array_equal(dot(A, x), want)
+    dense = rng.standard_normal((5, 4))
+    assert np.array_equal(dot(dense, np.ones(4)), dense @ np.ones(4))  # not CSR: numpy's
+    A = sp.csr_matrix((np.ones(2), np.array([0, 7]), np.array([0, 1, 2])), shape=(2, 8))
+    with pytest.raises(ValueError, match="column index beyond"):
+        csr_matvec(A.indptr, A.indices, A.data, np.ones(5))
+
+
+def test_the_appearance_models_ffts_are_scipy_fft_s_bit_for_bit():
+    import scipy.fft as sfft
+
+    from crowdtrack.tracking import appearance
+
+    assert appearance._FAST_FFT  # the direct calls are in use on this scipy
+    rng = np.random.default_rng(4)
+    for shape in ((7, 3, 24, 24), (1, 1, 32, 32), (5, 2, 17, 17), (0, 3, 24, 24)):
+        x = rng.standard_normal(shape).astype(np.float32)
+        f = appearance._rfft2(x)
+        want = sfft.rfft2(x, axes=(-2, -1), workers=1)
+        assert f.dtype == want.dtype and np.array_equal(f, want)
+        w = shape[-1]
+        assert np.array_equal(appearance._irfft2(want, w),
+                              sfft.irfft2(want, s=(w, w), axes=(-2, -1), workers=1))
+    strided = rng.standard_normal((6, 3, 24, 24))[::2]  # float64, not contiguous
+    assert np.array_equal(appearance._rfft2(strided),
+                          sfft.rfft2(strided, axes=(-2, -1), workers=1))
+
+
+def test_block_graph_edges_and_sparse_rows_built_directly_equal_scipy_s_routes():
+    from crowdtrack.bqp.rounding import _BlockGraph, _upper_edges
+    from crowdtrack.tracking.groups import neighbour_weights
+
+    rng = np.random.default_rng(5)
+    for trial in range(40):
+        b = int(rng.integers(1, 60))
+        A = sp.random(b, b, density=float(rng.random()) * 0.3, random_state=trial, format="csr")
+        A = (A + A.T).tocsr()
+        A.sort_indices()
+        graph = _BlockGraph(A.indptr, A.indices, b)
+        upper = sp.triu(graph.csr(), k=1).tocoo()
+        assert np.array_equal(_upper_edges(graph), np.stack([upper.row, upper.col], axis=1))
+        n = int(rng.integers(2, 200))
+        a, c = rng.integers(0, n, (2, 4 * n))
+        pairs = np.unique(np.stack([a[a < c], c[a < c]], axis=1), axis=0)
+        if not len(pairs):
+            continue
+        dist = rng.random(len(pairs)) * 30.0
+        coherent = rng.random(len(pairs)) < 0.7
+        W = neighbour_weights(n, pairs, dist, coherent, 5, 10.0)
+        # the COO route of scipy: each row's columns sorted, no duplicates
+        coo = sp.csr_matrix((W.data, (np.repeat(np.arange(n), np.diff(W.indptr)), W.indices)),
+                            shape=(n, n))
+        for name in ("indptr", "indices", "data"):
+            assert np.array_equal(getattr(W, name), getattr(coo, name))

@@ -7,6 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from crowdtrack.native import csr_matvec
+
 __all__ = ["Problem", "validate"]
 
 
@@ -38,7 +40,7 @@ class Problem:
 
     def matvec(self, v: np.ndarray) -> np.ndarray:
         """``Q @ v`` as a flat float64 array."""
-        return np.asarray(self.Q @ v, dtype=np.float64).ravel()
+        return dot(self.Q, v)
 
     def rows_sum(self, rows: np.ndarray) -> np.ndarray:
         """``Q @ v`` for the 0/1 vector ``v`` with ones at ``rows`` (distinct), in time
@@ -86,6 +88,16 @@ class Problem:
         x = np.zeros(self.n)
         x[index] = 1.0
         return x
+
+
+def dot(M, v: np.ndarray) -> np.ndarray:
+    """``M @ v`` as a flat float64 array, for a dense or sparse ``(n, m)`` M and ``(m,)``
+    v; a float64 csr_matrix by the compiled kernel (scipy's bits, without its dispatch:
+    the solver's rounds make many small products)."""
+    if (type(M) is sp.csr_matrix and M.dtype == np.float64 and v.ndim == 1
+            and v.dtype == np.float64):
+        return csr_matvec(M.indptr, M.indices, M.data, v)
+    return np.asarray(M @ v, dtype=np.float64).ravel()
 
 
 def _as_matrix(Q) -> sp.csr_matrix | np.ndarray:

@@ -186,7 +186,7 @@ def _steps(gain, kappa, lam_max):
     """Per-block step ``argmin_l -l gain + l^2 kappa`` on ``[0, lam_max]`` and its decrease."""
     with np.errstate(divide="ignore", invalid="ignore"):
         lam = np.where(kappa > 0, gain / (2.0 * kappa), lam_max)
-    lam = np.clip(lam, 0.0, lam_max)
+    lam = np.minimum(np.maximum(lam, 0.0), lam_max)  # np.clip, without its checks
     return lam, lam * gain - lam * lam * kappa
 
 

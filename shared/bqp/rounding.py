@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from crowdtrack.bqp._problem import Problem
+from crowdtrack.bqp._problem import Problem, dot
 from crowdtrack.native import block_graph, pair_moves
 
 __all__ = ["LocalSearch", "improve", "round_blocks"]
@@ -16,16 +16,32 @@ def round_blocks(problem: Problem, x: np.ndarray) -> np.ndarray:
     return problem.block_argmax(x)
 
 
-def _structure(problem: Problem) -> tuple[sp.csr_matrix | np.ndarray, sp.csr_matrix]:
+class _BlockGraph:
+    """The ``(B, B)`` pattern of coupled blocks as CSR arrays (``indptr``, sorted
+    ``indices``); the scipy matrix is made only when asked for (:meth:`csr`, the kicks)."""
+
+    __slots__ = ("_csr", "indices", "indptr", "shape")
+
+    def __init__(self, indptr: np.ndarray, indices: np.ndarray, blocks: int) -> None:
+        self.indptr, self.indices, self.shape = indptr, indices, (blocks, blocks)
+        self._csr: sp.csr_matrix | None = None
+
+    def csr(self) -> sp.csr_matrix:
+        if self._csr is None:
+            self._csr = sp.csr_matrix((np.ones(self.indices.size), self.indices, self.indptr),
+                                      shape=self.shape)
+            self._csr.has_sorted_indices = True
+        return self._csr
+
+
+def _structure(problem: Problem) -> tuple[sp.csr_matrix | np.ndarray, _BlockGraph]:
     """One pass over Q's nonzeros: ``(Q_w, graph)`` — Q restricted to pairs inside one
-    block (dense when Q is), and the ``(B, B)`` CSR pattern of coupled blocks (compiled,
+    block (dense when Q is), and the pattern of coupled blocks (compiled,
     :func:`crowdtrack.native.block_graph`)."""
     Q = problem.Q if sp.issparse(problem.Q) else sp.csr_matrix(problem.Q)
     gptr, gidx, within_count = block_graph(Q.indptr, Q.indices, Q.data, problem.block_of,
                                            problem.starts, problem.sizes)
-    graph = sp.csr_matrix((np.ones(gidx.size), gidx, gptr),
-                          shape=(problem.blocks, problem.blocks))
-    graph.has_sorted_indices = True
+    graph = _BlockGraph(gptr, gidx, problem.blocks)
     if not sp.issparse(problem.Q):
         b = problem.block_of
         within = np.where(b[:, None] == b[None, :], problem.Q, 0.0)
@@ -45,7 +61,7 @@ def _structure(problem: Problem) -> tuple[sp.csr_matrix | np.ndarray, sp.csr_mat
     return within, graph
 
 
-def _upper_edges(graph: sp.csr_matrix) -> np.ndarray:
+def _upper_edges(graph: _BlockGraph) -> np.ndarray:
     """``(E, 2)`` int64 ``(a, b)`` with ``a < b`` of every entry of the block graph, in its
     row-major order (``sp.triu(graph, k=1).tocoo()``'s, without its conversions)."""
     rows = np.repeat(np.arange(graph.shape[0], dtype=np.int64), np.diff(graph.indptr))
@@ -54,7 +70,8 @@ def _upper_edges(graph: sp.csr_matrix) -> np.ndarray:
     return np.stack([rows[upper], cols[upper]], axis=1)
 
 
-def _independent(rank: np.ndarray, touched: list[np.ndarray], graph: sp.csr_matrix) -> np.ndarray:
+def _independent(rank: np.ndarray, touched: list[np.ndarray], graph: _BlockGraph
+                 ) -> np.ndarray:
     """Moves (ranked, unique ranks >= 0) whose rank beats every move touching a block
     equal or coupled to one of theirs; ``touched`` lists, per end, each move's block."""
     blocks = graph.shape[0]
@@ -73,7 +90,7 @@ def _independent(rank: np.ndarray, touched: list[np.ndarray], graph: sp.csr_matr
 def _scores(problem: Problem, choice: np.ndarray, Qw, diag) -> np.ndarray:
     """``a`` of :func:`improve`: moving a block from ``k`` to ``j`` changes f by a_j - a_k."""
     x = problem.vertex(choice)
-    return problem.c + 2.0 * problem.matvec(x) + diag - 2.0 * np.asarray(Qw @ x).ravel()
+    return problem.c + 2.0 * problem.matvec(x) + diag - 2.0 * dot(Qw, x)
 
 
 def _pair_round(problem, choice, a, graph, edges, k):
@@ -199,7 +216,7 @@ def kick(ls: LocalSearch, choice: np.ndarray, rng: np.random.Generator,
     Returns:
         ``(choice, kept)``: the new ``(B,)`` choice and the number of blocks changed.
     """
-    problem, graph = ls.problem, ls.graph
+    problem, graph = ls.problem, ls.graph.csr()
     B = problem.blocks
     seed = rng.choice(B, size=min(seeds, B), replace=False)
     hit = np.zeros(B, bool)

@@ -14,6 +14,7 @@ about ninefold without changing the problem (a repeat is the same choice).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import cv2
@@ -44,10 +45,12 @@ class Candidates:
     score: np.ndarray
     sizes: np.ndarray
 
-    @property
+    @functools.cached_property
     def starts(self) -> np.ndarray:
-        """``(N,)`` index of each target's first candidate."""
-        return (np.cumsum(self.sizes) - self.sizes).astype(np.int64)
+        """``(N,)`` index of each target's first candidate (made once, read-only)."""
+        starts = (np.cumsum(self.sizes) - self.sizes).astype(np.int64)
+        starts.flags.writeable = False
+        return starts
 
     @property
     def block_of(self) -> np.ndarray:
@@ -102,8 +105,10 @@ def candidates(
                                  extrema=extrema, samples_step=samples_step, step=step)
     rows, cols = _axis_parts(n, w, origin, predicted, neighbour_predicted, motion,
                              neighbourhood, step)
-    r = np.clip(np.floor(radius if step is None else radius / step).astype(np.int64),
-                1, w // 2 - 1)
+    # np.minimum/np.maximum rather than np.clip, whose Python-level checks cost more than
+    # these small arrays' work
+    r = np.minimum(np.maximum(
+        np.floor(radius if step is None else radius / step).astype(np.int64), 1), w // 2 - 1)
     offset, cost, score, sizes = native.select_candidates(response, rows, cols, r, extrema,
                                                           samples_step)
     target = np.repeat(np.arange(n), sizes)
@@ -181,8 +186,8 @@ def select_candidates(
     """
     n, w, _ = cost.shape
     half = w // 2
-    r = np.clip(np.floor(radius if step is None else radius / step).astype(np.int64),
-                1, half - 1)
+    r = np.minimum(np.maximum(
+        np.floor(radius if step is None else radius / step).astype(np.int64), 1), half - 1)
     if speedup:
         big = int(r.max())  # work on the window's central (2 big + 1)^2 crop only
         lo0 = half - big
@@ -215,8 +220,8 @@ def select_candidates(
         rows = np.broadcast_to(half + dy.ravel(), (n, dy.size))
         cols = np.broadcast_to(half + dx.ravel(), (n, dx.size))
     lo, hi = half - r[:, None], half + r[:, None]
-    rows = np.clip(rows, lo, hi)
-    cols = np.clip(cols, lo, hi)
+    rows = np.minimum(np.maximum(rows, lo), hi)
+    cols = np.minimum(np.maximum(cols, lo), hi)
     # each target's distinct locations, in window order (row-major)
     key = np.sort(rows * w + cols, axis=1)
     first = np.ones(key.shape, bool)
@@ -236,8 +241,8 @@ def subpixel_shift(response: np.ndarray, offset: np.ndarray,
     (col, row) of each response window ``(N, W, W)``; or, with ``which`` ``(N,)``, of
     window ``which[k]`` of ``response`` ``(R, W, W)`` for offset k (no window copied)."""
     w = response.shape[1]
-    col = np.clip(offset[:, 0], 1, w - 2)
-    row = np.clip(offset[:, 1], 1, w - 2)
+    col = np.minimum(np.maximum(offset[:, 0], 1), w - 2)
+    row = np.minimum(np.maximum(offset[:, 1], 1), w - 2)
     i = np.arange(len(offset)) if which is None else np.asarray(which, np.int64)
     centre = response[i, row, col]
 
@@ -245,7 +250,7 @@ def subpixel_shift(response: np.ndarray, offset: np.ndarray,
         den = lo - 2.0 * centre + hi
         with np.errstate(divide="ignore", invalid="ignore"):
             s = np.where(den < 0, 0.5 * (lo - hi) / den, 0.0)
-        return np.clip(s, -0.5, 0.5)
+        return np.minimum(np.maximum(s, -0.5), 0.5)
 
     dx = shift(response[i, row, col - 1], response[i, row, col + 1])
     dy = shift(response[i, row - 1, col], response[i, row + 1, col])

@@ -139,10 +139,11 @@ def extract_patches(image: np.ndarray, centres: np.ndarray, window: int) -> np.n
     h, w, ch = img.shape
     n = c.shape[0]
     # clip far-away centres first so the integer indices cannot overflow
-    cx = np.floor(np.clip(c[:, 0], -window, w + window) + 0.5).astype(np.intp)
-    cy = np.floor(np.clip(c[:, 1], -window, h + window) + 0.5).astype(np.intp)
+    cx = np.floor(np.minimum(np.maximum(c[:, 0], -window), w + window) + 0.5).astype(np.intp)
+    cy = np.floor(np.minimum(np.maximum(c[:, 1], -window), h + window) + 0.5).astype(np.intp)
     half = window // 2
-    rows = np.clip(cy[:, None] + (np.arange(window, dtype=np.intp) - half), 0, h - 1)  # (N, W)
+    rows = np.minimum(np.maximum(cy[:, None] + (np.arange(window, dtype=np.intp) - half), 0),
+                      h - 1)  # (N, W)
     left = cx - half
     inside = (left >= 0) & (left + window <= w)
     out = np.empty((n, window, window, ch), np.float32)
@@ -156,7 +157,8 @@ def extract_patches(image: np.ndarray, centres: np.ndarray, window: int) -> np.n
         out[k] = got.reshape(-1, window, window, ch)
     if not inside.all():
         k = np.flatnonzero(~inside)
-        cols = np.clip(cx[k, None] + (np.arange(window, dtype=np.intp) - half), 0, w - 1)
+        cols = np.minimum(np.maximum(cx[k, None] + (np.arange(window, dtype=np.intp) - half), 0),
+                          w - 1)
         flat = (rows[k, :, None] * w + cols[:, None, :]).reshape(-1)
         out[k] = img.reshape(h * w, ch).take(flat, axis=0).reshape(-1, window, window, ch)
     return out
@@ -238,8 +240,8 @@ def scaled_patches(image: np.ndarray, centres: np.ndarray, window: int, step: np
     c = np.asarray(centres, np.float64).reshape(-1, 2)
     step = np.asarray(step, np.float64).reshape(-1)
     n, ch, h, w = len(c), img.shape[2], img.shape[0], img.shape[1]
-    cx = np.floor(np.clip(c[:, 0], -window, w + window) + 0.5)
-    cy = np.floor(np.clip(c[:, 1], -window, h + window) + 0.5)
+    cx = np.floor(np.minimum(np.maximum(c[:, 0], -window), w + window) + 0.5)
+    cy = np.floor(np.minimum(np.maximum(c[:, 1], -window), h + window) + 0.5)
     grid = np.arange(window, dtype=np.float64) - window // 2
     # Each sample's offset from its (whole-pixel) centre on a grid of 1/512 px: the
     # coordinates are then exact in float32 wherever remap accepts an image (< 32767 px),
