@@ -458,10 +458,15 @@ HOT i64 ct_block_graph(const int32_t *indptr, const int32_t *indices, const doub
     return within;
 }
 
-/* y = A x for a CSR matrix A (int32 indices) of n rows and x of m entries: each row's products summed in
-   stored order from 0.0, as scipy's csr_matvec does (the same bits; no contraction). */
+/* y = A x for a CSR matrix A of n rows (int32 indices, nnz entries stored) and x of m
+   entries: each row's products summed in stored order from 0.0, as scipy's csr_matvec
+   does (the same bits; no contraction). 1 when the arrays disagree (nothing read
+   beyond them). */
 int ct_csr_matvec(const int32_t *indptr, const int32_t *indices, const double *data,
-                  const double *x, i64 n, i64 m, double *y) {
+                  const double *x, i64 n, i64 m, i64 nnz, double *y) {
+    if (n > 0 && (indptr[0] < 0 || indptr[n] > nnz)) return 1;
+    for (i64 i = 0; i < n; i++)
+        if (indptr[i + 1] < indptr[i]) return 1;
     for (i64 i = 0; i < n; i++) {
         double sum = 0.0;
         for (i64 e = indptr[i]; e < indptr[i + 1]; e++) {

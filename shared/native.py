@@ -86,7 +86,7 @@ _pairs = _sig("ct_pair_rows", None, _P, _P, _P, _I, _P, _P, _P, _P, _P, _P, ctyp
 
 _graph = _sig("ct_block_graph", _I, _P, _P, _P, _P, _P, _P, _I, _P, _P, _P)
 _moves = _sig("ct_pair_moves", None, _P, _P, _P, _P, _P, _P, _I, _P, _I, _P, _P, _P)
-_matvec = _sig("ct_csr_matvec", ctypes.c_int, _P, _P, _P, _P, _I, _I, _P)
+_matvec = _sig("ct_csr_matvec", ctypes.c_int, _P, _P, _P, _P, _I, _I, _I, _P)
 _select = _sig("ct_select_candidates", _I, _P, _I, _I, _P, _P, _P, _I, _I, _P, _P, _P, _P)
 
 
@@ -278,11 +278,13 @@ def csr_matvec(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, x: np.
     data = np.ascontiguousarray(data, np.float64)
     x = np.ascontiguousarray(x, np.float64)
     n = indptr.size - 1
-    if n < 0 or (n and (indices.size < indptr[-1] or data.size < indptr[-1])):
-        raise ValueError("csr_matvec: CSR arrays disagree")
+    if n < 0:
+        raise ValueError("csr_matvec: indptr is empty")
     y = np.empty(n, np.float64)
-    if _matvec(_addr(indptr), _addr(indices), _addr(data), _addr(x), n, x.size, _addr(y)):
-        raise ValueError(f"csr_matvec: a column index beyond x's {x.size} entries")
+    if _matvec(_addr(indptr), _addr(indices), _addr(data), _addr(x), n, x.size,
+               min(indices.size, data.size), _addr(y)):
+        raise ValueError(f"csr_matvec: the CSR arrays disagree, or a column index is "
+                         f"beyond x's {x.size} entries")
     return y
 
 

@@ -210,8 +210,12 @@ def test_csr_matvec_gives_scipy_s_product_bit_for_bit_and_refuses_a_column_beyon
     dense = rng.standard_normal((5, 4))
     assert np.array_equal(dot(dense, np.ones(4)), dense @ np.ones(4))  # not CSR: numpy's
     A = sp.csr_matrix((np.ones(2), np.array([0, 7]), np.array([0, 1, 2])), shape=(2, 8))
-    with pytest.raises(ValueError, match="column index beyond"):
+    with pytest.raises(ValueError, match="column index is beyond x's 5"):
         csr_matvec(A.indptr, A.indices, A.data, np.ones(5))
+    with pytest.raises(ValueError, match="disagree"):  # rows beyond the stored entries
+        csr_matvec(np.array([0, 1, 3]), A.indices, A.data, np.ones(8))
+    with pytest.raises(ValueError, match="disagree"):  # rows that go backwards
+        csr_matvec(np.array([0, 2, 1]), A.indices, A.data, np.ones(8))
 
 
 def test_the_appearance_models_ffts_are_scipy_fft_s_bit_for_bit():

@@ -135,7 +135,6 @@ def _check_direct_fft() -> bool:
             and np.array_equal(y, sfft.irfft2(want, s=(8, 8), axes=(-2, -1), workers=1)))
 
 
-_FAST_FFT = True
 _FAST_FFT = _check_direct_fft()
 
 
