@@ -120,8 +120,9 @@ def install() -> None:
         out = receive(self, sample, want)
         if _START:
             dt = time.thread_time() - t0
-            CPU["decode " + (type(out[0]).__name__ if out else "(dropped)")] += dt
-            _DECODED[type(out[0]).__name__ if out else "(dropped)"] += 1
+            kind = type(out[0]).__name__ if out else "(dropped)"
+            CPU["decode " + kind] += dt
+            _DECODED[kind] += 1
             stack = getattr(_LOCAL, "stack", None)
             if stack:
                 stack[-1] += dt

@@ -43,6 +43,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from crowdtrack.bqp._problem import Problem
+from crowdtrack.numeric import clamp
 
 __all__ = ["METHODS", "STEP_RULES", "FWTrace", "frank_wolfe"]
 
@@ -186,7 +187,7 @@ def _steps(gain, kappa, lam_max):
     """Per-block step ``argmin_l -l gain + l^2 kappa`` on ``[0, lam_max]`` and its decrease."""
     with np.errstate(divide="ignore", invalid="ignore"):
         lam = np.where(kappa > 0, gain / (2.0 * kappa), lam_max)
-    lam = np.minimum(np.maximum(lam, 0.0), lam_max)  # np.clip, without its checks
+    lam = clamp(lam, 0.0, lam_max)
     return lam, lam * gain - lam * lam * kappa
 
 

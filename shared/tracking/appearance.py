@@ -80,7 +80,7 @@ from crowdtrack.native import (
     model_norms,
     window_patches,
 )
-from crowdtrack.tracking.patches import Cut
+from crowdtrack.tracking.patches import Cut, whole_centres
 
 __all__ = ["KCF", "NCC"]
 
@@ -592,11 +592,8 @@ class KCF(_Batched):
         if isinstance(patches, Cut) and patches.step is None:
             c = patches.centres[sl]
             img = patches.image
-            # clamped with minimum/maximum: np.clip's own checks cost more than the work
-            cx = np.floor(np.minimum(np.maximum(c[:, 0], -w), img.shape[1] + w) + 0.5
-                          ).astype(np.int64)
-            cy = np.floor(np.minimum(np.maximum(c[:, 1], -w), img.shape[0] + w) + 0.5
-                          ).astype(np.int64)
+            cx, cy = (v.astype(np.int64)
+                      for v in whole_centres(c, w, img.shape[1], img.shape[0]))
             return cut_windowed(img, cx, cy, self.cos_window)
         return window_patches(patches[sl], self.cos_window)
 

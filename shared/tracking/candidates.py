@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 
 from crowdtrack import native
+from crowdtrack.numeric import clamp
 
 __all__ = ["Candidates", "candidates", "linear_cost_map", "peak_to_sidelobe", "select_candidates",
            "subpixel_shift"]
@@ -105,10 +106,8 @@ def candidates(
                                  extrema=extrema, samples_step=samples_step, step=step)
     rows, cols = _axis_parts(n, w, origin, predicted, neighbour_predicted, motion,
                              neighbourhood, step)
-    # np.minimum/np.maximum rather than np.clip, whose Python-level checks cost more than
-    # these small arrays' work
-    r = np.minimum(np.maximum(
-        np.floor(radius if step is None else radius / step).astype(np.int64), 1), w // 2 - 1)
+    r = clamp(np.floor(radius if step is None else radius / step).astype(np.int64), 1,
+              w // 2 - 1)
     offset, cost, score, sizes = native.select_candidates(response, rows, cols, r, extrema,
                                                           samples_step)
     target = np.repeat(np.arange(n), sizes)
@@ -186,8 +185,8 @@ def select_candidates(
     """
     n, w, _ = cost.shape
     half = w // 2
-    r = np.minimum(np.maximum(
-        np.floor(radius if step is None else radius / step).astype(np.int64), 1), half - 1)
+    r = clamp(np.floor(radius if step is None else radius / step).astype(np.int64), 1,
+              half - 1)
     if speedup:
         big = int(r.max())  # work on the window's central (2 big + 1)^2 crop only
         lo0 = half - big
@@ -220,8 +219,8 @@ def select_candidates(
         rows = np.broadcast_to(half + dy.ravel(), (n, dy.size))
         cols = np.broadcast_to(half + dx.ravel(), (n, dx.size))
     lo, hi = half - r[:, None], half + r[:, None]
-    rows = np.minimum(np.maximum(rows, lo), hi)
-    cols = np.minimum(np.maximum(cols, lo), hi)
+    rows = clamp(rows, lo, hi)
+    cols = clamp(cols, lo, hi)
     # each target's distinct locations, in window order (row-major)
     key = np.sort(rows * w + cols, axis=1)
     first = np.ones(key.shape, bool)
@@ -241,8 +240,8 @@ def subpixel_shift(response: np.ndarray, offset: np.ndarray,
     (col, row) of each response window ``(N, W, W)``; or, with ``which`` ``(N,)``, of
     window ``which[k]`` of ``response`` ``(R, W, W)`` for offset k (no window copied)."""
     w = response.shape[1]
-    col = np.minimum(np.maximum(offset[:, 0], 1), w - 2)
-    row = np.minimum(np.maximum(offset[:, 1], 1), w - 2)
+    col = clamp(offset[:, 0], 1, w - 2)
+    row = clamp(offset[:, 1], 1, w - 2)
     i = np.arange(len(offset)) if which is None else np.asarray(which, np.int64)
     centre = response[i, row, col]
 
@@ -250,7 +249,7 @@ def subpixel_shift(response: np.ndarray, offset: np.ndarray,
         den = lo - 2.0 * centre + hi
         with np.errstate(divide="ignore", invalid="ignore"):
             s = np.where(den < 0, 0.5 * (lo - hi) / den, 0.0)
-        return np.minimum(np.maximum(s, -0.5), 0.5)
+        return clamp(s, -0.5, 0.5)
 
     dx = shift(response[i, row, col - 1], response[i, row, col + 1])
     dy = shift(response[i, row - 1, col], response[i, row + 1, col])

@@ -24,6 +24,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from crowdtrack.numeric import clamp
+
 __all__ = ["StaticAge"]
 
 _CAP = np.iinfo(np.uint16).max
@@ -121,8 +123,8 @@ class StaticAge:
         h, w = self.age.shape
         r = np.maximum(np.rint(np.asarray(half, np.float64).reshape(-1)), 1).astype(np.int64)
         cx, cy = np.rint(c[:, 0]).astype(np.int64), np.rint(c[:, 1]).astype(np.int64)
-        x0, x1 = np.minimum(np.maximum(cx - r, 0), w), np.minimum(np.maximum(cx + r + 1, 0), w)
-        y0, y1 = np.minimum(np.maximum(cy - r, 0), h), np.minimum(np.maximum(cy + r + 1, 0), h)
+        x0, x1 = clamp(cx - r, 0, w), clamp(cx + r + 1, 0, w)
+        y0, y1 = clamp(cy - r, 0, h), clamp(cy + r + 1, 0, h)
         inside = total[y1, x1] - total[y0, x1] - total[y1, x0] + total[y0, x0]
         return inside / (2 * r + 1) ** 2
 

@@ -19,6 +19,8 @@ import cv2
 import numpy as np
 from numpy.lib.stride_tricks import as_strided
 
+from crowdtrack.numeric import clamp
+
 __all__ = [
     "CHROMA_GAIN",
     "as_uint8",
@@ -29,6 +31,7 @@ __all__ = [
     "features",
     "fft_size",
     "scaled_patches",
+    "whole_centres",
 ]
 
 #: Chroma gain: the chroma channels are ``(a - 128) / 255 * CHROMA_GAIN`` and the same
@@ -106,6 +109,16 @@ def features(frame_bgr: np.ndarray, *, gradient: bool = False) -> np.ndarray:
     return cv2.merge([colour, mag])
 
 
+def whole_centres(c: np.ndarray, window: int, width: int, height: int
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """The whole pixels ``(x, y)`` nearest to the centres ``c`` ``(N, 2)`` px, as float64
+    ``(N,)`` each, first kept within ``window`` px of the ``width`` x ``height`` image (a
+    window farther out would read only its border, and its indices cannot overflow)."""
+    cx = np.floor(clamp(c[:, 0], -window, width + window) + 0.5)
+    cy = np.floor(clamp(c[:, 1], -window, height + window) + 0.5)
+    return cx, cy
+
+
 def extract_patches(image: np.ndarray, centres: np.ndarray, window: int) -> np.ndarray:
     """Square patches around many centres, gathered at once (no loop over centres).
 
@@ -138,12 +151,9 @@ def extract_patches(image: np.ndarray, centres: np.ndarray, window: int) -> np.n
         raise ValueError("extract_patches: centres contain NaN or infinity")
     h, w, ch = img.shape
     n = c.shape[0]
-    # clip far-away centres first so the integer indices cannot overflow
-    cx = np.floor(np.minimum(np.maximum(c[:, 0], -window), w + window) + 0.5).astype(np.intp)
-    cy = np.floor(np.minimum(np.maximum(c[:, 1], -window), h + window) + 0.5).astype(np.intp)
+    cx, cy = (v.astype(np.intp) for v in whole_centres(c, window, w, h))
     half = window // 2
-    rows = np.minimum(np.maximum(cy[:, None] + (np.arange(window, dtype=np.intp) - half), 0),
-                      h - 1)  # (N, W)
+    rows = clamp(cy[:, None] + (np.arange(window, dtype=np.intp) - half), 0, h - 1)  # (N, W)
     left = cx - half
     inside = (left >= 0) & (left + window <= w)
     out = np.empty((n, window, window, ch), np.float32)
@@ -157,8 +167,7 @@ def extract_patches(image: np.ndarray, centres: np.ndarray, window: int) -> np.n
         out[k] = got.reshape(-1, window, window, ch)
     if not inside.all():
         k = np.flatnonzero(~inside)
-        cols = np.minimum(np.maximum(cx[k, None] + (np.arange(window, dtype=np.intp) - half), 0),
-                          w - 1)
+        cols = clamp(cx[k, None] + (np.arange(window, dtype=np.intp) - half), 0, w - 1)
         flat = (rows[k, :, None] * w + cols[:, None, :]).reshape(-1)
         out[k] = img.reshape(h * w, ch).take(flat, axis=0).reshape(-1, window, window, ch)
     return out
@@ -240,8 +249,7 @@ def scaled_patches(image: np.ndarray, centres: np.ndarray, window: int, step: np
     c = np.asarray(centres, np.float64).reshape(-1, 2)
     step = np.asarray(step, np.float64).reshape(-1)
     n, ch, h, w = len(c), img.shape[2], img.shape[0], img.shape[1]
-    cx = np.floor(np.minimum(np.maximum(c[:, 0], -window), w + window) + 0.5)
-    cy = np.floor(np.minimum(np.maximum(c[:, 1], -window), h + window) + 0.5)
+    cx, cy = whole_centres(c, window, w, h)
     grid = np.arange(window, dtype=np.float64) - window // 2
     # Each sample's offset from its (whole-pixel) centre on a grid of 1/512 px: the
     # coordinates are then exact in float32 wherever remap accepts an image (< 32767 px),

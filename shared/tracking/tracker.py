@@ -37,6 +37,7 @@ import scipy.sparse as sp
 from crowdtrack.bqp import solve_bqp
 from crowdtrack.cores import size_opencv
 from crowdtrack.io.tables import Seeds
+from crowdtrack.numeric import clamp
 from crowdtrack.tracking.appearance import KCF, NCC
 from crowdtrack.tracking.camera import window_anchor
 from crowdtrack.tracking.candidates import (
@@ -809,8 +810,8 @@ class Tracker:
         if not self.config.appearance.scale or not len(wh):
             return None
         ratio = np.asarray(wh, np.float64).reshape(-1, 2).mean(axis=1) / self.size
-        step = np.minimum(np.maximum(
-            2.0 ** (np.round(4.0 * np.log2(np.maximum(ratio, 1e-3))) / 4.0), 1.0 / 3.0), 3.0)
+        step = clamp(2.0 ** (np.round(4.0 * np.log2(np.maximum(ratio, 1e-3))) / 4.0),
+                     1.0 / 3.0, 3.0)
         return None if np.all(step == 1.0) else step
 
     def pair_matrix(self, cand: Candidates, step: np.ndarray | None = None) -> sp.csr_matrix:
@@ -829,8 +830,7 @@ class Tracker:
         # every candidate lies within the search radius (Chebyshev) of its window centre
         half = self.window // 2
         s = np.ones(len(d)) if step is None else step
-        r = float((np.minimum(np.maximum(
-            np.floor(cfg.candidates.radius * d.wh.mean(axis=1) / s), 1), half - 1)
+        r = float((clamp(np.floor(cfg.candidates.radius * d.wh.mean(axis=1) / s), 1, half - 1)
                    * s).max() if len(d) else 1.0)
         reach = 2.0 * r + p.cutoff * p.sigma * self.size
         return candidate_pairs(cand.pos, cand.sizes, self._origin, reach, proximity=prox,

@@ -18,13 +18,19 @@ from typing import Any
 import msgpack
 import numpy as np
 
-__all__ = ["DTYPES", "WireError", "decode", "encode"]
+__all__ = ["DTYPES", "WireError", "decode", "encode", "wire_dtype"]
 
 #: The array element types allowed on the wire (numpy's little-endian type strings).
 DTYPES = frozenset({
     "|b1", "|i1", "|u1", "<i2", "<u2", "<i4", "<u4", "<i8", "<u8", "<f2", "<f4", "<f8",
 })
 _DT = {name: np.dtype(name) for name in DTYPES}  # made once, looked up per array
+
+
+def wire_dtype(name: str) -> np.dtype:
+    """numpy's dtype of a type string, made once for the wire's (:data:`DTYPES`)."""
+    dt = _DT.get(name)
+    return np.dtype(name) if dt is None else dt
 _ND_KEYS = frozenset({"nd", "dtype", "shape", "data"})
 _MAX_DIMS = 8
 #: msgpack containers larger than these are refused while decoding: a plain list costs
@@ -74,20 +80,28 @@ def encode(obj: Any) -> bytes:
     return msgpack.packb(obj, default=_default, use_bin_type=True)
 
 
+def _elements(shape: Any) -> int | None:
+    """The element count of an array ``shape`` from the wire: a list of at most
+    :data:`_MAX_DIMS` ints (not bools), each >= 0; None for anything else."""
+    if not isinstance(shape, list) or len(shape) > _MAX_DIMS:
+        return None
+    count = 1
+    for n in shape:
+        if type(n) is not int or n < 0:
+            return None
+        count *= n
+    return count
+
+
 def _unpack_array(m: dict[str, Any]) -> np.ndarray:
     dtype, shape, data = m["dtype"], m["shape"], m["data"]
     if not isinstance(dtype, str) or dtype not in DTYPES:
         raise WireError(f"array dtype {dtype!r} is not one of {', '.join(sorted(DTYPES))}",
                         "undecodable")
-    if not isinstance(shape, list) or len(shape) > _MAX_DIMS:
+    count = _elements(shape)
+    if count is None:
         raise WireError(f"array shape {shape!r} is not a list of at most {_MAX_DIMS} "
                         "non-negative ints", "undecodable")
-    count = 1
-    for n in shape:  # exact ints (not bools), >= 0
-        if type(n) is not int or n < 0:
-            raise WireError(f"array shape {shape!r} is not a list of at most {_MAX_DIMS} "
-                            "non-negative ints", "undecodable")
-        count *= n
     if not isinstance(data, bytes):
         raise WireError(f"array data is {type(data).__name__}, expected bin bytes",
                         "undecodable")

@@ -16,7 +16,6 @@ Adding a message kind: a frozen dataclass subclass of :class:`Message` with a
 
 from __future__ import annotations
 
-import functools
 import math
 import time
 from collections.abc import Iterable
@@ -25,7 +24,7 @@ from typing import Any, ClassVar, Self
 
 import numpy as np
 
-from crowdtrack.wire.codec import WireError, decode, encode
+from crowdtrack.wire.codec import WireError, decode, encode, wire_dtype
 from crowdtrack.wire.image import ENCODINGS, decode_image, encode_image
 from crowdtrack.wire.keys import chunk_problem
 
@@ -82,12 +81,6 @@ def state_codes(names: Iterable[str]) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- validation
-
-
-@functools.cache
-def _dtype(name: str) -> np.dtype:
-    """numpy's dtype of a type string (made once: every array field of every message)."""
-    return np.dtype(name)
 
 
 class Fields:
@@ -179,7 +172,7 @@ class Fields:
         if shape is not None:
             ndim = len(shape)
         v = self.get(name)
-        want = _dtype(dtype)
+        want = wire_dtype(dtype)
         if isinstance(v, np.ndarray):
             if v.dtype != want:
                 raise self.error(name, f"array of dtype {v.dtype.str}, expected {want.str}")
