@@ -503,3 +503,22 @@ def test_ports_asked_for_together_are_distinct():
     was closed before the second was asked for) and one worker could never listen."""
     ports = free_ports(64)
     assert len(set(ports)) == 64 and all(p > 0 for p in ports)
+
+
+def test_ports_are_picked_where_no_outgoing_connection_can_take_them():
+    """``crowdtrack run`` gave a worker a port the system had picked from its ephemeral
+    range; another peer's outgoing connection then held it, and the worker and each of
+    its replacements on that port failed to listen (tests/test_pipeline.py in CI)."""
+    import socket
+
+    from crowdtrack.net.session import _ephemeral_start
+
+    start = _ephemeral_start()
+    ports = free_ports(16)
+    assert len(set(ports)) == 16
+    if start > 20016:  # room below it (Linux's default range starts at 32768)
+        assert all(p < start for p in ports)
+    for p in ports:  # and each can be listened on
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            s.bind(("127.0.0.1", p))
+            s.listen()

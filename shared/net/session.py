@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import random
 import socket
 import time
 from collections.abc import Callable, Iterator
@@ -97,14 +98,49 @@ def free_port(host: str = "127.0.0.1") -> int:
     return free_ports(1, host)[0]
 
 
+#: where :func:`free_ports` looks first: below Linux's default ephemeral range (32768+)
+_LISTEN_PORTS = (20000, 32768)
+
+
+def _ephemeral_start() -> int:
+    """The first port the system hands to outgoing connections (Linux's
+    ``ip_local_port_range``; its default elsewhere)."""
+    try:
+        with open("/proc/sys/net/ipv4/ip_local_port_range") as fh:
+            return int(fh.read().split()[0])
+    except (OSError, ValueError, IndexError):
+        return _LISTEN_PORTS[1]
+
+
 def free_ports(n: int, host: str = "127.0.0.1") -> list[int]:
     """``n`` distinct TCP ports on ``host`` that were free a moment ago: all are held open
-    together while the system picks them, so no two are the same."""
-    socks = [socket.socket(socket.AF_INET, socket.SOCK_STREAM) for _ in range(n)]
+    together while they are picked, so no two are the same. They come from below the
+    system's ephemeral range where it leaves room: a port the system picked itself could
+    be handed a moment later to another process's outgoing connection (the peers of
+    ``crowdtrack run`` connect to each other while they start), and a listener, or a
+    worker restarted on the same port, could then not bind it."""
+    lo, hi = _LISTEN_PORTS[0], min(_LISTEN_PORTS[1], _ephemeral_start())
+    candidates = list(range(lo, hi))
+    random.shuffle(candidates)
+    socks, ports = [], []
     try:
-        for s in socks:
+        for port in candidates:
+            if len(ports) == n:
+                break
+            s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            try:
+                s.bind((host, port))
+            except OSError:
+                s.close()
+                continue
+            socks.append(s)
+            ports.append(port)
+        while len(ports) < n:  # no room below the ephemeral range: the system's choice
+            s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
             s.bind((host, 0))
-        return [int(s.getsockname()[1]) for s in socks]
+            socks.append(s)
+            ports.append(int(s.getsockname()[1]))
+        return ports
     finally:
         for s in socks:
             s.close()
