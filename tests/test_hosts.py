@@ -130,11 +130,13 @@ t.join()
 
 def test_a_host_s_slice_and_real_time_priority_reach_its_threads():
     # the worker hosts of bench scale --worker-slice-ms run in slices this long; the
-    # services with --services-realtime at SCHED_FIFO; both inherited by every thread
-    with EmulatedHosts(["sliced", "fast", "plain"], slice_ms={"sliced": 20.0},
-                       realtime=["fast"]) as h:
+    # services with --services-realtime at SCHED_FIFO, every host with --batch at
+    # SCHED_BATCH (with a slice too: both); all inherited by every thread
+    with EmulatedHosts(["sliced", "fast", "plain", "batch", "both"],
+                       slice_ms={"sliced": 20.0, "both": 20.0}, realtime=["fast"],
+                       batch=["batch", "both"]) as h:
         got = {}
-        for n in ("sliced", "fast", "plain"):
+        for n in ("sliced", "fast", "plain", "batch", "both"):
             p = h.popen(n, [sys.executable, "-c", SCHED], stdout=subprocess.PIPE, text=True)
             out, _ = p.communicate(timeout=120)
             assert p.returncode == 0, out
@@ -146,6 +148,11 @@ def test_a_host_s_slice_and_real_time_priority_reach_its_threads():
             assert "refused" in h.scheduling["sliced"] or "unknown" in h.scheduling["sliced"]
         if h.scheduling["fast"] == "realtime":
             assert [policy for policy, _ in got["fast"]] == [os.SCHED_FIFO] * 2
+        assert h.scheduling["batch"] == "batch"
+        assert got["batch"] == [(os.SCHED_BATCH, got["plain"][0][1])] * 2
+        if h.scheduling["sliced"] == "slice 20 ms":
+            assert h.scheduling["both"] == "batch, slice 20 ms"
+            assert got["both"] == [(os.SCHED_BATCH, 20_000_000)] * 2
         assert [policy for policy, _ in got["plain"]] == [os.SCHED_OTHER] * 2
         assert got["plain"][0][1] != 20_000_000
         assert "plain" not in h.scheduling
@@ -189,6 +196,10 @@ def test_bad_arguments_name_the_problem():
         EmulatedHosts(["a"], slice_ms=500.0)
     with pytest.raises(CrowdtrackError, match="unknown hosts"):
         EmulatedHosts(["a"], realtime=["b"])
+    with pytest.raises(CrowdtrackError, match="batch names unknown hosts"):
+        EmulatedHosts(["a"], batch=["b"])
+    with pytest.raises(CrowdtrackError, match="both realtime and batch"):
+        EmulatedHosts(["a"], realtime=["a"], batch=["a"])
     with pytest.raises(CrowdtrackError, match="delay"):
         Link(delay_ms=-1)
 

@@ -323,6 +323,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     default=False, help="run the router, ingest and merger hosts at "
                     "real-time priority, so that they take a core the moment they want one, "
                     "as on hosts of their own (default: off, --service-weight alone)")
+    sc.add_argument("--batch", action=argparse.BooleanOptionalAction, default=False,
+                    help="run the hosts' processes as SCHED_BATCH (the real-time services "
+                    "excepted): one woken by a message waits for the core's running process "
+                    "to sleep or end its slice instead of preempting it, so hosts sharing "
+                    "cores switch less often (default: off)")
     sc.add_argument("--delay-ms", type=float, default=0.5, help="one-way delay of each link "
                     "end, ms (default 0.5; needs netem in the kernel)")
     sc.add_argument("--rate-mbit", type=float, default=1000.0, help="rate of each link, "

@@ -145,16 +145,17 @@ def _cgroup_dirs(kind: str, name: str) -> list[Path]:
 RT_SHARE = 0.25
 
 
-def _slice_setter(ns: int) -> Callable[[], int]:
+def _slice_setter(ns: int, policy: int = os.SCHED_OTHER) -> Callable[[], int]:
     """A call that sets the calling thread's time slice to ``ns`` (``sched_setattr``
-    with ``SCHED_OTHER`` and ``sched_runtime``: Linux 6.12 or later) and returns the
+    with ``policy``, ``SCHED_OTHER`` or ``SCHED_BATCH``, and ``sched_runtime``: Linux
+    6.12 or later) and returns the
     syscall's result, 0 when taken. Made before a fork, called after it (the child
     imports and allocates nothing)."""
     import ctypes
 
     # struct sched_attr: size, policy, flags, nice, priority, runtime, deadline, period,
     # util_min, util_max
-    attr = ctypes.create_string_buffer(struct.pack("IIQiIQQQII", 56, 0, 0, 0, 0, ns, 0, 0,
+    attr = ctypes.create_string_buffer(struct.pack("IIQiIQQQII", 56, policy, 0, 0, 0, ns, 0, 0,
                                                    0, 0), 56)
     number = _SYS_SCHED_SETATTR.get(platform.machine())
     if number is None:
@@ -168,13 +169,19 @@ def _slice_setter(ns: int) -> Callable[[], int]:
 _SYS_SCHED_SETATTR = {"x86_64": 314, "aarch64": 274}  # the syscall's number, by machine
 
 
-def _scheduling(pid: int, realtime: bool, slice_ns: int | None) -> str:
-    """What process ``pid`` runs with: ``"realtime"``, ``"slice N ms"``, or what the
-    kernel kept instead."""
+def _scheduling(pid: int, realtime: bool, slice_ns: int | None, batch: bool = False) -> str:
+    """What process ``pid`` runs with: ``"realtime"``, ``"batch"``, ``"slice N ms"``
+    (``"batch, slice N ms"``), or what the kernel kept instead."""
     try:
         if realtime:
             fifo = os.sched_getscheduler(pid) == os.SCHED_FIFO
             return "realtime" if fifo else "realtime refused: the kernel's default"
+        if batch:
+            took = os.sched_getscheduler(pid) == os.SCHED_BATCH
+            policy = "batch" if took else "batch refused: the kernel's default"
+            if slice_ns is None:
+                return policy
+            return f"{policy}, {_scheduling(pid, False, slice_ns)}"
         text = Path(f"/proc/{pid}/sched").read_text()
     except OSError as exc:
         return f"unknown ({exc.strerror})"
@@ -268,8 +275,13 @@ class EmulatedHosts:
             each host at most :data:`RT_SHARE` of each core): they take a core the
             moment they want one, as on a host of their own, whatever the others'
             slices.
+        batch: hosts whose processes run as ``SCHED_BATCH``: one that wakes (a message
+            came) does not preempt the process running on its core; it runs when that
+            one sleeps or its slice ends. Hosts sharing cores then switch far less
+            often (fewer cold caches), at the cost of up to a tick's wait per message.
 
-    :attr:`scheduling` says what the kernel took of ``slice_ms`` and ``realtime``.
+    :attr:`scheduling` says what the kernel took of ``slice_ms``, ``realtime`` and
+    ``batch``.
 
     Use as a context manager; :meth:`popen` starts a process on a host.
     """
@@ -279,7 +291,7 @@ class EmulatedHosts:
                  period_ms: float = PERIOD_MS,
                  weight: float | Mapping[str, float] = 1.0,
                  slice_ms: float | Mapping[str, float | None] | None = None,
-                 realtime: Sequence[str] = ()) -> None:
+                 realtime: Sequence[str] = (), batch: Sequence[str] = ()) -> None:
         if not names or len(names) > 200 or len(set(names)) != len(names):
             raise CrowdtrackError("EmulatedHosts: names must be 1-200 distinct host names")
         for n in names:
@@ -306,6 +318,14 @@ class EmulatedHosts:
         unknown = sorted(set(realtime) - set(names))
         if unknown:
             raise CrowdtrackError(f"EmulatedHosts: realtime names unknown hosts {unknown}")
+        self.batch = [n for n in names if n in set(batch)]
+        unknown = sorted(set(batch) - set(names))
+        if unknown:
+            raise CrowdtrackError(f"EmulatedHosts: batch names unknown hosts {unknown}")
+        both = sorted(set(self.batch) & set(self.realtime))
+        if both:
+            raise CrowdtrackError(f"EmulatedHosts: hosts {both} are both realtime and batch: "
+                                  "give each at most one")
         #: what the kernel took of slice_ms and realtime, by host: "slice 20 ms",
         #: "realtime", or why not (filled as processes start)
         self.scheduling: dict[str, str] = {}
@@ -420,12 +440,13 @@ class EmulatedHosts:
         they size their thread pools as on a real host of that many cores."""
         procs = [d / "cgroup.procs" for d in _cgroup_dirs(self._kind, self.netns(name))]
 
-        realtime = name in self.realtime
+        realtime, batch = name in self.realtime, name in self.batch
         slice_ns = (None if self.slice_ms[name] is None
                     else round(self.slice_ms[name] * 1e6))
         if realtime:
             self._allow_realtime(name)
-        set_slice = None if slice_ns is None or realtime else _slice_setter(slice_ns)
+        set_slice = (None if slice_ns is None or realtime else
+                     _slice_setter(slice_ns, os.SCHED_BATCH if batch else os.SCHED_OTHER))
 
         def join() -> None:  # in the child, before exec: its cgroup is inherited from here
             for f in procs:
@@ -435,7 +456,10 @@ class EmulatedHosts:
             if realtime:
                 with contextlib.suppress(OSError):
                     os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
-            elif set_slice is not None:
+            elif batch and set_slice is None:
+                with contextlib.suppress(OSError):
+                    os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
+            if set_slice is not None:
                 set_slice()
 
         q = self.cpu.get(name)
@@ -446,8 +470,8 @@ class EmulatedHosts:
         p = subprocess.Popen(["ip", "netns", "exec", self.netns(name), *argv],
                              preexec_fn=join, **kwargs)
         self._procs.append(p)
-        if realtime or slice_ns is not None:
-            self.scheduling[name] = _scheduling(p.pid, realtime, slice_ns)
+        if realtime or batch or slice_ns is not None:
+            self.scheduling[name] = _scheduling(p.pid, realtime, slice_ns, batch)
         return p
 
     def _allow_realtime(self, name: str) -> None:

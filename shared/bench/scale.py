@@ -165,8 +165,10 @@ def _one_run(link, scene, ref, gt, workers: int, args, tmp: Path,
     slices = {n: (args.worker_slice_ms or None) if n.startswith("worker") else None
               for n in names}
     realtime = [n for n in names if not n.startswith("worker")] if args.services_realtime else []
+    batch = [n for n in names if n not in realtime] if args.batch else []
     with EmulatedHosts(names, cpu=cpu, link=link, period_ms=args.cpu_period_ms,
-                       weight=weight, slice_ms=slices, realtime=realtime) as hosts:
+                       weight=weight, slice_ms=slices, realtime=realtime,
+                       batch=batch) as hosts:
         router = f"tcp/{hosts.address('router')}:{_PORT}"
         py = [sys.executable, "-P", "-m", "crowdtrack"]
         logs = {n: (tmp / f"{n}-{tag}.log").open("w") for n in names}
@@ -346,7 +348,7 @@ def run_scale(args: argparse.Namespace) -> int:
             "benchmark": "scale", "frames": args.frames, "cpu": args.cpu,
             "service_cpu": args.service_cpu, "service_weight": args.service_weight,
             "cpu_period_ms": args.cpu_period_ms, "worker_slice_ms": args.worker_slice_ms,
-            "services_realtime": args.services_realtime,
+            "services_realtime": args.services_realtime, "batch": args.batch,
             "delay_ms": link.delay_ms,
             "rate_mbit": link.rate_mbit, "shaping": shaping, "paced": args.paced,
             "tiles_per_worker": args.tiles_per_worker, "even": args.even,
