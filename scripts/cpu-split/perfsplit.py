@@ -37,6 +37,8 @@ import time
 from pathlib import Path
 
 _HZ = 1999  # perf's sampling rate, samples a second per core
+#: innermost Python frames of a thread asleep in a lock (not CPU, whatever py-spy says)
+_BLOCKED = frozenset({"Condition.wait", "Event.wait", "Thread.join", "Future.result"})
 
 
 def _newest_log(started: float) -> Path | None:
@@ -126,6 +128,8 @@ def _spy_counts(folder: Path, by: str) -> collections.Counter:
             frames = [f.split(" (")[0] for f in stack.split(";")]
             if not frames or frames[0] != "_run_module_as_main":
                 continue  # zenoh's and the pools' threads: idle or in native code
+            if frames[-1] in _BLOCKED:
+                continue  # asleep: py-spy's --nonblocking takes some waits for running
             if by == "func":
                 key = frames[-1]
             elif "_frame" in frames:
