@@ -12,7 +12,9 @@ on thread pools that is not wrapped is in the total only), plus the wall time sp
 waiting for the merger's state, the neighbours' ghosts and hand-offs; the garbage
 collector's time; and, for the whole process, each thread's CPU (by name, start-up in),
 its system CPU, page faults and context switches (waits, preemptions) from the first
-frame on. The report sums
+frame on; with CPUSPLIT_CALLS=1 also the serving thread's function calls a frame by
+step (exact, whatever the machine's speed; the clocks then measure the counting too).
+The report sums
 the workers of one folder, or compares two (e.g. 1 worker on 1x1 and 1 worker on 2x4:
 one process, so no contention between emulated hosts). docs/PIPELINE.md uses it.
 """
@@ -32,6 +34,15 @@ _WALL: Counter = Counter()
 _DECODED: Counter = Counter()  # messages decoded from frame 0 on, by kind
 _START: dict[str, float] = {}
 _LOCAL = threading.local()
+#: CPUSPLIT_CALLS=1: the serving thread's Python and C function calls from frame 0 on,
+#: by the step (the wrapped function under ``service._frame``) they are made in
+_STEP_CALLS: Counter = Counter()
+
+
+def _count_calls(frame, event, arg) -> None:
+    if event == "call" or event == "c_call":
+        labels = getattr(_LOCAL, "labels", None) or ["service"]
+        _STEP_CALLS[labels[1] if len(labels) > 1 else labels[0]] += 1
 
 
 def wrap(owner, name: str, label: str | None = None, always: bool = False) -> None:
@@ -48,11 +59,14 @@ def wrap(owner, name: str, label: str | None = None, always: bool = False) -> No
         stack = getattr(_LOCAL, "stack", None)
         if stack is None:
             stack = _LOCAL.stack = []
+            _LOCAL.labels = []
         t0 = time.thread_time()
         stack.append(0.0)
+        _LOCAL.labels.append(label)
         try:
             return f(*a, **k)
         finally:
+            _LOCAL.labels.pop()
             dt = time.thread_time() - t0
             CPU[label] += dt - stack.pop()
             if stack:
@@ -93,6 +107,8 @@ def install() -> None:
             _START["preempted"] = ru.ru_nivcsw
             _START["wall"] = time.monotonic()
             _START["queued"] = _queued()
+            if os.environ.get("CPUSPLIT_CALLS"):
+                sys.setprofile(_count_calls)  # this thread's calls from here on
         return frame(*a, **k)
 
     svc._frame = first_frame
@@ -169,6 +185,8 @@ def _report() -> None:
             fh.write(f"cpu\t{k}\t{v:.4f}\n")
         for k, v in _WALL.most_common():
             fh.write(f"wall\t{k}\t{v:.4f}\n")
+        for k, v in _STEP_CALLS.most_common():
+            fh.write(f"extra\tcalls a frame, {k}\t{v / max(1, CALLS['service._frame']):.1f}\n")
         for k, v in _threads().most_common():
             fh.write(f"thread\t{k}\t{v:.4f}\n")
 
