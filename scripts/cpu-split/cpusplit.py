@@ -13,7 +13,8 @@ waiting for the merger's state, the neighbours' ghosts and hand-offs; the garbag
 collector's time; and, for the whole process, each thread's CPU (by name, start-up in),
 its system CPU, page faults and context switches (waits, preemptions) from the first
 frame on; with CPUSPLIT_CALLS=1 also the serving thread's function calls a frame by
-step (exact, whatever the machine's speed; the clocks then measure the counting too).
+step (exact, whatever the machine's speed; the clocks then measure the counting too),
+with CPUSPLIT_CALLS=functions also by step and function (the 80 most called).
 The report sums
 the workers of one folder, or compares two (e.g. 1 worker on 1x1 and 1 worker on 2x4:
 one process, so no contention between emulated hosts). docs/PIPELINE.md uses it.
@@ -39,10 +40,23 @@ _LOCAL = threading.local()
 _STEP_CALLS: Counter = Counter()
 
 
+_FUNC_CALLS: Counter = Counter()  # CPUSPLIT_CALLS=functions: by step and function
+
+
 def _count_calls(frame, event, arg) -> None:
+    if frame.f_code.co_filename == __file__:
+        return  # this module's wrappers and what they call: the counting's own
     if event == "call" or event == "c_call":
         labels = getattr(_LOCAL, "labels", None) or ["service"]
-        _STEP_CALLS[labels[1] if len(labels) > 1 else labels[0]] += 1
+        step = labels[1] if len(labels) > 1 else labels[0]
+        _STEP_CALLS[step] += 1
+        if _BY_FUNCTION:
+            name = (frame.f_code.co_qualname if event == "call"
+                    else getattr(arg, "__qualname__", str(arg)))
+            _FUNC_CALLS[f"{step}: {name}"] += 1
+
+
+_BY_FUNCTION = os.environ.get("CPUSPLIT_CALLS") == "functions"
 
 
 def wrap(owner, name: str, label: str | None = None, always: bool = False) -> None:
@@ -164,6 +178,7 @@ def install() -> None:
 
 
 def _report() -> None:
+    sys.setprofile(None)  # the calls are counted on this thread: not the report's own
     if not _START:
         return
     ru = resource.getrusage(resource.RUSAGE_SELF)
@@ -186,6 +201,8 @@ def _report() -> None:
         for k, v in _WALL.most_common():
             fh.write(f"wall\t{k}\t{v:.4f}\n")
         for k, v in _STEP_CALLS.most_common():
+            fh.write(f"extra\tcalls a frame, {k}\t{v / max(1, CALLS['service._frame']):.1f}\n")
+        for k, v in _FUNC_CALLS.most_common(80):
             fh.write(f"extra\tcalls a frame, {k}\t{v / max(1, CALLS['service._frame']):.1f}\n")
         for k, v in _threads().most_common():
             fh.write(f"thread\t{k}\t{v:.4f}\n")
