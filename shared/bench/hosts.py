@@ -148,9 +148,8 @@ RT_SHARE = 0.25
 def _slice_setter(ns: int, policy: int = os.SCHED_OTHER) -> Callable[[], int]:
     """A call that sets the calling thread's time slice to ``ns`` (``sched_setattr``
     with ``policy``, ``SCHED_OTHER`` or ``SCHED_BATCH``, and ``sched_runtime``: Linux
-    6.12 or later) and returns the
-    syscall's result, 0 when taken. Made before a fork, called after it (the child
-    imports and allocates nothing)."""
+    6.12 or later) and returns the syscall's result, 0 when taken. Made before a fork,
+    called after it (the child imports and allocates nothing)."""
     import ctypes
 
     # struct sched_attr: size, policy, flags, nice, priority, runtime, deadline, period,
@@ -278,7 +277,7 @@ class EmulatedHosts:
         batch: hosts whose processes run as ``SCHED_BATCH``: one that wakes (a message
             came) does not preempt the process running on its core; it runs when that
             one sleeps or its slice ends. Hosts sharing cores then switch far less
-            often (fewer cold caches), at the cost of up to a tick's wait per message.
+            often, at the cost of up to a tick's wait per message.
 
     :attr:`scheduling` says what the kernel took of ``slice_ms``, ``realtime`` and
     ``batch``.
@@ -326,8 +325,8 @@ class EmulatedHosts:
         if both:
             raise CrowdtrackError(f"EmulatedHosts: hosts {both} are both realtime and batch: "
                                   "give each at most one")
-        #: what the kernel took of slice_ms and realtime, by host: "slice 20 ms",
-        #: "realtime", or why not (filled as processes start)
+        #: what the kernel took of slice_ms, realtime and batch, by host: "slice 20 ms",
+        #: "realtime", "batch", or why not (filled as processes start)
         self.scheduling: dict[str, str] = {}
         if not 1.0 <= period_ms <= 1000.0:
             raise CrowdtrackError(f"EmulatedHosts: period_ms {period_ms}: give 1-1000 ms")
