@@ -5,6 +5,7 @@ then cancels out), and give both here: the calls each function of the project ma
 (to anything: numpy, builtins, its own helpers) in the frames between, per tile and frame.
 docs/PIPELINE.md ("What it would take, in calls") uses it.
 
+    crowdtrack synth stadium --people 2700 --frames 20 --seed 0 --out st20
     python -m cProfile -o /tmp/a.prof scripts/cpu-split/tilesplit.py st20 2x4 --look --frames 4
     python -m cProfile -o /tmp/b.prof scripts/cpu-split/tilesplit.py st20 2x4 --look --frames 12
     python scripts/cpu-split/callsby.py /tmp/a.prof /tmp/b.prof --frames 8 --tiles 8

@@ -37,10 +37,10 @@ _START: dict[str, float] = {}
 _LOCAL = threading.local()
 #: CPUSPLIT_CALLS=1: the serving thread's Python and C function calls from frame 0 on,
 #: by the step (the wrapped function under ``service._frame``) they are made in
+_COUNT_CALLS = os.environ.get("CPUSPLIT_CALLS", "")
+_BY_FUNCTION = _COUNT_CALLS == "functions"  # also by step and function
 _STEP_CALLS: Counter = Counter()
-
-
-_FUNC_CALLS: Counter = Counter()  # CPUSPLIT_CALLS=functions: by step and function
+_FUNC_CALLS: Counter = Counter()
 
 
 def _count_calls(frame, event, arg) -> None:
@@ -54,9 +54,6 @@ def _count_calls(frame, event, arg) -> None:
             name = (frame.f_code.co_qualname if event == "call"
                     else getattr(arg, "__qualname__", str(arg)))
             _FUNC_CALLS[f"{step}: {name}"] += 1
-
-
-_BY_FUNCTION = os.environ.get("CPUSPLIT_CALLS") == "functions"
 
 
 def wrap(owner, name: str, label: str | None = None, always: bool = False) -> None:
@@ -121,7 +118,7 @@ def install() -> None:
             _START["preempted"] = ru.ru_nivcsw
             _START["wall"] = time.monotonic()
             _START["queued"] = _queued()
-            if os.environ.get("CPUSPLIT_CALLS"):
+            if _COUNT_CALLS:
                 sys.setprofile(_count_calls)  # this thread's calls from here on
         return frame(*a, **k)
 
@@ -200,10 +197,9 @@ def _report() -> None:
             fh.write(f"cpu\t{k}\t{v:.4f}\n")
         for k, v in _WALL.most_common():
             fh.write(f"wall\t{k}\t{v:.4f}\n")
-        for k, v in _STEP_CALLS.most_common():
-            fh.write(f"extra\tcalls a frame, {k}\t{v / max(1, CALLS['service._frame']):.1f}\n")
-        for k, v in _FUNC_CALLS.most_common(80):
-            fh.write(f"extra\tcalls a frame, {k}\t{v / max(1, CALLS['service._frame']):.1f}\n")
+        frames = max(1, CALLS["service._frame"])
+        for k, v in [*_STEP_CALLS.most_common(), *_FUNC_CALLS.most_common(80)]:
+            fh.write(f"extra\tcalls a frame, {k}\t{v / frames:.1f}\n")
         for k, v in _threads().most_common():
             fh.write(f"thread\t{k}\t{v:.4f}\n")
 
