@@ -525,3 +525,54 @@ HOT void ct_pair_moves(const int32_t *indptr, const int32_t *indices, const doub
         gain[e] = -best;
     }
 }
+
+/* Neighbourhood motion (Dynamics.neighbour_prediction): entries (i[e], j[e], w[e]) of
+ * the coherent neighbour pairs, both ways, sorted by row i then distance (m entries);
+ * each row keeps its first k, normalises their weights by their sum (summed in that
+ * order from 0.0, as numpy's bincount), and takes the weighted sum of its neighbours'
+ * velocities vel (n, 2) in ascending j (as scipy's csr_matvecs of the CSR these make:
+ * each product added to 0.0 in turn). out (n, 2) = pos + that sum for a row with
+ * neighbours, pos + its own velocity otherwise. `order` is scratch for k entries.
+ * 1 when the entries are not sorted by row or an index is beyond n. */
+int ct_neighbour_motion(const i64 *i, const i64 *j, const double *w, i64 m, i64 k, i64 n,
+                        const double *pos, const double *vel, double *out, i64 *order) {
+    for (i64 r = 0; r < n; r++) {
+        out[2 * r] = pos[2 * r] + vel[2 * r];
+        out[2 * r + 1] = pos[2 * r + 1] + vel[2 * r + 1];
+    }
+    i64 e = 0;
+    while (e < m) {
+        const i64 r = i[e];
+        if (r < 0 || r >= n) return 1;
+        i64 end = e;
+        while (end < m && i[end] == r) end++;
+        const i64 take = end - e < k ? end - e : k;
+        if (take <= 0) { e = end; continue; }
+        double sum = 0.0;
+        for (i64 q = 0; q < take; q++) {
+            const i64 c = j[e + q];
+            if (c < 0 || c >= n) return 1;
+            sum += w[e + q];
+            /* insertion by column: the row's entries in ascending j */
+            i64 p = q;
+            while (p > 0 && j[order[p - 1]] > c) {
+                order[p] = order[p - 1];
+                p--;
+            }
+            order[p] = e + q;
+        }
+        double y0 = 0.0, y1 = 0.0;
+        for (i64 q = 0; q < take; q++) {
+            const i64 f = order[q];
+            const double a = w[f] / sum;
+            y0 += a * vel[2 * j[f]];
+            y1 += a * vel[2 * j[f] + 1];
+        }
+        out[2 * r] = pos[2 * r] + y0;
+        out[2 * r + 1] = pos[2 * r + 1] + y1;
+        e = end;
+    }
+    for (i64 q = 1; q < m; q++)
+        if (i[q] < i[q - 1]) return 1;
+    return 0;
+}

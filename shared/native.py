@@ -26,6 +26,7 @@ __all__ = [
     "cut_windowed",
     "gauss_arg",
     "model_norms",
+    "neighbour_motion",
     "pair_moves",
     "pair_rows",
     "select_candidates",
@@ -87,6 +88,7 @@ _pairs = _sig("ct_pair_rows", None, _P, _P, _P, _I, _P, _P, _P, _P, _P, _P, ctyp
 _graph = _sig("ct_block_graph", _I, _P, _P, _P, _P, _P, _P, _I, _P, _P, _P)
 _moves = _sig("ct_pair_moves", None, _P, _P, _P, _P, _P, _P, _I, _P, _I, _P, _P, _P)
 _matvec = _sig("ct_csr_matvec", ctypes.c_int, _P, _P, _P, _P, _I, _I, _I, _P)
+_motion = _sig("ct_neighbour_motion", ctypes.c_int, _P, _P, _P, _I, _I, _I, _P, _P, _P, _P)
 _select = _sig("ct_select_candidates", _I, _P, _I, _I, _P, _P, _P, _I, _I, _P, _P, _P, _P)
 
 
@@ -229,6 +231,27 @@ def pair_rows(pos, starts, sizes, near_ptr, near, edge_ptr, edge_to, edge_len, a
     data = np.empty(int(indptr[-1]), np.float64)
     _pairs(*args, _addr(indices), _addr(data), _addr(cursor), _addr(box))
     return indptr, indices, data
+
+
+def neighbour_motion(i: np.ndarray, j: np.ndarray, w: np.ndarray, k: int, pos: np.ndarray,
+                     vel: np.ndarray) -> np.ndarray:
+    """``(N, 2)`` positions moved by their neighbours' motion (``_native.c``'s
+    ``ct_neighbour_motion``): entries ``(i, j, w)`` ``(M,)`` int64, int64, float64 sorted by
+    row ``i`` (then distance), each row's first ``k`` kept and their weights normalised;
+    ``pos + sum_j w_ij vel_j`` for a row with entries, ``pos + vel`` otherwise (``pos``,
+    ``vel`` ``(N, 2)`` float64)."""
+    pos = np.ascontiguousarray(pos, np.float64)
+    vel = np.ascontiguousarray(vel, np.float64)
+    m, n = i.size, pos.shape[0]
+    if j.size != m or w.size != m or vel.shape != pos.shape or pos.shape != (n, 2):
+        raise ValueError("neighbour_motion: entries, positions and velocities disagree")
+    out = np.empty((n, 2), np.float64)
+    order = np.empty(max(min(int(k), m), 1), np.int64)
+    if _motion(_ptr(i, np.int64, "i"), _ptr(j, np.int64, "j"), _ptr(w, np.float64, "w"), m,
+               int(k), n, _addr(pos), _addr(vel), _addr(out), _addr(order)):
+        raise ValueError("neighbour_motion: entries not sorted by row, or an index beyond "
+                         f"the {n} targets")
+    return out
 
 
 def select_candidates(response: np.ndarray, rowcost: np.ndarray, colcost: np.ndarray,

@@ -36,10 +36,14 @@ import argparse
 import itertools
 import sys
 import time
-from collections import Counter
+from collections import Counter, defaultdict
 
 import cpusplit  # beside this file: the same exclusive clock as in the services
 import numpy as np
+
+import crowdtrack
+
+_PROJECT = crowdtrack.__file__.rsplit("/", 1)[0] + "/"  # the library's own files (--calls-by)
 
 
 def _install() -> None:
@@ -129,6 +133,7 @@ class _GridRun:
         self.split: Counter = Counter()
         self.calls: Counter = Counter()
         self.step_calls: Counter = Counter()  # --calls: function calls made by each step
+        self.calls_by: dict[str, Counter] = defaultdict(Counter)  # --calls-by: step -> maker
         self.total = 0.0
         self.merged = []
 
@@ -145,10 +150,19 @@ class _GridRun:
     def clock(self, name, fn, *a, **k):
         if self.args.calls:  # every Python and C function the step calls, counted
             n = [0]
+            by = self.calls_by[name] if self.args.calls_by else None
 
             def count(frame, event, arg):
                 if event == "call" or event == "c_call":
                     n[0] += 1
+                    if by is not None:  # the nearest of the project's functions makes it
+                        f = frame.f_back if event == "call" else frame
+                        while f is not None and not f.f_code.co_filename.startswith(_PROJECT):
+                            f = f.f_back
+                        if f is not None:
+                            c = f.f_code
+                            by[f"{c.co_filename.rsplit('/', 1)[-1]}:{c.co_firstlineno} "
+                               f"{c.co_name}"] += 1
 
             sys.setprofile(count)
         t0 = time.thread_time()
@@ -213,6 +227,10 @@ class _GridRun:
             print(f"  {k:12s} {1000 * v / n:8.1f} ms a frame{calls}")
         if args.calls:
             print(f"  {'all steps':12s} {sum(self.step_calls.values()) / n:20.0f} calls a frame")
+        for k, by in sorted(self.calls_by.items(), key=lambda kv: -self.step_calls[kv[0]]):
+            print(f"  {k}: calls a tile and frame by the project's function that makes them")
+            for fn, c in by.most_common(args.calls_by):
+                print(f"    {c / n / self.grid.tiles:8.1f}  {fn}")
         if self.grid.tiles > 1:
             own = [int(tt.modelled().sum()) for tt in self.tiles]
             rep = [len(tt.ids) - o for tt, o in zip(self.tiles, own, strict=True)]
@@ -253,6 +271,9 @@ def main(argv: list[str]) -> int:
                    "(TileTracker.respond_ahead)")
     p.add_argument("--calls", action="store_true", help="count the Python and C function "
                    "calls of each step (exact; the clocks then measure the counting too)")
+    p.add_argument("--calls-by", type=int, default=0, metavar="N",
+                   help="with --calls: each step's N project functions that make the most "
+                   "calls (the nearest of crowdtrack's frames on the stack)")
     p.add_argument("--dump", help="write the merged positions of every frame here (.npz)")
     p.add_argument("--compare", nargs=2, metavar="NPZ", help="compare two --dump files")
     args = p.parse_args(argv)

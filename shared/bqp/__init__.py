@@ -193,14 +193,15 @@ def solve_bqp(
             seconds=time.perf_counter() - t0,
         )
     relaxed = _convexified(problem) if convexify else problem
+    diag = _diagonal(problem.Q)
     if x0 is None:  # the vertex that is best for the linear part alone
-        x0 = problem.vertex(problem.block_argmin(problem.c + _diagonal(problem.Q)))
+        x0 = problem.vertex(problem.block_argmin(problem.c + diag))
     trace = frank_wolfe(relaxed, x0, method=method, eps=eps, max_iter=max_iter, step=step)
     candidates = [round_blocks(problem, trace.x)]
     start_choice = round_blocks(problem, x0)
     if not np.array_equal(start_choice, candidates[0]):
         candidates.append(start_choice)
-    search = LocalSearch(problem) if local_search else None
+    search = LocalSearch(problem, diag=diag) if local_search else None
     moves = 0
     best, best_f = None, np.inf
     for choice in candidates:

@@ -90,10 +90,23 @@ class Problem:
         return x
 
 
+class Rows:
+    """A square float64 CSR matrix as its three arrays, for :func:`dot` alone: what the
+    solver builds for itself needs no scipy matrix (whose constructor checks its arrays
+    in some 70 calls)."""
+
+    __slots__ = ("data", "indices", "indptr")
+
+    def __init__(self, data: np.ndarray, indices: np.ndarray, indptr: np.ndarray) -> None:
+        self.data, self.indices, self.indptr = data, indices, indptr
+
+
 def dot(M, v: np.ndarray) -> np.ndarray:
-    """``M @ v`` as a flat float64 array, for a dense or sparse ``(n, m)`` M and ``(m,)``
-    v; a float64 csr_matrix by the compiled kernel (scipy's bits, without its dispatch:
-    the solver's rounds make many small products)."""
+    """``M @ v`` as a flat float64 array, for a dense or sparse ``(n, m)`` M (or
+    :class:`Rows`) and ``(m,)`` v; a float64 csr_matrix by the compiled kernel (scipy's
+    bits, without its dispatch: the solver's rounds make many small products)."""
+    if type(M) is Rows:
+        return csr_matvec(M.indptr, M.indices, M.data, np.asarray(v, np.float64))
     if (type(M) is sp.csr_matrix and M.dtype == np.float64 and v.ndim == 1
             and v.dtype == np.float64):
         return csr_matvec(M.indptr, M.indices, M.data, v)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from crowdtrack.bqp._problem import Problem, dot
+from crowdtrack.bqp._problem import Problem, Rows, dot
 from crowdtrack.native import block_graph, pair_moves
 
 __all__ = ["LocalSearch", "improve", "round_blocks"]
@@ -34,9 +34,9 @@ class _BlockGraph:
         return self._csr
 
 
-def _structure(problem: Problem) -> tuple[sp.csr_matrix | np.ndarray, _BlockGraph]:
+def _structure(problem: Problem) -> tuple[sp.csr_matrix | Rows | np.ndarray, _BlockGraph]:
     """One pass over Q's nonzeros: ``(Q_w, graph)`` — Q restricted to pairs inside one
-    block (dense when Q is), and the pattern of coupled blocks (compiled,
+    block (dense when Q is; its CSR arrays when Q is canonical CSR), and the pattern of coupled blocks (compiled,
     :func:`crowdtrack.native.block_graph`)."""
     Q = problem.Q if sp.issparse(problem.Q) else sp.csr_matrix(problem.Q)
     gptr, gidx, within_count = block_graph(Q.indptr, Q.indices, Q.data, problem.block_of,
@@ -51,8 +51,7 @@ def _structure(problem: Problem) -> tuple[sp.csr_matrix | np.ndarray, _BlockGrap
         if Q.has_canonical_format:  # already in the order the COO route would sort it to
             indptr = np.zeros(Q.shape[0] + 1, Q.indptr.dtype)
             np.cumsum(np.bincount(rows[same], minlength=Q.shape[0]), out=indptr[1:])
-            within = sp.csr_matrix((Q.data[same], Q.indices[same], indptr), shape=Q.shape)
-            within.has_canonical_format = True
+            within = Rows(Q.data[same], Q.indices[same], indptr)
         else:
             within = sp.csr_matrix((Q.data[same], (rows[same], Q.indices[same])),
                                    shape=Q.shape)
@@ -121,12 +120,15 @@ class LocalSearch:
     """Best single-block moves, then joint moves of coupled pairs, for one instance.
 
     Build once per instance (it precomputes the block coupling graph), then call
-    :meth:`improve` on any number of starting choices.
+    :meth:`improve` on any number of starting choices. ``diag``: Q's diagonal, if known.
     """
 
-    def __init__(self, problem: Problem, pair_labels: int = 4) -> None:
+    def __init__(self, problem: Problem, pair_labels: int = 4,
+                 diag: np.ndarray | None = None) -> None:
         Q = problem.Q
-        self.diag = Q.diagonal() if sp.issparse(Q) else np.diag(Q).copy()
+        if diag is None:  # (solve_bqp has it already)
+            diag = Q.diagonal() if sp.issparse(Q) else np.diag(Q).copy()
+        self.diag = diag
         self.Qw, self.graph = _structure(problem)
         self.edges = _upper_edges(self.graph)
         if (not sp.issparse(Q) or not Q.has_canonical_format) and self.edges.size:

@@ -16,7 +16,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from crowdtrack.tracking.config import TrackerConfig
-from crowdtrack.tracking.groups import coherence, group_edges, neighbour_weights
+from crowdtrack.tracking.groups import coherence, group_edges, neighbour_motion
 
 __all__ = ["PER_TARGET", "Dynamics", "index_of"]
 
@@ -145,11 +145,8 @@ class Dynamics:
             only[rows] = True
         pairs, dist, corr = self._coherence(only)
         coherent = (corr >= nb.min_correlation) & (dist <= nb.radius * self.size)
-        W = neighbour_weights(len(self.ids), pairs, dist, coherent, nb.max_neighbours,
-                              nb.scale * self.size)
-        v_nm = W @ self.vel
-        has = np.diff(W.indptr) > 0
-        out = self.pos + np.where(has[:, None], v_nm, self.vel)
+        out = neighbour_motion(self.pos, self.vel, pairs, dist, coherent, nb.max_neighbours,
+                               nb.scale * self.size)
         return out if rows is None else out[rows]
 
     def edge_index(self) -> tuple[np.ndarray, np.ndarray]:

@@ -15,7 +15,9 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import minimum_spanning_tree
 from scipy.spatial import cKDTree
 
-__all__ = ["coherence", "group_edges", "neighbour_weights"]
+from crowdtrack import native
+
+__all__ = ["coherence", "group_edges", "neighbour_motion", "neighbour_weights"]
 
 _STILL = 0.05  # px/frame: below this mean speed a target counts as standing
 
@@ -96,6 +98,27 @@ def neighbour_weights(
     W = sp.csr_matrix(((w / sums[i])[order], j[order], indptr), shape=(n, n))
     W.has_canonical_format = True
     return W
+
+
+def neighbour_motion(
+    pos: np.ndarray, vel: np.ndarray, pairs: np.ndarray, dist: np.ndarray,
+    coherent: np.ndarray, k: int, scale: float
+) -> np.ndarray:
+    """``(N, 2)`` neighbourhood-motion prediction ``pos + W @ vel`` with the weights
+    :func:`neighbour_weights` gives (``pos + vel`` for a target without coherent
+    neighbours), bit for bit, in one compiled pass instead of a sparse matrix and its
+    product. ``pos``, ``vel`` ``(N, 2)`` px and px/frame; the rest as there."""
+    keep = coherent
+    i = np.concatenate([pairs[keep, 0], pairs[keep, 1]])
+    j = np.concatenate([pairs[keep, 1], pairs[keep, 0]])
+    d = np.concatenate([dist[keep], dist[keep]])
+    if not i.size:
+        return pos + vel
+    order = np.lexsort((d, i))
+    i, j, d = i[order], j[order], d[order]
+    # each row's nearest is among its first k: the least of all is the kept entries' least
+    w = np.exp(-(d - d.min()) / scale)
+    return native.neighbour_motion(i.astype(np.int64), j.astype(np.int64), w, k, pos, vel)
 
 
 def group_edges(
