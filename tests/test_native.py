@@ -240,7 +240,7 @@ def test_the_appearance_models_ffts_are_scipy_fft_s_bit_for_bit():
 
 def test_block_graph_edges_and_sparse_rows_built_directly_equal_scipy_s_routes():
     from crowdtrack.bqp.rounding import _BlockGraph, _upper_edges
-    from crowdtrack.tracking.groups import neighbour_weights
+    from crowdtrack.tracking.groups import neighbour_motion, neighbour_weights
 
     rng = np.random.default_rng(5)
     for trial in range(40):
@@ -264,3 +264,8 @@ def test_block_graph_edges_and_sparse_rows_built_directly_equal_scipy_s_routes()
                             shape=(n, n))
         for name in ("indptr", "indices", "data"):
             assert np.array_equal(getattr(W, name), getattr(coo, name))
+        # the compiled neighbourhood motion: pos + W @ vel where a row has neighbours
+        pos, vel = rng.random((n, 2)) * 100.0, rng.standard_normal((n, 2))
+        has = np.diff(W.indptr) > 0
+        assert np.array_equal(neighbour_motion(pos, vel, pairs, dist, coherent, 5, 10.0),
+                              pos + np.where(has[:, None], W @ vel, vel))

@@ -465,6 +465,7 @@ class _Links:
         self.following: frozenset[int] | None = frozenset()  # what near follows
         self.tiles_live: Presence | None = None
         self.workers: Presence | None = None  # every live worker's alive/tracker token
+        self._dead: tuple | None = None  # (tokens, tiles, dead tiles) of dead_tiles' last
 
     def listen(self, t: int, checkpoints: bool = False) -> None:
         """Subscribe to the tile's frames (and, ``checkpoints``, to its checkpoints: a tile
@@ -556,9 +557,13 @@ class _Links:
         return keys.alive(self.stream, "tracker", worker) in self.workers.keys()  # noqa: SIM118
 
     def dead_tiles(self, tiles: int) -> set[int]:
-        """Tiles of the grid no live worker serves."""
-        live = {int(k.split("/")[-2]) for k in self.tiles_live.keys()}  # noqa: SIM118
-        return set(range(tiles)) - live
+        """Tiles of the grid no live worker serves (worked out again only when the
+        tokens change: the waits ask at every message)."""
+        live = self.tiles_live.keys()
+        if self._dead is None or self._dead[0] is not live or self._dead[1] != tiles:
+            served = {int(k.split("/")[-2]) for k in live}
+            self._dead = (live, tiles, frozenset(set(range(tiles)) - served))
+        return set(self._dead[2])
 
 
 class _Resender:
@@ -569,6 +574,7 @@ class _Resender:
         self.mergers, self.publishers = mergers, publishers
         self.last: dict[int, bytes] = {}
         self.ever = set(mergers.keys())  # every merger token seen
+        self._seen = None  # the tokens at the last call
         self.resent = 0
 
     def sent(self, tile: int, payload: bytes) -> None:
@@ -578,7 +584,10 @@ class _Resender:
         """Send the last answers again if a merger appeared after another one was seen
         (the first one seen is the stream's own: its token may reach this worker after
         the first answers went out, and needs nothing again)."""
-        now = set(self.mergers.keys())
+        now = self.mergers.keys()
+        if now is self._seen:  # no token came or went since the last call
+            return
+        self._seen = now
         if now - self.ever and self.ever and self.last:
             for t, payload in self.last.items():
                 self.publishers[t].put(payload)

@@ -36,8 +36,8 @@ class _BlockGraph:
 
 def _structure(problem: Problem) -> tuple[sp.csr_matrix | Rows | np.ndarray, _BlockGraph]:
     """One pass over Q's nonzeros: ``(Q_w, graph)`` — Q restricted to pairs inside one
-    block (dense when Q is; its CSR arrays when Q is canonical CSR), and the pattern of coupled blocks (compiled,
-    :func:`crowdtrack.native.block_graph`)."""
+    block (dense when Q is; its CSR arrays when Q is canonical CSR), and the pattern of
+    coupled blocks (compiled, :func:`crowdtrack.native.block_graph`)."""
     Q = problem.Q if sp.issparse(problem.Q) else sp.csr_matrix(problem.Q)
     gptr, gidx, within_count = block_graph(Q.indptr, Q.indices, Q.data, problem.block_of,
                                            problem.starts, problem.sizes)

@@ -28,27 +28,25 @@ class Mailbox:
     """
 
     def __init__(self, capacity: int, drops, max_bytes: int = 2**62) -> None:
-        self._q: queue.Queue = queue.Queue(maxsize=capacity)
+        # a C queue (one call a put or get: the serving thread takes thousands a second);
+        # its bounds are kept here, under the lock
+        self._q: queue.SimpleQueue = queue.SimpleQueue()
         self.capacity, self.max_bytes = capacity, max_bytes
         self.drops = drops
+        self._held = 0  # messages held
         self._bytes = 0  # nbytes held
-        self._lock = threading.Lock()  # guards _bytes: put and get run on other threads
+        self._lock = threading.Lock()  # guards both: put and get run on other threads
 
     def put(self, route: str, msg: object, nbytes: int = 0) -> None:
         """File ``msg`` (``nbytes`` of memory) for the reader under ``route`` (which
         handler takes it); never blocks: when full, the message is dropped and counted."""
         with self._lock:
-            room = self._bytes + nbytes <= self.max_bytes
+            room = self._held < self.capacity and self._bytes + nbytes <= self.max_bytes
             if room:
+                self._held += 1
                 self._bytes += nbytes
-        try:
-            if not room:
-                raise queue.Full
-            self._q.put_nowait((route, msg, nbytes))
-        except queue.Full:
-            if room:
-                with self._lock:
-                    self._bytes -= nbytes
+                self._q.put((route, msg, nbytes))
+        if not room:
             self.drops.drop("inbox full", f"{route}: more than {self.capacity} messages or "
                             f"{self.max_bytes / 1e6:g} MB wait for the service (a flood, or "
                             "the service is stuck)")
@@ -56,17 +54,14 @@ class Mailbox:
     def get(self, timeout: float) -> list[tuple[str, object, int]]:
         """Every message waiting, oldest first; waits up to ``timeout`` s for the first
         (an empty list when none came)."""
+        q = self._q
         try:
-            out = [self._q.get(timeout=max(timeout, 0.0)) if timeout > 0
-                   else self._q.get_nowait()]
+            out = [q.get(timeout=timeout) if timeout > 0 else q.get_nowait()]
         except queue.Empty:
             return []
-        while True:
-            try:
-                out.append(self._q.get_nowait())
-            except queue.Empty:
-                break
+        out.extend(q.get_nowait() for _ in range(q.qsize()))  # put only adds: all there
         with self._lock:
+            self._held -= len(out)
             self._bytes -= sum(n for _, _, n in out)
         return out
 

@@ -27,6 +27,7 @@ class Presence:
         self.session = session
         self.pattern = pattern
         self._live: set[str] = set()
+        self._snapshot: frozenset[str] = frozenset()  # _live as of its last change
         self._changed = threading.Condition()
         self._sub: zenoh.Subscriber | None = None
 
@@ -37,6 +38,7 @@ class Presence:
                 self._live.add(key)
             else:
                 self._live.discard(key)
+            self._snapshot = frozenset(self._live)
             self._changed.notify_all()
 
     def __enter__(self) -> Presence:
@@ -49,10 +51,11 @@ class Presence:
             self._sub.undeclare()
             self._sub = None
 
-    def keys(self) -> set[str]:
-        """The keys of the tokens alive now."""
-        with self._changed:
-            return set(self._live)
+    def keys(self) -> frozenset[str]:
+        """The keys of the tokens alive now (the same object until they change: callers
+        may cache what they derive from it by identity). No lock: the callback replaces
+        the snapshot whole."""
+        return self._snapshot
 
     def wait_until(self, condition, timeout: float) -> bool:
         """Block until ``condition(keys alive)`` holds (True) or ``timeout`` s pass

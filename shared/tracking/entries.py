@@ -255,10 +255,10 @@ class MotionPeaks:
                 keep = np.full(diff.shape[:2], 255, np.uint8)
                 shift = 4  # sub-pixel circle centres, 1/16 px
                 centres = np.rint((targets[near] - (x0, y0)) * (1 << shift)).astype(np.int64)
-                rad = np.where(wide[near], 1.5 * r, r)
-                for (cx, cy), rr in zip(centres, rad, strict=True):
-                    cv2.circle(keep, (int(cx), int(cy)), int(round(rr * (1 << shift))), 0, -1,
-                               cv2.LINE_8, shift)
+                rad = np.rint(np.where(wide[near], 1.5 * r, r) * (1 << shift)).astype(np.int64)
+                circle, line = cv2.circle, cv2.LINE_8  # one call a person: the lists made once
+                for c, rr in zip(centres.tolist(), rad.tolist(), strict=True):
+                    circle(keep, c, rr, 0, -1, line, shift)
                 diff = cv2.bitwise_and(diff, diff, mask=keep)
         energy = cv2.boxFilter(diff, cv2.CV_32F, (self.box, self.box),
                                borderType=cv2.BORDER_REPLICATE) / channels
