@@ -269,3 +269,20 @@ def test_block_graph_edges_and_sparse_rows_built_directly_equal_scipy_s_routes()
         has = np.diff(W.indptr) > 0
         assert np.array_equal(neighbour_motion(pos, vel, pairs, dist, coherent, 5, 10.0),
                               pos + np.where(has[:, None], W @ vel, vel))
+
+
+def test_neighbour_motion_refuses_unsorted_entries_and_neighbours_beyond_the_targets():
+    from crowdtrack.native import neighbour_motion
+
+    pos, vel = np.zeros((3, 2)), np.ones((3, 2))
+    w = np.ones(2)
+    with pytest.raises(ValueError, match="not sorted by row"):
+        neighbour_motion(np.array([2, 0]), np.array([0, 2]), w, 5, pos, vel)
+    with pytest.raises(ValueError, match="beyond the 3 targets"):
+        neighbour_motion(np.array([0, 1]), np.array([1, 7]), w, 5, pos, vel)
+    with pytest.raises(ValueError, match="disagree"):
+        neighbour_motion(np.array([0]), np.array([1, 2]), w, 5, pos, vel)
+    # two neighbours of target 0 with equal weights: it moves by their mean velocity
+    vel = np.array([[0.0, 0.0], [1.0, 0.0], [3.0, 2.0]])
+    out = neighbour_motion(np.array([0, 0]), np.array([2, 1]), w, 5, pos, vel)
+    assert np.array_equal(out, [[2.0, 1.0], [1.0, 0.0], [3.0, 2.0]])

@@ -205,7 +205,7 @@ class _Inbox:
         if problem is not None:
             self.drops.drop(problem[0], f"{key}: {problem[1]}")
             return
-        if isinstance(msg, Frame):
+        if type(msg) is Frame:
             if msg.tile not in self.listening:
                 # a crop still queued when its tile went: filed, it would tell a later
                 # move of the tile here that crops from its frame on are held
@@ -235,28 +235,30 @@ class _Inbox:
         another tiling, a tile outside the grid, a model this worker's cannot take
         (``models``: checked), a frame outside the window (crops: ``crops_ahead`` frames
         past the last one tracked; states and hand-offs: ``frames_ahead``)."""
+        kind = type(msg)  # the wire's classes are final: one lookup, not a chain of tests
+        crop = kind is Frame
         frame = getattr(msg, "frame", None)
-        if frame is not None and not isinstance(msg, Seeds | Assign):
-            if isinstance(msg, Frame) and frame <= self.done:
+        if frame is not None and kind is not Seeds and kind is not Assign:
+            if crop and frame <= self.done:
                 return "late", f"frame {frame}: frame {self.done} is tracked already"
-            ahead = (self.limits.crops_ahead if isinstance(msg, Frame)
-                     else self.limits.frames_ahead)
+            ahead = self.limits.crops_ahead if crop else self.limits.frames_ahead
             # from the last frame tracked; a spare (none tracked) takes states of any frame
             # (it keeps only the newest) and crops and hand-offs near the newest state
-            ref = self.done if isinstance(msg, State) else max(self.done, self.newest_state)
-            if not (isinstance(msg, State) and self.done < 0) and frame > ref + ahead:
+            state = kind is State
+            ref = self.done if state else max(self.done, self.newest_state)
+            if not (state and self.done < 0) and frame > ref + ahead:
                 return "too far ahead", (f"frame {frame}: more than {ahead} frames past frame "
                                          f"{ref} ([pipeline] "
-                                         f"{'crops' if isinstance(msg, Frame) else 'frames'}"
+                                         f"{'crops' if crop else 'frames'}"
                                          "_ahead)")
-        if isinstance(msg, Frame) and tuple(msg.grid) != self.grid_rc:
+        if crop and tuple(msg.grid) != self.grid_rc:
             return "wrong grid", (f"frame {msg.frame}: a {msg.grid[0]}x{msg.grid[1]} tiling, "
                                   f"this worker's is {self.grid_rc[0]}x{self.grid_rc[1]}")
         tile = getattr(msg, "tile", None)
         if tile is not None and not 0 <= tile < self.tiles:
             return "no such tile", (f"tile {tile} of a {self.grid_rc[0]}x{self.grid_rc[1]} "
                                     f"grid (0..{self.tiles - 1})")
-        if models and isinstance(msg, Handoff) and msg.model is not None:
+        if models and kind is Handoff and msg.model is not None:
             check = self.model_check
             problem = (check(msg.model_ids(), unpack_model(msg.model)) if check is not None
                        else None)
@@ -285,7 +287,8 @@ class _Inbox:
         return (s.width, s.height) if s is not None and s.width else None
 
     def _file(self, msg, pixels: np.ndarray | None, key: str) -> None:
-        if isinstance(msg, Frame):
+        kind = type(msg)
+        if kind is Frame:
             k = (msg.tile, msg.frame)
             if k in self.frames:  # the same crop twice, or another image's before the seeds
                 if self._image_size() is None and _geometry(self.frames[k]) != _geometry(msg):
@@ -298,27 +301,27 @@ class _Inbox:
             self.frames[(msg.tile, msg.frame)] = msg
             self.pixels[(msg.tile, msg.frame)] = pixels
             self.first_crop.setdefault(msg.tile, msg.frame)
-        elif isinstance(msg, State):
+        elif kind is State:
             self.states.setdefault(msg.frame, {})[msg.tile] = msg
             self.newest_state = max(self.newest_state, msg.frame)
-        elif isinstance(msg, Handoff) and "/checkpoint/" in key:
+        elif kind is Handoff and "/checkpoint/" in key:
             old = self.checkpoints.get(msg.tile)
             if old is None or msg.frame >= old.frame:
                 self.checkpoints[msg.tile] = msg
-        elif isinstance(msg, Handoff):
+        elif kind is Handoff:
             self.handoffs.setdefault(msg.frame, {})[msg.tile] = msg
-        elif isinstance(msg, Ghosts):
+        elif kind is Ghosts:
             if msg.frame > self.done:  # a frame tracked already needs them no more
                 self.ghosts.setdefault(msg.frame, {})[msg.tile] = msg
-        elif isinstance(msg, Assign):
+        elif kind is Assign:
             if len(self.assigns) < 1000:  # bounded; every loop empties it
                 self.assigns.append(msg)
             else:
                 self.drops.drop("too many assign messages", f"{key}: tile {msg.tile}")
-        elif isinstance(msg, Seeds) and msg.frame == 0 and self.seeds is None and msg.width:
+        elif kind is Seeds and msg.frame == 0 and self.seeds is None and msg.width:
             self.seeds = msg  # says the image size: crops of another image go
             self._keep_crops_of((msg.width, msg.height), key)
-        elif isinstance(msg, Seeds) and msg.frame == 0 and self.seeds is None:
+        elif kind is Seeds and msg.frame == 0 and self.seeds is None:
             self.seeds = msg  # the stream's first targets; later seeds are births: the
             # merger adds them to the state, and they join the tiles from there
 

@@ -34,10 +34,12 @@ class _BlockGraph:
         return self._csr
 
 
-def _structure(problem: Problem) -> tuple[sp.csr_matrix | Rows | np.ndarray, _BlockGraph]:
+def _structure(problem: Problem
+               ) -> tuple[sp.csr_matrix | Rows | np.ndarray | None, _BlockGraph]:
     """One pass over Q's nonzeros: ``(Q_w, graph)`` — Q restricted to pairs inside one
-    block (dense when Q is; its CSR arrays when Q is canonical CSR), and the pattern of
-    coupled blocks (compiled, :func:`crowdtrack.native.block_graph`)."""
+    block (dense when Q is; its CSR arrays when Q is canonical CSR; None when Q has no
+    such pair), and the pattern of coupled blocks (compiled,
+    :func:`crowdtrack.native.block_graph`)."""
     Q = problem.Q if sp.issparse(problem.Q) else sp.csr_matrix(problem.Q)
     gptr, gidx, within_count = block_graph(Q.indptr, Q.indices, Q.data, problem.block_of,
                                            problem.starts, problem.sizes)
@@ -56,7 +58,7 @@ def _structure(problem: Problem) -> tuple[sp.csr_matrix | Rows | np.ndarray, _Bl
             within = sp.csr_matrix((Q.data[same], (rows[same], Q.indices[same])),
                                    shape=Q.shape)
     else:
-        within = sp.csr_matrix(Q.shape)
+        within = None  # no pair inside a block (the tracker's problems): no product
     return within, graph
 
 
@@ -89,7 +91,8 @@ def _independent(rank: np.ndarray, touched: list[np.ndarray], graph: _BlockGraph
 def _scores(problem: Problem, choice: np.ndarray, Qw, diag) -> np.ndarray:
     """``a`` of :func:`improve`: moving a block from ``k`` to ``j`` changes f by a_j - a_k."""
     x = problem.vertex(choice)
-    return problem.c + 2.0 * problem.matvec(x) + diag - 2.0 * dot(Qw, x)
+    a = problem.c + 2.0 * problem.matvec(x) + diag
+    return a if Qw is None else a - 2.0 * dot(Qw, x)  # (a - 0.0 is a, bit for bit)
 
 
 def _pair_round(problem, choice, a, graph, edges, k):

@@ -59,10 +59,15 @@ class Mailbox:
             out = [q.get(timeout=timeout) if timeout > 0 else q.get_nowait()]
         except queue.Empty:
             return []
-        out.extend(q.get_nowait() for _ in range(q.qsize()))  # put only adds: all there
+        take, add = q.get_nowait, out.append
+        for _ in range(q.qsize()):  # put only adds: all of them are there
+            add(take())
+        nbytes = 0
+        for item in out:
+            nbytes += item[2]
         with self._lock:
             self._held -= len(out)
-            self._bytes -= sum(n for _, _, n in out)
+            self._bytes -= nbytes
         return out
 
     def pump(self, handle: Callable[[str, object, int], None], timeout: float) -> int:

@@ -59,7 +59,8 @@ def _pack_array(a: np.ndarray) -> dict[str, Any]:
     if dt.str not in DTYPES:
         raise TypeError(f"cannot encode a numpy array of dtype {a.dtype} (allowed: "
                         f"{', '.join(sorted(DTYPES))})")
-    a = np.require(a, dtype=dt, requirements="C")  # keeps 0-d arrays 0-d
+    if a.dtype != dt or not a.flags.c_contiguous:  # (most arrays are already: no call)
+        a = np.require(a, dtype=dt, requirements="C")  # keeps 0-d arrays 0-d
     data = memoryview(a.reshape(-1)).cast("B") if a.size else b""
     return {"nd": True, "dtype": dt.str, "shape": list(a.shape), "data": data}
 
