@@ -576,3 +576,175 @@ int ct_neighbour_motion(const i64 *i, const i64 *j, const double *w, i64 m, i64 
         if (i[q] < i[q - 1]) return 1;
     return 0;
 }
+
+/* ------------------------------------------------------------------ local search */
+
+typedef struct {
+    double gain;
+    i64 index;
+} ranked;
+
+static int by_gain(const void *pa, const void *pb) {
+    const ranked *a = (const ranked *)pa, *b = (const ranked *)pb;
+    if (a->gain < b->gain) return -1;
+    if (a->gain > b->gain) return 1;
+    return (a->index > b->index) - (a->index < b->index);
+}
+
+/* rank[q] of each of the m moves (gain[q], q) by gain, then index (lexsort's order) */
+static void rank_moves(const double *gain, i64 m, ranked *buf, i64 *rank) {
+    for (i64 q = 0; q < m; q++) {
+        buf[q].gain = gain[q];
+        buf[q].index = q;
+    }
+    qsort(buf, (size_t)m, sizeof(ranked), by_gain);
+    for (i64 q = 0; q < m; q++) rank[buf[q].index] = q;
+}
+
+/* near[b]: the largest of top[] over block b and the blocks coupled to it */
+static void closed_max(const i64 *top, const i64 *gptr, const i64 *gidx, i64 nb, i64 *near) {
+    for (i64 b = 0; b < nb; b++) {
+        i64 m = top[b];
+        for (i64 e = gptr[b]; e < gptr[b + 1]; e++)
+            if (top[gidx[e]] > m) m = top[gidx[e]];
+        near[b] = m;
+    }
+}
+
+/* y = A x for CSR A (n rows), each row summed in stored order from 0.0 */
+static void csr_mul(const int32_t *indptr, const int32_t *indices, const double *data,
+                    const double *x, i64 n, double *y) {
+    for (i64 i = 0; i < n; i++) {
+        double sum = 0.0;
+        for (i64 e = indptr[i]; e < indptr[i + 1]; e++) sum += data[e] * x[indices[e]];
+        y[i] = sum;
+    }
+}
+
+/* The BQP's local search (crowdtrack.bqp.rounding._improve), bit for bit: rounds of the
+ * best single-block moves whose gain ranks above every coupled block's, with
+ * a = (c + 2 Q x) + diag [- 2 Qw x]; when none helps, joint moves of coupled block pairs
+ * among each block's k best labels (ct_pair_moves), with the same rule; at most
+ * max_rounds rounds. Q: CSR with sorted int32 indices (n x n); Qw: CSR or NULL (no pair
+ * inside a block); graph (gptr, gidx): each block's coupled blocks; edges (ne, 2): its
+ * pairs a < b in row-major order. choice (nb,) global indices, changed in place.
+ * Returns the moves made, or -2 without memory. */
+i64 ct_local_search(const int32_t *indptr, const int32_t *indices, const double *data,
+                    const int32_t *wptr, const int32_t *widx, const double *wdata,
+                    const double *c, const double *diag, i64 n,
+                    const i64 *starts, const i64 *sizes, i64 nb,
+                    const i64 *gptr, const i64 *gidx, const i64 *edges, i64 ne,
+                    i64 k, i64 max_rounds, i64 *choice) {
+    const i64 kk = k < 1 ? 1 : k;
+    const i64 most = nb > ne ? nb : ne;
+    double *x = calloc((size_t)(n ? n : 1), sizeof(double));
+    double *a = malloc(sizeof(double) * (size_t)(n ? n : 1));
+    double *w = malloc(sizeof(double) * (size_t)(n ? n : 1));
+    i64 *best = malloc(sizeof(i64) * (size_t)(nb ? nb : 1));
+    i64 *top = malloc(sizeof(i64) * (size_t)(nb ? nb : 1));
+    i64 *near = malloc(sizeof(i64) * (size_t)(nb ? nb : 1));
+    i64 *labels = malloc(sizeof(i64) * (size_t)(nb ? nb : 1) * (size_t)kk);
+    i64 *move = malloc(sizeof(i64) * (size_t)(most ? most : 1));
+    double *gain = malloc(sizeof(double) * (size_t)(most ? most : 1));
+    i64 *rank = malloc(sizeof(i64) * (size_t)(most ? most : 1));
+    ranked *buf = malloc(sizeof(ranked) * (size_t)(most ? most : 1));
+    i64 *pa = malloc(sizeof(i64) * (size_t)(ne ? ne : 1));
+    i64 *pb = malloc(sizeof(i64) * (size_t)(ne ? ne : 1));
+    double *pg = malloc(sizeof(double) * (size_t)(ne ? ne : 1));
+    i64 moves = -2;
+    if (!x || !a || !w || !best || !top || !near || !labels || !move || !gain || !rank
+        || !buf || !pa || !pb || !pg)
+        goto done;
+    moves = 0;
+    for (i64 round = 0; round < max_rounds; round++) {
+        for (i64 b = 0; b < nb; b++) x[choice[b]] = 1.0;
+        csr_mul(indptr, indices, data, x, n, a);
+        for (i64 i = 0; i < n; i++) a[i] = (c[i] + 2.0 * a[i]) + diag[i];
+        if (wptr != NULL) {
+            csr_mul(wptr, widx, wdata, x, n, w);
+            for (i64 i = 0; i < n; i++) a[i] = a[i] - 2.0 * w[i];
+        }
+        for (i64 b = 0; b < nb; b++) x[choice[b]] = 0.0;
+        /* single moves: each block to its first least a */
+        i64 m = 0;
+        for (i64 b = 0; b < nb; b++) {
+            i64 j = starts[b];
+            for (i64 i = starts[b] + 1; i < starts[b] + sizes[b]; i++)
+                if (a[i] < a[j]) j = i;
+            best[b] = j;
+            const double ac = a[choice[b]], ab = a[j];
+            const double g = ac - ab;
+            if (g > 1e-12 * ((fabs(ac) + fabs(ab)) + 1.0)) {
+                move[m] = b;
+                gain[m] = g;
+                m++;
+            }
+        }
+        if (m) {
+            rank_moves(gain, m, buf, rank);
+            for (i64 b = 0; b < nb; b++) top[b] = -1;
+            for (i64 q = 0; q < m; q++) top[move[q]] = rank[q];
+            closed_max(top, gptr, gidx, nb, near);
+            for (i64 q = 0; q < m; q++)
+                if (rank[q] >= near[move[q]]) {
+                    choice[move[q]] = best[move[q]];
+                    moves++;
+                }
+            continue;
+        }
+        if (k < 2 || ne == 0) break;
+        /* joint moves of coupled pairs among each block's k best labels (a, then index) */
+        for (i64 b = 0; b < nb; b++) {
+            i64 *lab = labels + b * k;
+            i64 have = 0;
+            for (i64 i = starts[b]; i < starts[b] + sizes[b]; i++) {
+                /* insert i among the best `have` by (a, index), keeping at most k */
+                i64 p = have < k ? have : k;
+                if (p == k && !(a[i] < a[lab[k - 1]])) continue;
+                while (p > 0 && a[i] < a[lab[p - 1]]) {
+                    if (p < k) lab[p] = lab[p - 1];
+                    p--;
+                }
+                lab[p] = i;
+                if (have < k) have++;
+            }
+            for (i64 q = have; q < k; q++) lab[q] = choice[b];
+        }
+        ct_pair_moves(indptr, indices, data, a, choice, labels, k, edges, ne, pa, pb, pg);
+        m = 0;
+        for (i64 e = 0; e < ne; e++) {
+            const double sa = fabs(a[choice[edges[2 * e]]]);
+            const double sb = fabs(a[choice[edges[2 * e + 1]]]);
+            if (pg[e] > 1e-12 * ((sa + sb) + 1.0)) {
+                move[m] = e;
+                gain[m] = pg[e];
+                m++;
+            }
+        }
+        if (!m) break;
+        rank_moves(gain, m, buf, rank);
+        for (i64 b = 0; b < nb; b++) top[b] = -1;
+        for (i64 q = 0; q < m; q++) {
+            const i64 ea = edges[2 * move[q]], eb = edges[2 * move[q] + 1];
+            if (rank[q] > top[ea]) top[ea] = rank[q];
+            if (rank[q] > top[eb]) top[eb] = rank[q];
+        }
+        closed_max(top, gptr, gidx, nb, near);
+        i64 made = 0;
+        for (i64 q = 0; q < m; q++) {
+            const i64 e = move[q], ea = edges[2 * e], eb = edges[2 * e + 1];
+            const i64 bound = near[ea] > near[eb] ? near[ea] : near[eb];
+            if (rank[q] >= bound) {
+                choice[ea] = pa[e];
+                choice[eb] = pb[e];
+                made++;
+            }
+        }
+        if (!made) break;
+        moves += made;
+    }
+done:
+    free(x); free(a); free(w); free(best); free(top); free(near); free(labels);
+    free(move); free(gain); free(rank); free(buf); free(pa); free(pb); free(pg);
+    return moves;
+}

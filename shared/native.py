@@ -25,6 +25,7 @@ __all__ = [
     "csr_matvec",
     "cut_windowed",
     "gauss_arg",
+    "local_search",
     "model_norms",
     "neighbour_motion",
     "pair_moves",
@@ -89,6 +90,8 @@ _graph = _sig("ct_block_graph", _I, _P, _P, _P, _P, _P, _P, _I, _P, _P, _P)
 _moves = _sig("ct_pair_moves", None, _P, _P, _P, _P, _P, _P, _I, _P, _I, _P, _P, _P)
 _matvec = _sig("ct_csr_matvec", ctypes.c_int, _P, _P, _P, _P, _I, _I, _I, _P)
 _motion = _sig("ct_neighbour_motion", ctypes.c_int, _P, _P, _P, _I, _I, _I, _P, _P, _P, _P)
+_local = _sig("ct_local_search", _I, _P, _P, _P, _P, _P, _P, _P, _P, _I, _P, _P, _I, _P, _P, _P,
+              _I, _I, _I, _P)
 _select = _sig("ct_select_candidates", _I, _P, _I, _I, _P, _P, _P, _I, _I, _P, _P, _P, _P)
 
 
@@ -332,6 +335,43 @@ def block_graph(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray,
                     _addr(block_of), _addr(starts), _addr(sizes), nb,
                     _addr(gptr), _addr(gidx), _addr(stamp))
     return gptr, gidx[:gptr[-1]].copy(), int(within)
+
+
+def local_search(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray,
+                 within: tuple[np.ndarray, np.ndarray, np.ndarray] | None, c: np.ndarray,
+                 diag: np.ndarray, starts: np.ndarray, sizes: np.ndarray, gptr: np.ndarray,
+                 gidx: np.ndarray, edges: np.ndarray, pair_labels: int, max_rounds: int,
+                 choice: np.ndarray) -> tuple[np.ndarray, int]:
+    """The BQP's local search (``_native.c``'s ``ct_local_search``,
+    :func:`crowdtrack.bqp.rounding._improve` bit for bit) on ``Q`` CSR ``(n, n)`` with
+    sorted indices, ``within`` (Q's pairs inside one block, CSR arrays, or None), ``c``
+    and ``diag`` ``(n,)``, blocks ``starts``/``sizes`` ``(B,)``, the block graph
+    ``(gptr (B+1,), gidx)`` and its edges ``(E, 2)``, from ``choice`` ``(B,)`` global
+    indices. Returns ``(choice, moves)``."""
+    indptr, indices = _csr32(indptr, indices)
+    data = np.ascontiguousarray(data, np.float64)
+    n, nb = indptr.size - 1, sizes.size
+    c = np.ascontiguousarray(c, np.float64)
+    diag = np.ascontiguousarray(diag, np.float64)
+    out = np.array(choice, np.int64)  # a copy, changed in place
+    if c.size != n or diag.size != n or out.size != nb or starts.size != nb \
+            or gptr.size != nb + 1 or (nb and (out.min() < starts.min() or out.max() >= n)):
+        raise ValueError("local_search: Q, c, blocks and choice disagree")
+    if within is None:
+        wptr = widx = wdata = None
+    else:
+        wptr, widx = _csr32(within[2], within[1])
+        wdata = np.ascontiguousarray(within[0], np.float64)
+    edges = np.ascontiguousarray(edges, np.int64).reshape(-1, 2)
+    moves = _local(_addr(indptr), _addr(indices), _addr(data),
+                   None if wptr is None else _addr(wptr), None if widx is None else _addr(widx),
+                   None if wdata is None else _addr(wdata), _addr(c), _addr(diag), n,
+                   _ptr(starts, np.int64, "starts"), _ptr(sizes, np.int64, "sizes"), nb,
+                   _ptr(gptr, np.int64, "gptr"), _ptr(gidx, np.int64, "gidx"), _addr(edges),
+                   edges.shape[0], int(pair_labels), int(max_rounds), _addr(out))
+    if moves == -2:
+        raise MemoryError("local_search: no memory for the search's arrays")
+    return out, int(moves)
 
 
 def pair_moves(Q, a: np.ndarray, choice: np.ndarray, top: np.ndarray, edges: np.ndarray

@@ -286,3 +286,30 @@ def test_neighbour_motion_refuses_unsorted_entries_and_neighbours_beyond_the_tar
     vel = np.array([[0.0, 0.0], [1.0, 0.0], [3.0, 2.0]])
     out = neighbour_motion(np.array([0, 0]), np.array([2, 1]), w, 5, pos, vel)
     assert np.array_equal(out, [[2.0, 1.0], [1.0, 0.0], [3.0, 2.0]])
+
+
+def test_compiled_local_search_makes_the_numpy_rounds_moves_bit_for_bit():
+    from crowdtrack.bqp import rounding
+    from crowdtrack.bqp._problem import validate
+
+    rng = np.random.default_rng(11)
+    for trial in range(120):
+        b = int(rng.integers(1, 80))
+        sizes = rng.integers(1, 9, b)
+        n = int(sizes.sum())
+        A = sp.random(n, n, density=float(rng.random()) * 0.1, random_state=trial, format="csr")
+        A.data = rng.standard_normal(A.data.size)
+        Q = (A + A.T).tocsr()
+        if trial % 2:  # no pair inside a block, as the tracker's problems
+            block = np.repeat(np.arange(b), sizes)
+            coo = Q.tocoo()
+            apart = block[coo.row] != block[coo.col]
+            Q = sp.csr_matrix((coo.data[apart], (coo.row[apart], coo.col[apart])), shape=(n, n))
+        problem, _ = validate(Q, rng.standard_normal(n), sizes)
+        search = rounding.LocalSearch(problem, pair_labels=int(rng.integers(0, 6)))
+        start = problem.starts + (rng.random(b) * sizes).astype(np.int64)
+        before = start.copy()
+        compiled, moves = rounding._improve(search, start, 50)
+        assert np.array_equal(start, before)  # the caller's choice is left as it was
+        reference, moves_ref = rounding._improve_rounds(search, start, 50)
+        assert np.array_equal(compiled, reference) and moves == moves_ref

@@ -6,7 +6,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from crowdtrack.bqp._problem import Problem, Rows, dot
-from crowdtrack.native import block_graph, pair_moves
+from crowdtrack.native import block_graph, local_search, pair_moves
 
 __all__ = ["LocalSearch", "improve", "round_blocks"]
 
@@ -176,6 +176,23 @@ def improve(
 
 
 def _improve(ls: LocalSearch, choice: np.ndarray, max_rounds: int) -> tuple[np.ndarray, int]:
+    """:func:`improve`'s rounds: compiled (:func:`crowdtrack.native.local_search`, the same
+    moves bit for bit) for a CSR Q, which LocalSearch keeps canonical; else
+    :func:`_improve_rounds`."""
+    Q, Qw = ls.problem.Q, ls.Qw
+    if type(Q) is sp.csr_matrix and Q.dtype == np.float64 and (Qw is None or type(Qw) is Rows
+                                                                 or sp.isspmatrix_csr(Qw)):
+        p = ls.problem
+        return local_search(Q.indptr, Q.indices, Q.data,
+                            None if Qw is None else (Qw.data, Qw.indices, Qw.indptr), p.c,
+                            ls.diag, p.starts, p.sizes, ls.graph.indptr, ls.graph.indices,
+                            ls.edges, ls.pair_labels, max_rounds, choice)
+    return _improve_rounds(ls, choice, max_rounds)
+
+
+def _improve_rounds(ls: LocalSearch, choice: np.ndarray, max_rounds: int
+                    ) -> tuple[np.ndarray, int]:
+    """:func:`improve`'s rounds in numpy (any Q; the reference of the compiled ones)."""
     problem, graph, edges = ls.problem, ls.graph, ls.edges
     choice = choice.copy()
     moves = 0
