@@ -132,9 +132,9 @@ def _loads(v: np.ndarray, cuts: np.ndarray, halo: float, share: float) -> np.nda
     """The work of each part of the sorted points ``v`` between ``cuts``: its points, and
     ``share`` of those within ``halo`` beyond each inner cut."""
     edges = np.concatenate([[-np.inf], cuts, [np.inf]])
-    count = np.diff(np.searchsorted(v, edges)).astype(np.float64)
-    below = np.searchsorted(v, cuts) - np.searchsorted(v, cuts - halo)  # left of a cut
-    above = np.searchsorted(v, cuts + halo) - np.searchsorted(v, cuts)  # right of it
+    count = np.diff(v.searchsorted(edges)).astype(np.float64)
+    below = v.searchsorted(cuts) - v.searchsorted(cuts - halo)  # left of a cut
+    above = v.searchsorted(cuts + halo) - v.searchsorted(cuts)  # right of it
     count[1:] += share * below  # the part right of a cut holds those as replicas
     count[:-1] += share * above
     return count
@@ -250,8 +250,8 @@ class Grid:
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
         if not np.isfinite(xy).all():
             raise ValueError("tile_of: coordinates must be finite")
-        c = np.searchsorted(self.x_edges[1:-1], xy[:, 0], side="right")
-        r = np.searchsorted(self.y_edges[1:-1], xy[:, 1], side="right")
+        c = self.x_edges[1:-1].searchsorted(xy[:, 0], side="right")
+        r = self.y_edges[1:-1].searchsorted(xy[:, 1], side="right")
         return (r * self.cols + c).astype(np.int64)
 
     def neighbours(self, t: int) -> tuple[int, ...]:

@@ -53,7 +53,7 @@ class Problem:
         total = int(lengths.sum())
         if total == 0:
             return np.zeros(self.n)
-        offsets = np.repeat(start - np.concatenate([[0], np.cumsum(lengths)[:-1]]), lengths)
+        offsets = (start - np.concatenate([[0], lengths.cumsum()[:-1]])).repeat(lengths)
         k = np.arange(total) + offsets
         return np.bincount(Q.indices[k], weights=Q.data[k], minlength=self.n)
 
@@ -76,7 +76,7 @@ class Problem:
         return self._first(v == m[self.block_of])
 
     def _first(self, hit: np.ndarray) -> np.ndarray:
-        idx = np.flatnonzero(hit)
+        idx = hit.nonzero()[0]
         b = self.block_of[idx]
         keep = np.empty(idx.shape, bool)
         keep[:1] = True
@@ -136,7 +136,7 @@ def validate(Q, c, blocks, x0=None, check: bool = True) -> tuple[Problem, np.nda
         raise ValueError("blocks: block sizes must be integers")
     sizes = sizes.astype(np.int64)
     if np.any(sizes <= 0):
-        i = int(np.flatnonzero(sizes <= 0)[0])
+        i = int((sizes <= 0).nonzero()[0][0])
         raise ValueError(f"blocks: block {i} has size {sizes[i]}; every block needs >= 1 variable")
     n = int(sizes.sum())
     c = np.asarray(c, dtype=np.float64)
@@ -158,9 +158,9 @@ def validate(Q, c, blocks, x0=None, check: bool = True) -> tuple[Problem, np.nda
             f"Q: not symmetric (max |Q - Q.T| = {asym:.3g}); pass (Q + Q.T) / 2, which has "
             "the same objective"
         )
-    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+    starts = np.concatenate([[0], sizes.cumsum()[:-1]]).astype(np.int64)
     problem = Problem(Q=Q, c=c, sizes=sizes, starts=starts,
-                      block_of=np.repeat(np.arange(sizes.size), sizes))
+                      block_of=np.arange(sizes.size).repeat(sizes))
     if x0 is None:
         return problem, None
     x0 = np.asarray(x0, dtype=np.float64)
@@ -169,7 +169,7 @@ def validate(Q, c, blocks, x0=None, check: bool = True) -> tuple[Problem, np.nda
     if not np.all(np.isfinite(x0)) or np.any(x0 < -1e-9):
         raise ValueError("x0: entries must be finite and >= 0")
     sums = problem.block_sum(np.clip(x0, 0, None))
-    bad = np.flatnonzero(np.abs(sums - 1.0) > 1e-6)
+    bad = (np.abs(sums - 1.0) > 1e-6).nonzero()[0]
     if bad.size:
         b = int(bad[0])
         raise ValueError(f"x0: block {b} sums to {sums[b]:.6g}; every block must sum to 1")

@@ -48,11 +48,11 @@ def _structure(problem: Problem
         b = problem.block_of
         within = np.where(b[:, None] == b[None, :], problem.Q, 0.0)
     elif within_count:
-        rows = np.repeat(np.arange(Q.shape[0]), np.diff(Q.indptr))
+        rows = np.arange(Q.shape[0]).repeat(np.diff(Q.indptr))
         same = problem.block_of[rows] == problem.block_of[Q.indices]
         if Q.has_canonical_format:  # already in the order the COO route would sort it to
             indptr = np.zeros(Q.shape[0] + 1, Q.indptr.dtype)
-            np.cumsum(np.bincount(rows[same], minlength=Q.shape[0]), out=indptr[1:])
+            np.bincount(rows[same], minlength=Q.shape[0]).cumsum(out=indptr[1:])
             within = Rows(Q.data[same], Q.indices[same], indptr)
         else:
             within = sp.csr_matrix((Q.data[same], (rows[same], Q.indices[same])),
@@ -65,7 +65,7 @@ def _structure(problem: Problem
 def _upper_edges(graph: _BlockGraph) -> np.ndarray:
     """``(E, 2)`` int64 ``(a, b)`` with ``a < b`` of every entry of the block graph, in its
     row-major order (``sp.triu(graph, k=1).tocoo()``'s, without its conversions)."""
-    rows = np.repeat(np.arange(graph.shape[0], dtype=np.int64), np.diff(graph.indptr))
+    rows = np.arange(graph.shape[0], dtype=np.int64).repeat(np.diff(graph.indptr))
     cols = graph.indices.astype(np.int64)
     upper = cols > rows
     return np.stack([rows[upper], cols[upper]], axis=1)
@@ -80,7 +80,7 @@ def _independent(rank: np.ndarray, touched: list[np.ndarray], graph: _BlockGraph
     for t in touched:
         np.maximum.at(top, t, rank)
     near = top.copy()  # closed neighbourhood maximum
-    rows = np.flatnonzero(np.diff(graph.indptr) > 0)
+    rows = (np.diff(graph.indptr) > 0).nonzero()[0]
     if rows.size:
         near[rows] = np.maximum(near[rows],
                                 np.maximum.reduceat(top[graph.indices], graph.indptr[rows]))
@@ -99,7 +99,7 @@ def _pair_round(problem, choice, a, graph, edges, k):
     """One round of joint moves of two coupled blocks among their ``k`` best labels each."""
     order = np.lexsort((a, problem.block_of))
     pos = np.arange(problem.n) - problem.starts[problem.block_of[order]]
-    top = np.repeat(choice[:, None], k, axis=1)
+    top = choice[:, None].repeat(k, axis=1)
     keep = pos < k
     top[problem.block_of[order[keep]], pos[keep]] = order[keep]
     ea, eb = edges[:, 0], edges[:, 1]
@@ -107,7 +107,7 @@ def _pair_round(problem, choice, a, graph, edges, k):
     # the two single deltas plus 2 (e_ja - e_ka)' Q (e_jb - e_kb)
     best_a, best_b, gain = pair_moves(problem.Q, a, choice, top, edges)
     scale = np.abs(a[choice[ea]]) + np.abs(a[choice[eb]]) + 1.0
-    good = np.flatnonzero(gain > 1e-12 * scale)
+    good = (gain > 1e-12 * scale).nonzero()[0]
     if not good.size:
         return choice, 0
     rank = np.empty(good.size, np.int64)
@@ -201,7 +201,7 @@ def _improve_rounds(ls: LocalSearch, choice: np.ndarray, max_rounds: int
         best = problem.block_argmin(a)
         gain = a[choice] - a[best]
         scale = np.abs(a[choice]) + np.abs(a[best]) + 1.0
-        idx = np.flatnonzero(gain > 1e-12 * scale)
+        idx = (gain > 1e-12 * scale).nonzero()[0]
         if idx.size:
             rank = np.empty(idx.size, np.int64)
             rank[np.lexsort((idx, gain[idx]))] = np.arange(idx.size)
@@ -244,12 +244,12 @@ def kick(ls: LocalSearch, choice: np.ndarray, rng: np.random.Generator,
     hit = np.zeros(B, bool)
     hit[seed] = True
     hit[graph[seed].indices] = True
-    moved = np.flatnonzero(hit)
+    moved = hit.nonzero()[0]
     trial = choice.copy()
     trial[moved] = problem.starts[moved] + (rng.random(moved.size)
                                             * problem.sizes[moved]).astype(np.int64)
     trial, _ = _improve(ls, trial, max_rounds)
-    changed = np.flatnonzero(trial != choice)
+    changed = (trial != choice).nonzero()[0]
     if not changed.size:
         return choice, 0
     labels = _components(changed, graph)

@@ -186,7 +186,7 @@ def _as_index(index, n: int) -> np.ndarray:
     if idx.dtype == bool:
         if idx.shape != (n,):
             raise ValueError(f"select: boolean mask of shape {idx.shape}, expected ({n},)")
-        return np.flatnonzero(idx)
+        return idx.nonzero()[0]
     if idx.size and not np.issubdtype(idx.dtype, np.integer):
         raise ValueError(f"select: index must be integers or a boolean mask, got {idx.dtype}")
     idx = idx.astype(np.intp).reshape(-1)
@@ -218,7 +218,7 @@ def _rates(mask: np.ndarray, rate, n: int) -> tuple[np.ndarray, np.ndarray]:
     r = np.broadcast_to(np.asarray(rate, np.float32), (n,))
     if not np.isfinite(r).all() or (r < 0).any() or (r > 1).any():
         raise ValueError("update: rate must lie in [0, 1]")
-    idx = np.flatnonzero(m)
+    idx = m.nonzero()[0]
     return idx, np.ascontiguousarray(r[idx])
 
 
@@ -348,7 +348,7 @@ class _Batched:
                 src = where[idx]
                 kept = src >= 0
                 self._last = {"patches": np.asarray(self._last["patches"][src[kept]]),
-                              "rows": np.flatnonzero(kept)}
+                              "rows": kept.nonzero()[0]}
             elif self._last is not None:
                 self._last = {k: v[idx] for k, v in self._last.items()}
         return self
@@ -755,7 +755,7 @@ class KCF(_Batched):
         if rows is not None:
             use[:] = False
             use[_check_rows(rows, n, "KCF.prepare_update")] = True
-        idx = np.flatnonzero(fresh & use)
+        idx = (fresh & use).nonzero()[0]
         at_fresh = np.full(n, -1, np.int64)
         at_fresh[idx] = np.arange(idx.size)
         zf_fresh = np.empty((idx.size, *self._xfc.shape[1:]), np.complex64)
@@ -769,7 +769,7 @@ class KCF(_Batched):
                 alphaf[idx[sl]] = self._train_spectra(zf, zz)
 
             self._parallel(job_fresh, idx.size, self._bytes())
-        kept = np.flatnonzero(~fresh & use)
+        kept = (~fresh & use).nonzero()[0]
 
         def job_kept(sl: slice) -> None:
             rows = kept[sl]

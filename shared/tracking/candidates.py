@@ -49,14 +49,14 @@ class Candidates:
     @functools.cached_property
     def starts(self) -> np.ndarray:
         """``(N,)`` index of each target's first candidate (made once, read-only)."""
-        starts = (np.cumsum(self.sizes) - self.sizes).astype(np.int64)
+        starts = (self.sizes.cumsum() - self.sizes).astype(np.int64)
         starts.flags.writeable = False
         return starts
 
     @property
     def block_of(self) -> np.ndarray:
         """``(M,)`` target of each candidate."""
-        return np.repeat(np.arange(self.sizes.size), self.sizes)
+        return np.arange(self.sizes.size).repeat(self.sizes)
 
 
 def _axis_costs(origin: np.ndarray, target: np.ndarray, window: int, weight,
@@ -110,7 +110,7 @@ def candidates(
               w // 2 - 1)
     offset, cost, score, sizes = native.select_candidates(response, rows, cols, r, extrema,
                                                           samples_step)
-    target = np.repeat(np.arange(n), sizes)
+    target = np.arange(n).repeat(sizes)
     pos = origin[target].astype(np.float64) + _scaled(offset - w // 2, step, target)
     return Candidates(offset=offset, pos=pos, cost=cost, score=score, sizes=sizes)
 

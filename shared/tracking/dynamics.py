@@ -30,9 +30,9 @@ def index_of(ids: np.ndarray, wanted: np.ndarray) -> tuple[np.ndarray, np.ndarra
     ``wanted``'s shape; the index is meaningless where not)."""
     if not len(ids):
         return np.zeros(len(wanted), np.int64), np.zeros(len(wanted), bool)
-    order = np.argsort(ids, kind="stable")
+    order = ids.argsort(kind="stable")
     ordered = ids[order]
-    where = np.minimum(np.searchsorted(ordered, wanted), len(ids) - 1)
+    where = np.minimum(ordered.searchsorted(wanted), len(ids) - 1)
     return order[where], ordered[where] == wanted
 
 

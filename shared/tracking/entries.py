@@ -322,7 +322,7 @@ def recentre(dyn: Dynamics, peaks: Peaks, config: DetectorConfig, width: int,
     the part inside; as more of them comes in, their motion's centre moves to theirs.
     Returns ``(N,)`` bool: the targets moved (their appearance models learn afresh)."""
     moved = np.zeros(len(dyn), bool)
-    t = np.flatnonzero(dyn.tentative())
+    t = dyn.tentative().nonzero()[0]
     if not t.size or not len(peaks):
         return moved
     d, best = cKDTree(peaks.xy).query(dyn.pos[t], k=1)
@@ -355,7 +355,7 @@ def confirm(dyn: Dynamics, config: DetectorConfig, width: int, height: int,
     tentative = dyn.tentative()
     if not tentative.any():
         return tentative
-    t = np.flatnonzero(tentative)
+    t = tentative.nonzero()[0]
     pos = dyn.pos[t]
     ok = dyn.score[t] >= dyn.config.lifecycle.min_score
     if len(dyn) > 1:  # farther than half a size: inf, which passes too

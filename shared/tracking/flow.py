@@ -76,7 +76,7 @@ class FlowMoves:
         n = len(pos)
         move, ok = np.zeros((n, 2)), np.zeros(n, bool)
         last, self._last = self._last, (image, (int(origin[0]), int(origin[1])))
-        rows = np.arange(n) if which is None else np.flatnonzero(which)
+        rows = np.arange(n) if which is None else which.nonzero()[0]
         if (not rows.size or last is None or last[1] != self._last[1]
                 or last[0].shape != image.shape):
             return move, ok

@@ -84,7 +84,7 @@ def neighbour_weights(
         return sp.csr_matrix((n, n))
     order = np.lexsort((d, i))
     i, j, d = i[order], j[order], d[order]
-    first = np.searchsorted(i, i)  # index of each row's first entry
+    first = i.searchsorted(i)  # index of each row's first entry
     rank = np.arange(i.size) - first
     near = rank < k
     i, j, d = i[near], j[near], d[near]
@@ -94,7 +94,7 @@ def neighbour_weights(
     # distinct), without that route's conversions
     order = np.lexsort((j, i))
     indptr = np.zeros(n + 1, np.int64)
-    np.cumsum(np.bincount(i, minlength=n), out=indptr[1:])
+    np.bincount(i, minlength=n).cumsum(out=indptr[1:])
     W = sp.csr_matrix(((w / sums[i])[order], j[order], indptr), shape=(n, n))
     W.has_canonical_format = True
     return W

@@ -58,12 +58,12 @@ def group_pairs(
     if not edges.size:
         z = np.zeros(0, np.int64)
         return z, z, np.zeros(0)
-    starts = (np.cumsum(sizes) - sizes).astype(np.int64)
+    starts = (sizes.cumsum() - sizes).astype(np.int64)
     a, b = edges[:, 0], edges[:, 1]
     na, nb = sizes[a], sizes[b]
     count = na * nb  # every candidate pair of each edge
-    e = np.repeat(np.arange(edges.shape[0]), count)
-    within = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
+    e = np.arange(edges.shape[0]).repeat(count)
+    within = np.arange(int(count.sum())) - (count.cumsum() - count).repeat(count)
     i = starts[a][e] + within // nb[e]
     j = starts[b][e] + within % nb[e]
     d = np.linalg.norm(points[i] - points[j], axis=1)
@@ -97,7 +97,7 @@ def _both_ways(pairs: np.ndarray, n: int, values: np.ndarray | None = None):
     b = np.concatenate([pairs[:, 1], pairs[:, 0]]).astype(np.int64)
     order = np.lexsort((b, a))
     ptr = np.zeros(n + 1, np.int64)
-    np.cumsum(np.bincount(a, minlength=n), out=ptr[1:])
+    np.bincount(a, minlength=n).cumsum(out=ptr[1:])
     if values is None:
         return ptr, b[order]
     return ptr, b[order], np.concatenate([values, values]).astype(np.float64)[order]
@@ -134,7 +134,7 @@ def candidate_pairs(
     pos = np.ascontiguousarray(pos, np.float64).reshape(-1, 2)
     sizes = np.ascontiguousarray(sizes, np.int64)
     n, m = sizes.size, pos.shape[0]
-    starts = (np.cumsum(sizes) - sizes).astype(np.int64)
+    starts = (sizes.cumsum() - sizes).astype(np.int64)
     origin = np.ascontiguousarray(origin, np.float64).reshape(-1, 2)
     if origin.shape[0] != n or int(sizes.sum()) != m or (n and sizes.min() < 1):
         raise ValueError(f"candidate_pairs: {origin.shape[0]} origins, {n} targets and {m} "

@@ -162,11 +162,11 @@ def extract_patches(image: np.ndarray, centres: np.ndarray, window: int) -> np.n
         segs = as_strided(img, shape=(h, w - window + 1, window * ch),
                           strides=(img.strides[0], img.strides[1], img.strides[2]),
                           writeable=False)
-        k = np.flatnonzero(inside) if not inside.all() else slice(None)
+        k = inside.nonzero()[0] if not inside.all() else slice(None)
         got = segs[rows[k], left[k, None]]  # (n_in, W, W*C)
         out[k] = got.reshape(-1, window, window, ch)
     if not inside.all():
-        k = np.flatnonzero(~inside)
+        k = (~inside).nonzero()[0]
         cols = clamp(cx[k, None] + (np.arange(window, dtype=np.intp) - half), 0, w - 1)
         flat = (rows[k, :, None] * w + cols[:, None, :]).reshape(-1)
         out[k] = img.reshape(h * w, ch).take(flat, axis=0).reshape(-1, window, window, ch)
@@ -265,7 +265,7 @@ def scaled_patches(image: np.ndarray, centres: np.ndarray, window: int, step: np
         if src is None:
             src = _pyr_down(img)
         # remap wants fewer than SHRT_MAX rows of coordinates: a block of windows at a time
-        picked, block = np.flatnonzero(pick), _remap_windows(window)
+        picked, block = pick.nonzero()[0], _remap_windows(window)
         for b in range(0, len(picked), block):
             i = picked[b:b + block]
             # pyrDown's pixel j is the full image's 2j: a point x is at x / 2 there

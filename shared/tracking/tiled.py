@@ -233,12 +233,12 @@ class TileTracker:
         started with; default: decided from ``state``'s targets)."""
         obj = cls.__new__(cls)
         obj.tile, obj.grid, obj.config, obj.halo = int(tile), grid, config, float(halo)
-        at = np.flatnonzero(obj.region(state["pos"]))
+        at = obj.region(state["pos"]).nonzero()[0]
         if checkpoint is not None and len(at):
             rank = {int(i): k for k, i in enumerate(np.asarray(checkpoint[0]).reshape(-1))}
             ids = np.asarray(state["ids"])[at]
             key = [rank.get(int(i), len(rank) + n) for n, i in enumerate(ids)]
-            at = at[np.argsort(np.asarray(key), kind="stable")]
+            at = at[np.asarray(key).argsort(kind="stable")]
         sub = _subset(state, at)
         seeds = Seeds(ids=sub["ids"], xy=sub["pos"].reshape(-1, 2), wh=sub["wh"].reshape(-1, 2))
         if anchor is None:  # "auto": from the state's targets (the seeds decided it at
@@ -265,7 +265,7 @@ class TileTracker:
             where, found = index_of(ids if every else ids[mask], obj.tracker.dyn.ids)
             if every and mask is not None:  # blank rows: replicas
                 found &= mask[where]
-            obj.tracker.model.assign(np.flatnonzero(found), saved, where[found])
+            obj.tracker.model.assign(found.nonzero()[0], saved, where[found])
             obj.restored = int(found.sum())
         obj._owned = obj.owns(obj.tracker.dyn.pos)
         return obj
@@ -328,7 +328,7 @@ class TileTracker:
         if fp is not None and self.config.compute.thread_count() != 1:
             self._job = detector_pool().submit(self.detector, crop, origin, *fp)
         self._search = None
-        rows = np.flatnonzero(own)
+        rows = own.nonzero()[0]
         early = self._in_other_region(d.pos[rows])  # their candidates are ghosts
         self._border = rows[early]
         sent: GhostSet | None = None
@@ -356,7 +356,7 @@ class TileTracker:
             raise
         if sent is not None:  # the early part's ghosts: the same targets, in order
             return sent
-        ghosts = self._ghosts(self._search, np.flatnonzero(early))
+        ghosts = self._ghosts(self._search, early.nonzero()[0])
         send(ghosts)
         return ghosts
 
@@ -398,7 +398,7 @@ class TileTracker:
         if s is None:
             return TileAnswer(tile=self.tile, frame=frame, ids=np.zeros(0, np.int64),
                               pos=np.zeros((0, 2)), score=np.zeros(0), peaks=peaks)
-        comp = np.flatnonzero(~self._owned)
+        comp = (~self._owned).nonzero()[0]
         others, others_origin, self.missing_ghosts = _replica_candidates(
             d.ids[comp], d.predicted()[comp], ghosts)
         p = self.tracker.solve(s, others, others_origin)
@@ -412,8 +412,8 @@ class TileTracker:
             rows = _block_rows(cand.starts, cand.sizes, b)
             refined = cand.pos[rows].astype(np.float64)
             if self.config.candidates.subpixel:
-                block = np.repeat(b, sizes)  # the target of each of these candidates
-                local = np.searchsorted(s.rows, block)  # its response
+                block = b.repeat(sizes)  # the target of each of these candidates
+                local = s.rows.searchsorted(block)  # its response
                 shift = subpixel_shift(p.response, cand.offset[rows], which=local)
                 if p.step is not None:  # windows cut at their targets' own scale
                     shift = shift * p.step[block, None]
@@ -458,7 +458,7 @@ class TileTracker:
         if self._answer is None:
             return 0
         pos, score = self._answer
-        rows = np.flatnonzero(self._owned & self.owns(pos))
+        rows = (self._owned & self.owns(pos)).nonzero()[0]
         return self.tracker.respond_ahead(crop, origin, pos, score, rows, stop)
 
     def apply(self, state: Mapping[str, np.ndarray]) -> np.ndarray:
@@ -472,7 +472,7 @@ class TileTracker:
         self._answer = None
         at, found = index_of(state["ids"], t.dyn.ids)
         if not found.all():
-            keep = np.flatnonzero(found)
+            keep = found.nonzero()[0]
             t.select(keep)
             at, owned_before = at[keep], owned_before[keep]
         t.dyn.load(_subset(state, at))
@@ -524,7 +524,7 @@ class TileTracker:
         wanted = set(int(i) for i in self.needs_models(state))
         stay = self.region(t.dyn.pos)
         if not stay.all():
-            t.select(np.flatnonzero(stay))
+            t.select(stay.nonzero()[0])
             self._owned = self._owned[stay]
         models = self._offered(handoffs, wanted)
         missing = sorted(wanted - set(models))
@@ -532,7 +532,7 @@ class TileTracker:
             raise KeyError(f"tile {self.tile}: no model for entering targets {missing[:5]}")
         # targets held as replicas that this tile now owns: their owners' models
         _, rows = index_of(np.asarray(sorted(wanted), np.int64), t.dyn.ids)
-        rows = np.flatnonzero(rows)
+        rows = rows.nonzero()[0]
         if rows.size:
             self._take_models(rows, models)
         new = self.needs(state)
@@ -637,7 +637,7 @@ def _block_rows(starts: np.ndarray, sizes: np.ndarray, blocks: np.ndarray) -> np
     k = np.asarray(sizes)[blocks]
     if not k.size:
         return np.zeros(0, np.int64)
-    first = np.repeat(np.asarray(starts)[blocks] - (np.cumsum(k) - k), k)
+    first = (np.asarray(starts)[blocks] - (k.cumsum() - k)).repeat(k)
     return (first + np.arange(int(k.sum()))).astype(np.int64)
 
 
@@ -649,9 +649,9 @@ def _best_candidates(cost: np.ndarray, starts: np.ndarray, sizes: np.ndarray,
     k = np.asarray(sizes)[blocks]
     if not rows.size or int(k.max()) == 1:
         return rows
-    which = np.repeat(np.arange(len(k)), k)
+    which = np.arange(len(k)).repeat(k)
     order = np.lexsort((np.asarray(cost)[rows], which))  # stable: ties by index
-    return rows[order[np.cumsum(k) - k]]
+    return rows[order[k.cumsum() - k]]
 
 
 def _replica_candidates(ids: np.ndarray, predicted: np.ndarray, ghosts
@@ -669,9 +669,9 @@ def _replica_candidates(ids: np.ndarray, predicted: np.ndarray, ghosts
     if sets:
         sizes = np.concatenate([g.sizes for g in sets]).astype(np.int64)
         cost = np.concatenate([g.cost for g in sets])
-        best = _best_candidates(cost, np.cumsum(sizes) - sizes, sizes, np.arange(len(sizes)))
+        best = _best_candidates(cost, sizes.cumsum() - sizes, sizes, np.arange(len(sizes)))
         at, found = index_of(np.concatenate([g.ids for g in sets]), np.asarray(ids, np.int64))
-        f = np.flatnonzero(found)
+        f = found.nonzero()[0]
         out_pos[f] = np.concatenate([g.pos for g in sets]).reshape(-1, 2)[best[at[f]]]
         out_cost[f] = cost[best[at[f]]]
         win[f] = np.concatenate([g.origin for g in sets]).reshape(-1, 2)[at[f]]
@@ -716,7 +716,7 @@ def iter_tile_parts(state: Mapping[str, np.ndarray], grid: Grid, halo: float
     ends = np.where(known[:, None], at_end.reshape(-1, 2), 0)
     for t in range(grid.tiles):
         inside = _in_region(grid, t, halo + 1.0, pos)
-        at = np.flatnonzero(inside)
+        at = inside.nonzero()[0]
         part = {k: np.asarray(state[k])[at] for k in per_target}
         both = (known & inside[ends[:, 0]] & inside[ends[:, 1]] if known.any()
                 else np.zeros(len(edges), bool))
@@ -790,7 +790,7 @@ class _BorderCandidates:
         self.ids = cat([np.asarray(a.border, np.int64) for a in answers], np.zeros(0, np.int64))
         self.sizes = cat([np.asarray(a.sizes, np.int64) for a in answers],
                          np.zeros(0, np.int64))
-        self.starts = np.cumsum(self.sizes) - self.sizes
+        self.starts = self.sizes.cumsum() - self.sizes
         self.pos = cat([a.cand_pos for a in answers], np.zeros((0, 2)))
         self.cost = cat([a.cand_cost for a in answers], np.zeros(0))
         self.score = cat([a.cand_score for a in answers], np.zeros(0))
@@ -816,7 +816,7 @@ class _BorderCandidates:
         """Candidates of ``ids`` ``(K,)`` (all present), block after block: positions
         ``(M, 2)``, costs, scores, ``(M,)`` each; hold positions ``(K, 2)``; held flags
         ``(M,)``; and ``(K,)`` candidates per target."""
-        rows = self._row[np.searchsorted(self._sorted, ids)]
+        rows = self._row[self._sorted.searchsorted(ids)]
         sizes = self.sizes[rows]
         take = _block_rows(self.starts[rows], sizes, np.arange(len(rows)))
         return (self.pos[take], self.cost[take], self.score[take], self.hold[rows],
@@ -931,7 +931,7 @@ class TileMerger:
                            score=d.score[out], state=np.full(int(out.sum()), "ended"),
                            ended=ended)
         if out.any():
-            d.keep(np.flatnonzero(~out))
+            d.keep((~out).nonzero()[0])
         learn = d.update_mask()
         if d.rebuild_due():
             d.rebuild_groups()
@@ -952,7 +952,7 @@ class TileMerger:
                     ended=d.ids[drop]))
                 ended = np.concatenate([ended, d.ids[drop]])
                 unconfirmed = int(drop.sum())
-                d.keep(np.flatnonzero(~drop))
+                d.keep((~drop).nonzero()[0])
                 learn, fresh = learn[~drop], fresh[~drop]
             if len(new):
                 d.born(new, xy, wh, tentative=True)
@@ -991,7 +991,7 @@ class TileMerger:
         sigma = p.sigma * self.size
         points, cost, scores, hold, flags, sizes = cands.of(ids[who])
         cost = cost.astype(np.float64)
-        block_of = np.repeat(np.arange(len(who)), sizes)
+        block_of = np.arange(len(who)).repeat(sizes)
         others = np.setdiff1d(np.arange(len(pos)), who)
         if others.size:  # fixed neighbours: their proximity is linear in the choice
             near = cKDTree(pos[others]).query_ball_point(points, p.cutoff * sigma)
@@ -1002,7 +1002,7 @@ class TileMerger:
         Q = pair_matrix(points.shape[0], [proximity_pairs(points, block_of, sigma, p.cutoff,
                                                           p.weight)])
         r = solve_bqp(Q, cost, sizes, check=False)
-        starts = np.cumsum(sizes) - sizes
+        starts = sizes.cumsum() - sizes
         pick = starts + r.choice
         pos[who] = points[pick]
         score[who] = scores[pick]

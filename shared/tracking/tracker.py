@@ -195,14 +195,14 @@ class _Guess:
 def _joined(a: Search, b: Search) -> Search:
     """The Search of the targets of ``a`` and ``b`` (disjoint rows), in row order."""
     rows = np.concatenate([a.rows, b.rows])
-    order = np.argsort(rows, kind="stable")
+    order = rows.argsort(kind="stable")
     sizes = np.concatenate([a.cand.sizes, b.cand.sizes])
-    starts = np.cumsum(sizes) - sizes
+    starts = sizes.cumsum() - sizes
     k = sizes[order]
     # where each of a's then b's targets, and candidates, goes: one copy, not two
     target_at = np.empty(order.size, np.int64)
     target_at[order] = np.arange(order.size)
-    cand_at = (np.repeat((np.cumsum(k) - k)[target_at] - starts, sizes)
+    cand_at = (((k.cumsum() - k)[target_at] - starts).repeat(sizes)
                + np.arange(int(sizes.sum()))).astype(np.int64)
 
     def cat(x: np.ndarray, y: np.ndarray, to: np.ndarray) -> np.ndarray:
@@ -238,9 +238,9 @@ def _assemble(rows: np.ndarray, comp: np.ndarray, local: Candidates, others: Can
     sizes[rows], sizes[comp] = local.sizes, others.sizes
     src = np.empty(n, np.int64)  # where each target's block starts in [local, others]
     src[rows], src[comp] = local.starts, others.starts + len(local.cost)
-    starts = np.cumsum(sizes) - sizes
+    starts = sizes.cumsum() - sizes
     m = int(sizes.sum())
-    idx = np.arange(m) - np.repeat(starts - src, sizes)
+    idx = np.arange(m) - (starts - src).repeat(sizes)
     both = Candidates(offset=np.concatenate([local.offset, others.offset]),
                       pos=np.concatenate([local.pos, others.pos]),
                       cost=np.concatenate([local.cost, others.cost]),
@@ -438,7 +438,7 @@ class Tracker:
         self.learn_afresh(fresh)
         ended = self.dyn.ids[drop]
         if drop.any():
-            self.select(np.flatnonzero(~drop))
+            self.select((~drop).nonzero()[0])
         if len(ids):
             self.birth(ids, xy, wh, tentative=True)
         return ended
@@ -615,7 +615,7 @@ class Tracker:
             prepared = np.zeros(len(d), bool)
             prepared[np.arange(len(d)) if src is None else src] = True
             learnt = (nxt.update_mask() & prepared)[rows]
-            learn = np.flatnonzero(learnt)
+            learn = learnt.nonzero()[0]
             model.update_prepared(filters, learn, rows[learn], rate=a.learning_rate)
         origin_px = np.rint(nxt.predicted()[rows]).astype(np.int64)
         wh = nxt.wh[rows]
@@ -652,7 +652,7 @@ class Tracker:
         else:
             other = np.ones(n, bool)
             other[s.rows] = False
-            comp = np.flatnonzero(other)  # the rows not searched, ascending
+            comp = other.nonzero()[0]  # the rows not searched, ascending
             cand, full_of_local = _assemble(s.rows, comp, s.cand, others)
             self._origin = np.empty((n, 2), np.int64)
             self._origin[s.rows], self._origin[comp] = s.origin, others_origin
@@ -722,7 +722,7 @@ class Tracker:
         moving[rows] = self._moving[rows]
         block = rows[cand.block_of]
         static = np.zeros(len(block), bool)
-        sel = np.flatnonzero(moving[block])
+        sel = moving[block].nonzero()[0]
         if sel.size:
             t = block[sel]
             centres = self.at(cand.pos[sel], d.wh[t]) - off
@@ -844,7 +844,7 @@ class Tracker:
         out = d.ending(self.width, self.height)
         ended = d.ids[out]
         if out.any():
-            self.select(np.flatnonzero(~out))
+            self.select((~out).nonzero()[0])
         self.learn(d.update_mask())
         if d.rebuild_due():
             d.rebuild_groups()
@@ -900,14 +900,14 @@ class Tracker:
         if learn.all():
             self.model.init(self._cut(feats, d.pos, d.wh, off))
             return
-        rows = np.flatnonzero(learn)
+        rows = learn.nonzero()[0]
         if rows.size:
             self.model.init(self._cut(feats, d.pos[rows], d.wh[rows], off))
         self._extend_blank(len(d) - rows.size)
         # learnt rows first, then the blank ones: put each target's back in its place
         order = np.empty(len(d), np.int64)
         order[rows] = np.arange(rows.size)
-        order[np.flatnonzero(~learn)] = rows.size + np.arange(len(d) - rows.size)
+        order[(~learn).nonzero()[0]] = rows.size + np.arange(len(d) - rows.size)
         self.model.select(order)
 
     def _grow_searched(self, k: int) -> None:
@@ -926,7 +926,7 @@ class Tracker:
         models learnt from the last frame's pixels at their current positions."""
         if not which.any():
             return
-        rows = np.flatnonzero(which)
+        rows = which.nonzero()[0]
         self.model.assign(rows, self._learnt(self.dyn.pos[which], self.dyn.wh[which]))
         if self._as_guessed is not None:  # not the guess's any more
             self._as_guessed = np.setdiff1d(self._as_guessed, self.dyn.ids[rows])
@@ -946,7 +946,7 @@ class Tracker:
         pixels where ``learn`` ``(K,)``, blank elsewhere."""
         first = len(self.model)
         self._extend_blank(len(learn))
-        rows = np.flatnonzero(learn)
+        rows = learn.nonzero()[0]
         if rows.size:
             self.model.assign(first + rows, self._learnt(xy[rows], wh[rows]))
 
@@ -1008,7 +1008,7 @@ class Tracker:
         feats, off = self._feats
         px = np.floor(pos + 0.5)
         fresh = ~np.all(px == self._origin, axis=1)
-        rows = None if self._searched is None else np.flatnonzero(self._searched)
+        rows = None if self._searched is None else self._searched.nonzero()[0]
         filters = self.model.prepare_update(self._cut(feats, pos, self.dyn.wh, off),
                                             fresh if rows is None else fresh & self._searched,
                                             rows=rows)
@@ -1050,10 +1050,10 @@ class Tracker:
             if g is not None:  # blended with these filters by the guess already
                 j, found = g.rows(self.dyn.ids)
                 copied[:] = hit & found & g.learnt[j]
-                rows = np.flatnonzero(copied)
+                rows = copied.nonzero()[0]
                 self.model.assign(rows, g.model, j[rows])
                 hit = hit & ~copied
-            rows = np.flatnonzero(hit)
+            rows = hit.nonzero()[0]
             self.model.update_prepared(filters, rows, at[rows] if src is None else src[at[rows]],
                                        rate=a.learning_rate)
             written |= hit | copied
