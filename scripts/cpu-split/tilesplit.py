@@ -70,7 +70,7 @@ def _install() -> None:
                                      "_assemble", "subpixel_shift", "candidate_pairs")),
                           (tiled, ("_replica_candidates", "index_of", "_subset", "_block_rows",
                                    "_in_region", "subpixel_shift", "tile_parts")),
-                          (dynamics, ("coherence", "neighbour_weights"))):
+                          (dynamics, ("coherence", "neighbour_motion"))):
         for n in names:
             cpusplit.wrap(module, n, f"{module.__name__.rsplit('.', 1)[-1]}.{n}", always=True)
 
