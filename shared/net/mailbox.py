@@ -11,8 +11,8 @@ thread falls that far behind (a flood), further messages are dropped and counted
 
 from __future__ import annotations
 
-import queue
 import threading
+from collections import deque
 from collections.abc import Callable
 
 __all__ = ["Mailbox"]
@@ -28,24 +28,27 @@ class Mailbox:
     """
 
     def __init__(self, capacity: int, drops, max_bytes: int = 2**62) -> None:
-        # a C queue (one call a put or get: the serving thread takes thousands a second);
-        # its bounds are kept here, under the lock
-        self._q: queue.SimpleQueue = queue.SimpleQueue()
+        # a deque under one condition (queue.Queue's own primitives): a put is an append,
+        # a get takes every message in two calls. Not queue.SimpleQueue: a merger told to
+        # stop (SIGTERM) while it waited for the seeds stayed blocked in its
+        # get(timeout=0.005) for good, once in 10 runs of the suite (session 24; the cause
+        # not found)
+        self._items: deque = deque()
+        self._ready = threading.Condition(threading.Lock())
         self.capacity, self.max_bytes = capacity, max_bytes
         self.drops = drops
-        self._held = 0  # messages held
         self._bytes = 0  # nbytes held
-        self._lock = threading.Lock()  # guards both: put and get run on other threads
 
     def put(self, route: str, msg: object, nbytes: int = 0) -> None:
         """File ``msg`` (``nbytes`` of memory) for the reader under ``route`` (which
         handler takes it); never blocks: when full, the message is dropped and counted."""
-        with self._lock:
-            room = self._held < self.capacity and self._bytes + nbytes <= self.max_bytes
+        with self._ready:
+            room = (len(self._items) < self.capacity
+                    and self._bytes + nbytes <= self.max_bytes)
             if room:
-                self._held += 1
                 self._bytes += nbytes
-                self._q.put((route, msg, nbytes))
+                self._items.append((route, msg, nbytes))
+                self._ready.notify()
         if not room:
             self.drops.drop("inbox full", f"{route}: more than {self.capacity} messages or "
                             f"{self.max_bytes / 1e6:g} MB wait for the service (a flood, or "
@@ -54,19 +57,14 @@ class Mailbox:
     def get(self, timeout: float) -> list[tuple[str, object, int]]:
         """Every message waiting, oldest first; waits up to ``timeout`` s for the first
         (an empty list when none came)."""
-        q = self._q
-        try:
-            out = [q.get(timeout=timeout) if timeout > 0 else q.get_nowait()]
-        except queue.Empty:
-            return []
-        take, add = q.get_nowait, out.append
-        for _ in range(q.qsize()):  # put only adds: all of them are there
-            add(take())
-        nbytes = 0
-        for item in out:
-            nbytes += item[2]
-        with self._lock:
-            self._held -= len(out)
+        with self._ready:
+            if not self._items and timeout > 0:
+                self._ready.wait(timeout)
+            out = list(self._items)
+            self._items.clear()
+            nbytes = 0
+            for item in out:
+                nbytes += item[2]
             self._bytes -= nbytes
         return out
 
