@@ -458,6 +458,16 @@ HOT i64 ct_block_graph(const int32_t *indptr, const int32_t *indices, const doub
     return within;
 }
 
+/* y = A x for CSR A (n rows), each row summed in stored order from 0.0 */
+static void csr_mul(const int32_t *indptr, const int32_t *indices, const double *data,
+                    const double *x, i64 n, double *y) {
+    for (i64 i = 0; i < n; i++) {
+        double sum = 0.0;
+        for (i64 e = indptr[i]; e < indptr[i + 1]; e++) sum += data[e] * x[indices[e]];
+        y[i] = sum;
+    }
+}
+
 /* y = A x for a CSR matrix A of n rows (int32 indices, nnz entries stored) and x of m
    entries: each row's products summed in stored order from 0.0, as scipy's csr_matvec
    does (the same bits; no contraction). 1 when the arrays disagree (nothing read
@@ -467,15 +477,10 @@ int ct_csr_matvec(const int32_t *indptr, const int32_t *indices, const double *d
     if (n > 0 && (indptr[0] < 0 || indptr[n] > nnz)) return 1;
     for (i64 i = 0; i < n; i++)
         if (indptr[i + 1] < indptr[i]) return 1;
-    for (i64 i = 0; i < n; i++) {
-        double sum = 0.0;
-        for (i64 e = indptr[i]; e < indptr[i + 1]; e++) {
-            const int32_t j = indices[e];
-            if (j < 0 || j >= m) return 1;  /* a column beyond x: refused, not read */
-            sum += data[e] * x[j];
-        }
-        y[i] = sum;
-    }
+    if (n > 0)  /* a column beyond x: refused, not read */
+        for (i64 e = indptr[0]; e < indptr[n]; e++)
+            if (indices[e] < 0 || indices[e] >= m) return 1;
+    csr_mul(indptr, indices, data, x, n, y);
     return 0;
 }
 
@@ -608,16 +613,6 @@ static void closed_max(const i64 *top, const i64 *gptr, const i64 *gidx, i64 nb,
         for (i64 e = gptr[b]; e < gptr[b + 1]; e++)
             if (top[gidx[e]] > m) m = top[gidx[e]];
         near[b] = m;
-    }
-}
-
-/* y = A x for CSR A (n rows), each row summed in stored order from 0.0 */
-static void csr_mul(const int32_t *indptr, const int32_t *indices, const double *data,
-                    const double *x, i64 n, double *y) {
-    for (i64 i = 0; i < n; i++) {
-        double sum = 0.0;
-        for (i64 e = indptr[i]; e < indptr[i + 1]; e++) sum += data[e] * x[indices[e]];
-        y[i] = sum;
     }
 }
 

@@ -26,8 +26,8 @@ class Presence:
     def __init__(self, session: zenoh.Session, pattern: str) -> None:
         self.session = session
         self.pattern = pattern
-        self._live: set[str] = set()
-        self._snapshot: frozenset[str] = frozenset()  # _live as of its last change
+        # replaced whole at each change, never changed in place: keys() reads it unlocked
+        self._live: frozenset[str] = frozenset()
         self._changed = threading.Condition()
         self._sub: zenoh.Subscriber | None = None
 
@@ -35,10 +35,9 @@ class Presence:
         key = str(sample.key_expr)
         with self._changed:
             if sample.kind == zenoh.SampleKind.PUT:
-                self._live.add(key)
+                self._live = self._live | {key}
             else:
-                self._live.discard(key)
-            self._snapshot = frozenset(self._live)
+                self._live = self._live - {key}
             self._changed.notify_all()
 
     def __enter__(self) -> Presence:
@@ -54,8 +53,8 @@ class Presence:
     def keys(self) -> frozenset[str]:
         """The keys of the tokens alive now (the same object until they change: callers
         may cache what they derive from it by identity). No lock: the callback replaces
-        the snapshot whole."""
-        return self._snapshot
+        the set whole."""
+        return self._live
 
     def wait_until(self, condition, timeout: float) -> bool:
         """Block until ``condition(keys alive)`` holds (True) or ``timeout`` s pass

@@ -68,6 +68,17 @@ def coherence(
     return pairs, dist, corr
 
 
+def _by_row_and_distance(pairs: np.ndarray, dist: np.ndarray, coherent: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The ``coherent`` pairs both ways, ``(i, j, d)`` ``(2P',)`` each, sorted by row ``i``
+    then distance ``d`` (ties in pair order)."""
+    i = np.concatenate([pairs[coherent, 0], pairs[coherent, 1]])
+    j = np.concatenate([pairs[coherent, 1], pairs[coherent, 0]])
+    d = np.concatenate([dist[coherent], dist[coherent]])
+    order = np.lexsort((d, i))
+    return i[order], j[order], d[order]
+
+
 def neighbour_weights(
     n: int, pairs: np.ndarray, dist: np.ndarray, coherent: np.ndarray, k: int, scale: float
 ) -> sp.csr_matrix:
@@ -76,14 +87,9 @@ def neighbour_weights(
     Rows of targets without coherent neighbours are empty. Weights are
     ``exp(-d/scale)`` normalised per row (the minus sign the paper drops).
     """
-    keep = coherent
-    i = np.concatenate([pairs[keep, 0], pairs[keep, 1]])
-    j = np.concatenate([pairs[keep, 1], pairs[keep, 0]])
-    d = np.concatenate([dist[keep], dist[keep]])
+    i, j, d = _by_row_and_distance(pairs, dist, coherent)
     if not i.size:
         return sp.csr_matrix((n, n))
-    order = np.lexsort((d, i))
-    i, j, d = i[order], j[order], d[order]
     first = i.searchsorted(i)  # index of each row's first entry
     rank = np.arange(i.size) - first
     near = rank < k
@@ -108,17 +114,13 @@ def neighbour_motion(
     :func:`neighbour_weights` gives (``pos + vel`` for a target without coherent
     neighbours), bit for bit, in one compiled pass instead of a sparse matrix and its
     product. ``pos``, ``vel`` ``(N, 2)`` px and px/frame; the rest as there."""
-    keep = coherent
-    i = np.concatenate([pairs[keep, 0], pairs[keep, 1]])
-    j = np.concatenate([pairs[keep, 1], pairs[keep, 0]])
-    d = np.concatenate([dist[keep], dist[keep]])
+    i, j, d = _by_row_and_distance(pairs, dist, coherent)
     if not i.size:
         return pos + vel
-    order = np.lexsort((d, i))
-    i, j, d = i[order], j[order], d[order]
     # each row's nearest is among its first k: the least of all is the kept entries' least
     w = np.exp(-(d - d.min()) / scale)
-    return native.neighbour_motion(i.astype(np.int64), j.astype(np.int64), w, k, pos, vel)
+    return native.neighbour_motion(i.astype(np.int64, copy=False),
+                                   j.astype(np.int64, copy=False), w, k, pos, vel)
 
 
 def group_edges(
