@@ -4,6 +4,8 @@ threads, no clock (the time is an argument)."""
 
 from __future__ import annotations
 
+import numpy as np
+
 from crowdtrack.cluster.hosting import Listen, TileHosting, Unlisten, left_behind
 from crowdtrack.cluster.schedule import Order, Seen, TileSchedule
 from crowdtrack.wire.pipeline import Assign, Move
@@ -212,3 +214,110 @@ def test_the_mailbox_hands_messages_over_in_order_and_counts_a_flood():
     box.put("k", "fits", 100)  # the bytes handed over are free again
     assert box.get(0.0) == [("k", "fits", 100)]
     assert box.get(0.01) == []
+
+
+# ---------------------------------------------------------------- checkpoints in the background
+
+
+class _SlowLink:
+    """A stand-in session whose publishers' first put waits for ``release`` (a link busy
+    with a large sample), recording what each key got in order."""
+
+    def __init__(self):
+        import threading
+
+        self.release = threading.Event()
+        self.busy = threading.Event()  # the first put has begun
+        self.got: list[tuple[str, bytes]] = []
+
+    def declare_publisher(self, key, **_):
+        link = self
+
+        class Publisher:
+            def put(self, payload):
+                if not link.busy.is_set():
+                    link.busy.set()
+                    assert link.release.wait(10)
+                link.got.append((key, bytes(payload)))
+
+            def undeclare(self):
+                pass
+
+        return Publisher()
+
+
+def test_the_bulk_sender_returns_at_once_and_sends_the_newest_of_each_key():
+    from crowdtrack.net.bulk import BulkSender
+
+    link = _SlowLink()
+    with BulkSender(link, log=lambda _: None) as bulk:
+        assert bulk.put("ck/0", b"a0") is False
+        assert link.busy.wait(10)  # a0 is on the (slow) link
+        assert bulk.put("ck/1", b"b1") is False  # each returns at once
+        assert bulk.put("ck/0", b"a1") is False
+        assert bulk.put("ck/1", b"b2") is True  # b1 still waited: superseded
+        assert bulk.pending() == 2 and bulk.superseded == 1
+        link.release.set()
+    # the exit sent what waited, oldest first (b2 came after a1)
+    assert link.got == [("ck/0", b"a0"), ("ck/0", b"a1"), ("ck/1", b"b2")]
+    assert bulk.sent == 3 and bulk.pending() == 0
+
+
+def test_the_bulk_sender_delivers_over_zenoh_beside_the_sessions_other_samples():
+    """Through real zenoh sessions on loopback: the megabytes arrive whole, and the
+    session's own samples still go while the sender's thread puts them."""
+    from crowdtrack.net.bulk import BulkSender
+    from crowdtrack.net.options import ZenohOptions
+    from crowdtrack.net.qos import PIPELINE, declare_publisher
+    from crowdtrack.net.session import free_port, open_session, poll_until
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    got = []
+    with open_session(ZenohOptions(listen=(endpoint,))) as rx, \
+            open_session(ZenohOptions(connect=(endpoint,))) as tx, \
+            rx.declare_subscriber("bulk/**", lambda s: got.append(
+                (str(s.key_expr), s.payload.to_bytes()))), \
+            declare_publisher(tx, "bulk/small", PIPELINE) as small:
+        assert poll_until(lambda: small.matching_status.matching, 20)
+        big = [bytes([i]) * (8 << 20) for i in range(3)]
+        with BulkSender(tx, log=lambda _: None) as bulk:
+            for i, payload in enumerate(big):
+                bulk.put(f"bulk/ck/{i}", payload)
+            small.put(b"now")
+        assert poll_until(lambda: len(got) == 4, 30)
+    keys_in = [k for k, _ in got]
+    assert sorted(keys_in) == ["bulk/ck/0", "bulk/ck/1", "bulk/ck/2", "bulk/small"]
+    assert {k: p for k, p in got if k != "bulk/small"} == {
+        f"bulk/ck/{i}": p for i, p in enumerate(big)}
+
+
+def test_the_merger_keeps_the_newest_checkpoint_of_a_tile_by_frame():
+    """Periodic checkpoints go in the background, a hand-over's at once: an older one may
+    come after a newer one, and must not replace it."""
+    from crowdtrack.merger.service import _Inbox
+    from crowdtrack.wire.messages import parse
+    from crowdtrack.wire.pipeline import Handoff
+
+    inbox = _Inbox("s", lambda _: None)
+
+    def file(frame):
+        h = Handoff(stream="s", frame=frame, tile=1, ids=np.array([frame]),
+                    modelled=np.array([False]))
+        inbox._file("crowdtrack/s/checkpoint/1", (h, h.encode()), 0)
+
+    file(20)
+    file(10)  # late
+    assert parse(inbox.checkpoints[1], expect=Handoff).frame == 20
+    file(30)
+    assert parse(inbox.checkpoints[1], expect=Handoff).frame == 30
+
+
+def test_tiles_checkpoint_in_turn():
+    from crowdtrack.tracker.service import checkpoint_due
+
+    due = {f: [t for t in range(8) if checkpoint_due(t, f, 10, 8)] for f in range(1, 31)}
+    assert all(len(ts) <= 1 for ts in due.values())  # one tile a frame at most
+    for t in range(8):  # each tile every 10 frames
+        frames = [f for f, ts in due.items() if t in ts]
+        assert len(frames) == 3 and np.diff(frames).tolist() == [10, 10]
+    assert [f for f in range(1, 31) if checkpoint_due(0, f, 10, 1)] == [10, 20, 30]

@@ -36,6 +36,7 @@ from crowdtrack.net import (
     free_ports,
     open_session,
     poll_until,
+    session_mode,
     zenoh_config,
 )
 from crowdtrack.tiling import Grid
@@ -450,8 +451,11 @@ def test_zenoh_config_scouting_endpoints_and_files(tmp_path):
     assert get(c, "scouting/multicast/enabled") is True and get(c, "mode") == "client"
     c = zenoh_config(ZenohOptions(config_file=f, mode="peer", connect=("tcp/10.0.0.1:7447",)))
     assert get(c, "mode") == "peer" and get(c, "connect/endpoints") == ["tcp/10.0.0.1:7447"]
+    assert session_mode(ZenohOptions(config_file=f)) == "client"  # the file's mode
+    assert session_mode(ZenohOptions(config_file=f, mode="peer")) == "peer"  # the option's
     f.write_text('{ mode: "peer" }')
     assert get(zenoh_config(ZenohOptions(config_file=f)), "scouting/multicast/enabled") is False
+    assert session_mode(ZenohOptions()) == "peer"
     with pytest.raises(InputError, match="no such file"):
         zenoh_config(ZenohOptions(config_file=tmp_path / "missing.json5"))
 

@@ -7,3 +7,8 @@ if os.environ.get("CPUSPLIT_DIR"):
     import cpusplit
 
     cpusplit.install()
+
+if os.environ.get("TIMELINE_DIR"):
+    import timeline
+
+    timeline.install()

@@ -154,6 +154,7 @@ class _Inbox:
         self.births: list[Seeds] = []
         self._births_seen: set[tuple] = set()  # (frame, ids) of births messages taken
         self.checkpoints: dict[int, bytes] = {}  # tile -> its latest checkpoint (bytes)
+        self.checkpoint_frames: dict[int, int] = {}  # tile -> that checkpoint's frame
         self.readies: list[Ready] = []  # workers ready to take a tile moving to them
         self.accepts = None  # (frame, tile, worker) -> bool: whose answers count (schedule)
         self.drops = Drops(f"{keys.ROOT}/{stream}/...", log,
@@ -210,7 +211,11 @@ class _Inbox:
     def _file(self, key: str, item, nbytes: int) -> None:
         msg, raw = item
         if isinstance(msg, Handoff):  # a tile's checkpoint: kept as bytes for an Assign
-            self.checkpoints[msg.tile] = raw
+            # the newest by frame: periodic ones go in the background, a hand-over's at
+            # once, so an older one may come after a newer one
+            if msg.frame >= self.checkpoint_frames.get(msg.tile, -1):
+                self.checkpoints[msg.tile] = raw
+                self.checkpoint_frames[msg.tile] = msg.frame
             return
         if isinstance(msg, Ready):  # a worker holds the crops of a tile moving to it
             if len(self.readies) >= 1000:  # bounded; every loop empties it

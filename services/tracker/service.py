@@ -37,11 +37,12 @@ from crowdtrack.cluster.hosting import Listen, TileHosting, left_behind
 from crowdtrack.errors import CrowdtrackError, InputError
 from crowdtrack.io.tables import Seeds as SeedTable
 from crowdtrack.net import qos
+from crowdtrack.net.bulk import BulkSender
 from crowdtrack.net.health import Health
 from crowdtrack.net.mailbox import Mailbox
 from crowdtrack.net.options import ZenohOptions
 from crowdtrack.net.presence import Presence, declare_token
-from crowdtrack.net.session import open_session
+from crowdtrack.net.session import open_session, session_mode
 from crowdtrack.tiling import Grid, Tiling
 from crowdtrack.tracking.camera import window_anchor
 from crowdtrack.tracking.config import PipelineConfig, TrackerConfig
@@ -416,6 +417,12 @@ def run_worker(stream: str, tiles: list[int], grid_text: str, config: TrackerCon
         session = stack.enter_context(open_session(zenoh))
         worker = str(session.zid())
         links = _Links(session, stack, stream, worker, inbox)
+        # the periodic checkpoints (megabytes nobody waits for) from a thread of their own;
+        # through a router on a session of their own, so that the router's wait for the
+        # merger's link to take them holds up none of this worker's other samples
+        bulk = (stack.enter_context(open_session(zenoh)) if session_mode(zenoh) == "client"
+                else session)
+        links.bulk = stack.enter_context(BulkSender(bulk, log, drain_timeout=5.0))
         for t in tiles:
             links.listen(t)
         links.follow(None)  # every tile's ghosts and hand-offs until the grid is known
@@ -468,6 +475,7 @@ class _Links:
         self.following: frozenset[int] | None = frozenset()  # what near follows
         self.tiles_live: Presence | None = None
         self.workers: Presence | None = None  # every live worker's alive/tracker token
+        self.bulk: BulkSender | None = None  # the periodic checkpoints' sender
         self._dead: tuple | None = None  # (tokens, tiles, dead tiles) of dead_tiles' last
 
     def listen(self, t: int, checkpoints: bool = False) -> None:
@@ -973,6 +981,7 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
     inbox, trackers, counters, stream = ctx.inbox, ctx.trackers, ctx.counters, ctx.stream
     moves = ()
     moving: set[int] = set()
+    due: list[int] = []
     # the crops' pixel work that needs no targets (features, the static pixels' ages) is
     # done while the merger's state comes in: on a thread that the state's application
     # runs beside, or with one thread, here if the state is not in yet (a tile adopted
@@ -1069,9 +1078,9 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
         offers = [(h.ids, unpack_model(h.model)) for h in received]
         for t, tt in trackers.items():
             tt.admit(st[t], offers, relearn=relearn)
-        if prev % ctx.config.pipeline.checkpoint_every == 0:
-            for t in trackers:  # the region's models, for a worker taking over
-                ctx.links.ckpts[t].put(_checkpoint_msg(ctx, t, prev)[0])
+        # the tiles whose region's models go out after this frame's answers (below)
+        due = [t for t in trackers
+               if checkpoint_due(t, prev, ctx.config.pipeline.checkpoint_every, ctx.grid.tiles)]
         _release(ctx, f, prev, moves)
     _adopt(ctx, f, prev)
     if not _take(ctx, f, prev, moves):
@@ -1117,8 +1126,29 @@ def _frame(ctx: _Context, f: int, prev: int) -> bool:
         counters.proposals += 1
     for tt in trackers.values():  # while the merger merges: what apply will learn
         tt.learn_ahead()
+    for t in due:  # the checkpoints: off the frame's critical path, sent in the background
+        if t in trackers:  # (not handed over meanwhile); the models are still those after
+            _send_checkpoint(ctx, t, prev)  # prev: searching and solving learn nothing
     ctx.follow_neighbours()  # the tiles served may have changed in this frame
     return True
+
+
+def checkpoint_due(tile: int, frame: int, every: int, tiles: int) -> bool:
+    """Whether ``tile`` checkpoints its region's models after ``frame``: every ``every``
+    frames, the tiles in turn (tile t when ``frame + t * every // tiles`` is a multiple
+    of ``every``), so that a frame carries one tile's models or a few, not every tile's
+    at once (33 MB at 2,700 people on 2x4 tiles, through the merger's one link)."""
+    return (frame + tile * every // max(tiles, 1)) % every == 0
+
+
+def _send_checkpoint(ctx: _Context, t: int, frame: int) -> None:
+    """Tile ``t``'s region's models after ``frame`` to the merger (and a worker taking the
+    tile over), in the background: nobody waits for them, and a newer one replaces an
+    older one still waiting (counted as dropped)."""
+    payload = _checkpoint_msg(ctx, t, frame)[0]
+    if ctx.links.bulk.put(keys.checkpoint(ctx.stream, t), payload):
+        ctx.inbox.drops.drop("checkpoint superseded", f"tile {t}: an older checkpoint was "
+                             f"still waiting to be sent when the one after frame {frame} came")
 
 
 def _neighbours_ghosts(ctx: _Context, f: int, local: list, moving: set[int]) -> list | None:

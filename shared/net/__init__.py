@@ -34,6 +34,7 @@ if TYPE_CHECKING:
         free_ports,
         open_session,
         poll_until,
+        session_mode,
         zenoh_config,
         zenoh_error,
     )
@@ -48,8 +49,8 @@ _EXPORTS = {
         "declare_publisher", "declare_subscriber",
     ),
     "crowdtrack.net.session": (
-        "free_port", "free_ports", "open_session", "poll_until", "zenoh_config",
-        "zenoh_error",
+        "free_port", "free_ports", "open_session", "poll_until", "session_mode",
+        "zenoh_config", "zenoh_error",
     ),
 }
 _WHERE = {name: module for module, names in _EXPORTS.items() for name in names}
@@ -74,6 +75,7 @@ __all__ = [
     "open_session",
     "options_from_args",
     "poll_until",
+    "session_mode",
     "zenoh_config",
     "zenoh_error",
 ]

@@ -15,8 +15,8 @@ import zenoh
 from crowdtrack.errors import InputError
 from crowdtrack.net.options import DEFAULT_ROUTER, ZenohOptions, options_from_args
 
-__all__ = ["free_port", "free_ports", "open_session", "poll_until", "zenoh_config",
-           "zenoh_error"]
+__all__ = ["free_port", "free_ports", "open_session", "poll_until", "session_mode",
+           "zenoh_config", "zenoh_error"]
 
 
 def zenoh_error(exc: BaseException) -> str:
@@ -69,6 +69,12 @@ def zenoh_config(source: ZenohOptions | argparse.Namespace) -> zenoh.Config:
     if opts.listen:
         put("listen/endpoints", list(opts.listen), "--listen")
     return conf
+
+
+def session_mode(source: ZenohOptions | argparse.Namespace) -> str:
+    """The mode a session of ``source`` opens in: ``peer``, ``client`` or ``router`` (the
+    options' own, else the config file's, else peer)."""
+    return json.loads(zenoh_config(source).get_json("mode")) or "peer"
 
 
 @contextmanager
