@@ -20,6 +20,7 @@ import pytest
 from crowdtrack.bench.hosts import EmulatedHosts, Link, remove_stale, unavailable
 from crowdtrack.bench.procs import wait_for_line
 from crowdtrack.io.tables import read_tracks
+from crowdtrack.net.session import poll_until
 
 pytestmark = pytest.mark.skipif(unavailable() is not None, reason=str(unavailable()))
 
@@ -158,10 +159,31 @@ def test_a_host_s_slice_and_real_time_priority_reach_its_threads():
         assert "plain" not in h.scheduling
 
 
+def test_kept_awake_cores_yield_to_a_host_at_once():
+    """bench scale --keep-awake: an idle-class busy loop on each core, in a cgroup of its
+    own, that a host's process takes the core from: pinned to core 0 beside the loop, a
+    host busy for a second of wall time gets (nearly) all of it."""
+    with EmulatedHosts(["busy"], awake=True) as h:
+        spinners = list(h._spinners)
+        assert len(spinners) == len(os.sched_getaffinity(0))
+        assert poll_until(lambda: all(os.sched_getscheduler(p.pid) == os.SCHED_IDLE
+                                      for p in spinners), 10)
+        assert sorted(next(iter(os.sched_getaffinity(p.pid))) for p in spinners) == sorted(
+            os.sched_getaffinity(0))
+        busy = ("import os, time\nos.sched_setaffinity(0, {0})\nt = time.monotonic()\n"
+                "while time.monotonic() - t < 1.0: pass")
+        assert h.popen("busy", [sys.executable, "-c", busy]).wait(120) == 0
+        assert h.cpu_seconds("busy") > 0.8  # the loop on core 0 did not take its share
+        assert all(p.poll() is None for p in spinners)
+    assert all(p.poll() is not None for p in spinners)
+    roots = [Path("/sys/fs/cgroup"), Path("/sys/fs/cgroup/cpu"), Path("/sys/fs/cgroup/cpuacct")]
+    assert not [d for r in roots if r.is_dir() for d in r.glob(f"{h.tag}-*")]
+
+
 MAKER = """
 import sys, time
 from crowdtrack.bench.hosts import EmulatedHosts
-with EmulatedHosts(["x", "y"]) as h:
+with EmulatedHosts(["x", "y"], awake=True) as h:
     h.popen("x", [sys.executable, "-c", "import time; time.sleep(600)"])
     print(h.tag, flush=True)
     time.sleep(600)

@@ -6,7 +6,8 @@ Usage (any command that starts the services: crowdtrack run, crowdtrack bench sc
     python scripts/cpu-split/timeline.py /tmp/tl [--skip 5]
 
 Every tracker worker and the merger write ``tl-<role>-<pid>.txt`` at exit: one line per
-event, ``monotonic_s process_cpu_s event frame tile``. CLOCK_MONOTONIC is the machine's,
+event, ``monotonic_s process_cpu_s event frame tile thread_cpu_s`` (the thread's own CPU:
+the serving thread's, but for the merger's answers filed). CLOCK_MONOTONIC is the machine's,
 the same in every network namespace, so the services' events line up. The report gives,
 frame by frame and then as medians, the critical path of a frame: the merger's state
 out, each worker's state in and its steps, its ghosts out and in, its answers out, the
@@ -24,7 +25,8 @@ _EVENTS: list[tuple] = []
 
 
 def _ev(name: str, frame: int = -1, tile: int = -1) -> None:
-    _EVENTS.append((time.monotonic(), time.process_time(), name, frame, tile))
+    _EVENTS.append((time.monotonic(), time.process_time(), name, frame, tile,
+                    time.thread_time()))
 
 
 def _int(x) -> int:
@@ -121,8 +123,8 @@ def _write(role: str) -> None:
     folder = os.environ["TIMELINE_DIR"]
     os.makedirs(folder, exist_ok=True)
     with open(os.path.join(folder, f"tl-{role}-{os.getpid()}.txt"), "w") as out:
-        for t, cpu, name, frame, tile in _EVENTS:
-            out.write(f"{t:.6f} {cpu:.6f} {name} {frame} {tile}\n")
+        for t, cpu, name, frame, tile, mine in _EVENTS:
+            out.write(f"{t:.6f} {cpu:.6f} {name} {frame} {tile} {mine:.6f}\n")
 
 
 def _load(folder: str) -> dict[str, list[tuple]]:
@@ -130,8 +132,8 @@ def _load(folder: str) -> dict[str, list[tuple]]:
     for name in sorted(os.listdir(folder)):
         if name.startswith("tl-"):
             with open(os.path.join(folder, name)) as fh:
-                rows = [(float(t), float(c), ev, int(fr), int(ti))
-                        for t, c, ev, fr, ti in (line.split() for line in fh)]
+                rows = [(float(t), float(c), ev, int(fr), int(ti), float(th))
+                        for t, c, ev, fr, ti, th in (line.split() for line in fh)]
             roles[name[3:-4]] = rows
     return roles
 
@@ -166,11 +168,11 @@ def main(argv: list[str]) -> int:
     roles = _load(a.folder)
     merger = next(v for k, v in roles.items() if k.startswith("merger"))
     workers = {k: v for k, v in roles.items() if k.startswith("worker")}
-    out_t = {fr: t for t, _, ev, fr, _ in merger if ev == "stateout<"}
-    merge_t = {fr: (t, c) for t, c, ev, fr, _ in merger if ev == "merge<"}
-    merge_end = {fr: (t, c) for t, c, ev, fr, _ in merger if ev == "merge>"}
+    out_t = {fr: t for t, _, ev, fr, *_ in merger if ev == "stateout<"}
+    merge_t = {fr: (t, c) for t, c, ev, fr, *_ in merger if ev == "merge<"}
+    merge_end = {fr: (t, c) for t, c, ev, fr, *_ in merger if ev == "merge>"}
     last_in: dict[int, float] = defaultdict(float)
-    for t, _, ev, fr, _ in merger:
+    for t, _, ev, fr, *_ in merger:
         if ev == "in_Proposals":
             last_in[fr] = max(last_in[fr], t)
     frames = [f for f in sorted(out_t) if f > a.skip and f - 1 in out_t]
@@ -205,6 +207,7 @@ def main(argv: list[str]) -> int:
                     wall[k + " (wall)"].append(1e3 * (e1[0] - e0[0]))
                     cpu[k + " (cpu)"].append(1e3 * (e1[1] - e0[1]))
             cpu["the worker's frame (cpu)"].append(1e3 * (end[1] - start[1]))
+            cpu["  of it its serving thread's"].append(1e3 * (end[5] - start[5]))
         if f in merge_t and f in last_in:
             wall["merger: last answer in"].append(1e3 * (last_in[f] - base))
             wall["merger: state out"].append(1e3 * (out_t[f] - base))
@@ -223,7 +226,7 @@ def main(argv: list[str]) -> int:
             continue
         base = out_t[f - 1]
         print(f"frame {f}: merger answers in by tile " + ", ".join(
-            f"{ti}:{1e3 * (t - base):.0f}" for t, _, ev, fr, ti in merger
+            f"{ti}:{1e3 * (t - base):.0f}" for t, _, ev, fr, ti, _ in merger
             if ev == "in_Proposals" and fr == f) + f"; state out {1e3 * (out_t[f] - base):.0f}")
         for w, evs in workers.items():
             got = _frame_of(evs, f)

@@ -328,6 +328,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     "excepted): one woken by a message waits for the core's running process "
                     "to sleep or end its slice instead of preempting it, so hosts sharing "
                     "cores switch less often (default: off)")
+    sc.add_argument("--keep-awake", action=argparse.BooleanOptionalAction, default=True,
+                    help="keep this machine's cores from sleeping with an idle-priority busy "
+                    "loop on each, which yields at once to any host: a real slow host runs "
+                    "all the time, while a capped one on an idle virtual machine sleeps most "
+                    "of it and pays for waking (one host ran 30-50 %% faster kept awake, 8 "
+                    "alike; docs/PIPELINE.md \"Session 25\"; default: on)")
     sc.add_argument("--delay-ms", type=float, default=0.5, help="one-way delay of each link "
                     "end, ms (default 0.5; needs netem in the kernel)")
     sc.add_argument("--rate-mbit", type=float, default=1000.0, help="rate of each link, "

@@ -279,6 +279,16 @@ class EmulatedHosts:
             one sleeps or its slice ends. Hosts sharing cores then switch far less
             often, at the cost of up to a tick's wait per message.
 
+        awake: keep every core of this machine busy when no host wants it, with one
+            ``SCHED_IDLE`` busy loop pinned to each (in a cgroup of the least weight):
+            a real host that is slow runs all the time, while an emulated one capped
+            at 0.2 cores on an idle virtual machine leaves its core idle 80 % of the
+            time, and such a machine's idle cores cost the next run on them dearly
+            (docs/PIPELINE.md "Session 25": one host ran 30-50 % faster with the
+            cores kept awake, and less noisily; 8 hosts, which keep the cores busy by
+            themselves, alike with and without). A host's process that wants its core
+            takes it from the loop at once.
+
     :attr:`scheduling` says what the kernel took of ``slice_ms``, ``realtime`` and
     ``batch``.
 
@@ -290,7 +300,8 @@ class EmulatedHosts:
                  period_ms: float = PERIOD_MS,
                  weight: float | Mapping[str, float] = 1.0,
                  slice_ms: float | Mapping[str, float | None] | None = None,
-                 realtime: Sequence[str] = (), batch: Sequence[str] = ()) -> None:
+                 realtime: Sequence[str] = (), batch: Sequence[str] = (),
+                 awake: bool = False) -> None:
         if not names or len(names) > 200 or len(set(names)) != len(names):
             raise CrowdtrackError("EmulatedHosts: names must be 1-200 distinct host names")
         for n in names:
@@ -338,6 +349,8 @@ class EmulatedHosts:
         #: how the links are shaped: "netem" (delay and rate) or "tbf" (rate only)
         self.shaping = "netem"
         self._procs: list[subprocess.Popen] = []
+        self.awake = bool(awake)
+        self._spinners: list[subprocess.Popen] = []  # awake's busy loops, one a core
         self._old_handlers: dict[int, object] = {}
 
     # ------------------------------------------------------------------ names
@@ -400,6 +413,34 @@ class EmulatedHosts:
             for d in _cgroup_dirs(self._kind, self.netns(name)):
                 d.mkdir()
             self._set_quota(name)
+        if self.awake:
+            self._keep_awake()
+
+    def _keep_awake(self) -> None:
+        """One ``SCHED_IDLE`` busy loop pinned to each core, in the cgroup ``<tag>-awake``
+        (the least CPU weight; ``cpu.idle`` where the kernel has it): it runs only when
+        nothing else wants the core, so the core never sleeps (the class docstring)."""
+        dirs = _cgroup_dirs(self._kind, f"{self.tag}-awake")
+        for d in dirs:
+            d.mkdir()
+        if self._kind == "v2":
+            (dirs[0] / "cpu.weight").write_text("1")
+            idle = dirs[0] / "cpu.idle"
+            if idle.exists():
+                idle.write_text("1")
+        elif dirs and (dirs[0] / "cpu.shares").exists():
+            (dirs[0] / "cpu.shares").write_text("2")
+        procs = [d / "cgroup.procs" for d in dirs]
+        for core in sorted(os.sched_getaffinity(0)):
+            def join(core=core) -> None:  # in the child, before exec
+                for f in procs:
+                    f.write_text(str(os.getpid()))
+                os.sched_setaffinity(0, {core})
+                os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+
+            self._spinners.append(subprocess.Popen(
+                ["sh", "-c", "while :; do :; done"], preexec_fn=join,
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
 
     def _shape(self, ns: str, dev: str) -> None:
         """Shape ``dev`` of namespace ``ns``: netem, else (no netem here) tbf."""
@@ -539,15 +580,16 @@ class EmulatedHosts:
 
     def close(self) -> None:
         """Kill every process on the hosts, remove the namespaces and cgroups."""
-        for p in self._procs:
+        for p in self._procs + self._spinners:
             if p.poll() is None:
                 p.kill()
-        for p in self._procs:
+        for p in self._procs + self._spinners:
             with contextlib.suppress(subprocess.TimeoutExpired):
                 p.wait(10.0)  # killed above; a process in D state is left to the cgroup
         if self._kind is not None:
             for name in self.names:
                 _kill_and_remove(_cgroup_dirs(self._kind, self.netns(name)))
+            _kill_and_remove(_cgroup_dirs(self._kind, f"{self.tag}-awake"))
         for ns in [self.netns(n) for n in self.names] + [self._switch]:
             _run("ip", "netns", "del", ns, check=False)
         for sig, old in self._old_handlers.items():

@@ -168,7 +168,7 @@ def _one_run(link, scene, ref, gt, workers: int, args, tmp: Path,
     batch = [n for n in names if n not in realtime] if args.batch else []
     with EmulatedHosts(names, cpu=cpu, link=link, period_ms=args.cpu_period_ms,
                        weight=weight, slice_ms=slices, realtime=realtime,
-                       batch=batch) as hosts:
+                       batch=batch, awake=args.keep_awake) as hosts:
         router = f"tcp/{hosts.address('router')}:{_PORT}"
         py = [sys.executable, "-P", "-m", "crowdtrack"]
         logs = {n: (tmp / f"{n}-{tag}.log").open("w") for n in names}
@@ -339,7 +339,8 @@ def run_scale(args: argparse.Namespace) -> int:
           f"links {link.rate_mbit:g} Mbit/s"
           + (f", {link.delay_ms:g} ms each way (netem)" if shaping == "netem"
              else " (tbf; this kernel has no netem, so no delay)")
-          + f"; {os.cpu_count()} real cores")
+          + f"; {os.cpu_count()} real cores"
+          + (", kept awake by idle busy loops" if args.keep_awake else ""))
     taken = sorted({v for r in runs for v in r.get("scheduling", {}).values()})
     if taken:
         print("scheduling: " + "; ".join(taken))
@@ -349,6 +350,7 @@ def run_scale(args: argparse.Namespace) -> int:
             "service_cpu": args.service_cpu, "service_weight": args.service_weight,
             "cpu_period_ms": args.cpu_period_ms, "worker_slice_ms": args.worker_slice_ms,
             "services_realtime": args.services_realtime, "batch": args.batch,
+            "keep_awake": args.keep_awake,
             "delay_ms": link.delay_ms,
             "rate_mbit": link.rate_mbit, "shaping": shaping, "paced": args.paced,
             "tiles_per_worker": args.tiles_per_worker, "even": args.even,
