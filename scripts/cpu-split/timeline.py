@@ -132,8 +132,8 @@ def _load(folder: str) -> dict[str, list[tuple]]:
     for name in sorted(os.listdir(folder)):
         if name.startswith("tl-"):
             with open(os.path.join(folder, name)) as fh:
-                rows = [(float(t), float(c), ev, int(fr), int(ti), float(th))
-                        for t, c, ev, fr, ti, th in (line.split() for line in fh)]
+                rows = [(float(t), float(c), ev, int(fr), int(ti), float((th or [c])[0]))
+                        for t, c, ev, fr, ti, *th in (line.split() for line in fh)]
             roles[name[3:-4]] = rows
     return roles
 

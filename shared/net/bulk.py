@@ -38,8 +38,9 @@ class BulkSender:
         qos: how the samples travel (default :data:`BULK`).
 
     Payloads go oldest first. One still waiting when a newer one of the same key comes is
-    superseded: only the newer is sent, in its own turn (counted in :attr:`superseded`). Use as a context manager; on exit the
-    payloads still waiting are sent (up to ``drain_timeout`` s), then the thread stops.
+    superseded: only the newer is sent, in its own turn (counted in :attr:`superseded`).
+    Use as a context manager; on exit the payloads still waiting are sent (up to
+    ``drain_timeout`` s), then the thread stops.
     """
 
     def __init__(self, session: zenoh.Session, log: Callable[[str], None] = print,
