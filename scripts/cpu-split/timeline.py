@@ -143,6 +143,8 @@ def _median(xs):
     return xs[len(xs) // 2] if xs else float("nan")
 
 
+#: the wrapped steps whose thread CPU a frame is reported (when they ran in it)
+_TIMED = ("apply", "admit", "look", "learnahead", "finish", "checkpoint")
 _STEPS = ("wait>", "admit>", "prepare<", "ghosts_out", "prepare>", "ghostwait>", "answer_out")
 
 
@@ -208,6 +210,16 @@ def main(argv: list[str]) -> int:
                     cpu[k + " (cpu)"].append(1e3 * (e1[1] - e0[1]))
             cpu["the worker's frame (cpu)"].append(1e3 * (end[1] - start[1]))
             cpu["  of it its serving thread's"].append(1e3 * (end[5] - start[5]))
+            opened: dict[str, float] = {}
+            spent: dict[str, float] = defaultdict(float)
+            for e in inside:  # the wrapped steps' own thread CPU in this frame
+                name = e[2][:-1]
+                if name in _TIMED and e[2][-1] == "<":
+                    opened[name] = e[5]
+                elif name in _TIMED and name in opened:
+                    spent[name] += e[5] - opened.pop(name)
+            for name, dt in spent.items():
+                cpu[f"  {name} (cpu, where it ran)"].append(1e3 * dt)
         if f in merge_t and f in last_in:
             wall["merger: last answer in"].append(1e3 * (last_in[f] - base))
             wall["merger: state out"].append(1e3 * (out_t[f] - base))
