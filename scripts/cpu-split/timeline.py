@@ -144,7 +144,7 @@ def _median(xs):
 
 
 #: the wrapped steps whose thread CPU a frame is reported (when they ran in it)
-_TIMED = ("apply", "admit", "look", "learnahead", "finish", "checkpoint")
+_TIMED = ("apply", "admit", "prepare", "look", "learnahead", "finish", "checkpoint")
 _STEPS = ("wait>", "admit>", "prepare<", "ghosts_out", "prepare>", "ghostwait>", "answer_out")
 
 
