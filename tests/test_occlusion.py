@@ -94,3 +94,29 @@ def test_a_count_made_ahead_and_taken_is_the_update_and_a_stale_one_is_refused()
     ahead.count(frames[3], (4, 2))
     with pytest.raises(ValueError, match="another count made"):
         ahead.take(first)
+
+
+@pytest.mark.parametrize("change", [1, 7.5, 8, 254.5, 300])
+def test_the_count_is_the_per_pixel_rule_for_any_change_and_saturates(change):
+    # OpenCV's masked writes against the rule written out in numpy: a pixel moved when its
+    # grey value is `change` or more from its reference (integer levels, fractional
+    # changes), its age then 0 and its reference the new value; else age + 1, at most
+    # 65535
+    rng = np.random.default_rng(int(2 * change))
+    age = StaticAge(change=change)
+    img = rng.integers(0, 256, (37, 53)).astype(np.uint8)
+    age.update(img)
+    want_age, want_ref = np.zeros(img.shape, np.int64), img.astype(np.int64)
+    for k in range(8):
+        step = rng.integers(-12, 13, img.shape)
+        step[rng.random(img.shape) < 0.1] = 255  # some jump all the way
+        img = np.clip(img.astype(np.int64) + step, 0, 255).astype(np.uint8)
+        if k == 5:  # near saturation: the next frames stay at the cap
+            age.age[...] = np.iinfo(np.uint16).max - 1
+            want_age[...] = np.iinfo(np.uint16).max - 1
+        moved = np.abs(img.astype(np.int64) - want_ref) >= change
+        want_age = np.where(moved, 0, np.minimum(want_age + 1, np.iinfo(np.uint16).max))
+        want_ref = np.where(moved, img, want_ref)
+        got = age.update(img)
+        assert got.dtype == np.uint16
+        np.testing.assert_array_equal(got, want_age)

@@ -21,6 +21,8 @@ on the whole frame (the crop of a tile never moves), so both find the same spots
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 
@@ -48,6 +50,9 @@ class StaticAge:
         if not change > 0:
             raise ValueError(f"StaticAge: change must be > 0 grey levels, got {change}")
         self.change = float(change)
+        # the largest difference that is no change: grey levels are integers, so a
+        # difference >= change is one > ceil(change) - 1 (cv2.threshold's test)
+        self._unchanged = float(math.ceil(self.change) - 1)
         self.age: np.ndarray | None = None
         self._ref: np.ndarray | None = None
         self._origin: tuple[int, int] | None = None
@@ -80,11 +85,15 @@ class StaticAge:
                         and self._spare[0].shape == g.shape
                         else (np.empty_like(self.age), np.empty_like(self._ref)))
             self._spare = None
-            moved = cv2.absdiff(g, self._ref) >= self.change
+            # 255 where the grey value moved by `change` or more, as an 8-bit mask for
+            # OpenCV's masked writes: a count of a 1080p frame takes 2.4 ms so, 19 with
+            # numpy's boolean indexing (the same ages: session 26)
+            moved = cv2.threshold(cv2.absdiff(g, self._ref), self._unchanged, 255,
+                                  cv2.THRESH_BINARY)[1]
             cv2.add(self.age, 1, dst=age)  # saturating at _CAP
-            age[moved] = 0
+            cv2.subtract(age, age, dst=age, mask=moved)  # 0 where it moved
             np.copyto(ref, self._ref)
-            np.copyto(ref, g, where=moved)
+            cv2.copyTo(g, moved, dst=ref)  # the new value where it moved
         total = None if after is None else (after, _integral(age, after))
         return (self._counts, age, ref, origin, total)
 
