@@ -220,18 +220,15 @@ def _queued() -> float:
 
 def _threads() -> Counter:
     """CPU s of this process's threads by name, from /proc (whole life, start-up in)."""
+    from threads import thread_stat  # beside this file
+
     out: Counter = Counter()
     tick = os.sysconf("SC_CLK_TCK")
     base = f"/proc/{os.getpid()}/task"
     for tid in os.listdir(base):
-        try:
-            with open(f"{base}/{tid}/stat") as fh:
-                stat = fh.read()
-        except OSError:
-            continue
-        name = stat[stat.index("(") + 1:stat.rindex(")")]
-        fields = stat[stat.rindex(")") + 2:].split()
-        out[name.rstrip("0123456789-")] += (int(fields[11]) + int(fields[12])) / tick
+        got = thread_stat(f"{base}/{tid}")
+        if got is not None:  # else a thread that ended meanwhile
+            out[got[0].rstrip("0123456789-")] += got[1] / tick
     return out
 
 

@@ -41,6 +41,18 @@ def _services() -> dict[int, str]:
     return out
 
 
+def thread_stat(task: str) -> tuple[str, int] | None:
+    """``(name, user + system CPU ticks)`` of the thread at ``/proc/PID/task/TID`` (or of a
+    process at ``/proc/PID``), None once it has ended."""
+    try:
+        with open(f"{task}/stat") as f:
+            stat = f.read()
+    except OSError:
+        return None
+    fields = stat[stat.rindex(")") + 2:].split()
+    return stat[stat.index("(") + 1:stat.rindex(")")], int(fields[11]) + int(fields[12])
+
+
 def _sample(pids) -> dict[tuple[int, int], tuple[str, int, int, int]]:
     """(pid, tid) -> (name, CPU ticks, voluntary, involuntary switches)."""
     got = {}
@@ -50,18 +62,18 @@ def _sample(pids) -> dict[tuple[int, int], tuple[str, int, int, int]]:
         except OSError:
             continue
         for t in tids:
+            task = f"/proc/{p}/task/{t}"
             try:
-                with open(f"/proc/{p}/task/{t}/stat") as f:
-                    stat = f.read()
-                with open(f"/proc/{p}/task/{t}/status") as f:
+                with open(f"{task}/status") as f:
                     status = f.read()
             except OSError:
                 continue
-            name = stat[stat.index("(") + 1:stat.rindex(")")]
-            fields = stat[stat.rindex(")") + 2:].split()
+            stat = thread_stat(task)
+            if stat is None:
+                continue
             vol = int(status.split("\nvoluntary_ctxt_switches:")[1].split()[0])
             inv = int(status.split("nonvoluntary_ctxt_switches:")[1].split()[0])
-            got[(p, int(t))] = (name, int(fields[11]) + int(fields[12]), vol, inv)
+            got[(p, int(t))] = (*stat, vol, inv)
     return got
 
 
