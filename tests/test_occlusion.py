@@ -96,15 +96,17 @@ def test_a_count_made_ahead_and_taken_is_the_update_and_a_stale_one_is_refused()
         ahead.take(first)
 
 
-@pytest.mark.parametrize("change", [1, 7.5, 8, 254.5, 300])
-def test_the_count_is_the_per_pixel_rule_for_any_change_and_saturates(change):
+@pytest.mark.parametrize(("change", "shape"), [(1, (37, 53)), (7.5, (37, 53)), (8, (37, 53)),
+                                             (254.5, (37, 53)), (300, (37, 53)),
+                                             (8, (1, 1)), (8, (2, 3)), (8, (0, 4))])
+def test_the_count_is_the_per_pixel_rule_for_any_change_and_saturates(change, shape):
     # OpenCV's masked writes against the rule written out in numpy: a pixel moved when its
     # grey value is `change` or more from its reference (integer levels, fractional
     # changes), its age then 0 and its reference the new value; else age + 1, at most
     # 65535
     rng = np.random.default_rng(int(2 * change))
     age = StaticAge(change=change)
-    img = rng.integers(0, 256, (37, 53)).astype(np.uint8)
+    img = rng.integers(0, 256, shape).astype(np.uint8)
     age.update(img)
     want_age, want_ref = np.zeros(img.shape, np.int64), img.astype(np.int64)
     for k in range(8):

@@ -31,6 +31,7 @@ from crowdtrack.numeric import clamp
 __all__ = ["StaticAge"]
 
 _CAP = np.iinfo(np.uint16).max
+_SMALL = 64  # pixels: smaller frames are counted by numpy (OpenCV's scalars, above)
 
 
 class StaticAge:
@@ -85,15 +86,20 @@ class StaticAge:
                         and self._spare[0].shape == g.shape
                         else (np.empty_like(self.age), np.empty_like(self._ref)))
             self._spare = None
-            # 255 where the grey value moved by `change` or more, as an 8-bit mask for
-            # OpenCV's masked writes: a count of a 1080p frame takes 2.4 ms so, 19 with
-            # numpy's boolean indexing (the same ages: session 26)
-            moved = cv2.threshold(cv2.absdiff(g, self._ref), self._unchanged, 255,
-                                  cv2.THRESH_BINARY)[1]
-            cv2.add(self.age, 1, dst=age)  # saturating at _CAP
-            cv2.subtract(age, age, dst=age, mask=moved)  # 0 where it moved
-            np.copyto(ref, self._ref)
-            cv2.copyTo(g, moved, dst=ref)  # the new value where it moved
+            if g.size >= _SMALL:
+                # 255 where the grey value moved by `change` or more, as an 8-bit mask for
+                # OpenCV's masked writes: a count of a 1080p frame takes 2.4 ms so, 19 with
+                # numpy's boolean indexing (the same ages: session 26)
+                moved = cv2.threshold(cv2.absdiff(g, self._ref), self._unchanged, 255,
+                                      cv2.THRESH_BINARY)[1]
+                cv2.add(self.age, 1, dst=age)  # saturating at _CAP
+                cv2.subtract(age, age, dst=age, mask=moved)  # 0 where it moved
+                np.copyto(ref, self._ref)
+                cv2.copyTo(g, moved, dst=ref)  # the new value where it moved
+            else:  # OpenCV takes an array of a pixel or so for a scalar: the rule in numpy
+                moved = np.abs(g.astype(np.int16) - self._ref) >= self.change
+                age[...] = np.where(moved, 0, np.minimum(self.age.astype(np.int64) + 1, _CAP))
+                ref[...] = np.where(moved, g, self._ref)
         total = None if after is None else (after, _integral(age, after))
         return (self._counts, age, ref, origin, total)
 
