@@ -31,7 +31,7 @@ from crowdtrack.numeric import clamp
 __all__ = ["StaticAge"]
 
 _CAP = np.iinfo(np.uint16).max
-_SMALL = 64  # pixels: smaller frames are counted by numpy (OpenCV's scalars, above)
+_SMALL = 64  # pixels: smaller frames are counted in numpy (OpenCV takes a 1x1 array for a scalar)
 
 
 class StaticAge:
