@@ -1,18 +1,27 @@
-/* Compiled kernels of the tracker's hot loops, called through ctypes
- * (crowdtrack/native.py), which releases the GIL for each call.
+/* Compiled kernels of the tracker's hot loops, and the module crowdtrack._native that
+ * hands numpy arrays to them (crowdtrack/native.py wraps it).
  *
- * Plain C99 on raw C-contiguous buffers; the caller checks shapes and dtypes.
- * Built by setuptools with -O3 -ffp-contract=off (no FMA contraction, no fast-math:
- * every process on a machine computes the same bits, so the tile workers reproduce
- * the single process exactly). Hot functions are compiled for AVX-512, AVX2 and the
- * baseline (target_clones); the loader picks one per machine.
+ * The kernels (ct_*) are plain C99 on raw C-contiguous buffers. Built by setuptools with
+ * -O3 -ffp-contract=off (no FMA contraction, no fast-math: every process on a machine
+ * computes the same bits, so the tile workers reproduce the single process exactly). Hot
+ * functions are compiled for AVX-512, AVX2 and the baseline (target_clones); the loader
+ * picks one per machine.
  *
- * Not a Python module (no Python.h, no PyInit): setuptools builds it as an extension
- * only to compile and place it; native.py finds the file and loads it with ctypes.
+ * The module's functions (at the end) take the kernels' arguments with numpy arrays in
+ * place of pointers, check each array's dtype, layout and writability (an input of the
+ * wrong dtype is converted where the wrapper says so, else refused naming the argument),
+ * and release the GIL while the kernel runs, so the appearance models' threads run them
+ * on every core. One call of the C API per kernel call: a tile's frame makes some 35 of
+ * them, each of which cost 20-50 Python calls through ctypes (docs/PIPELINE.md).
  *
  * Conventions: N targets, C channels, W window side (even), H = W / 2 + 1,
  * complex numbers as interleaved float pairs (numpy complex64).
  */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
+#include <numpy/arrayobject.h>
+
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
@@ -742,4 +751,471 @@ done:
     free(x); free(a); free(w); free(best); free(top); free(near); free(labels);
     free(move); free(gain); free(rank); free(buf); free(pa); free(pb); free(pg);
     return moves;
+}
+
+/* ------------------------------------------------------------------ the module */
+
+/* One argument: an array's data, an integer or a float. */
+typedef union {
+    void *p;
+    i64 n;
+    double x;
+} slot;
+
+/* What a call parsed: its arguments, each array's element count, and the converted
+ * copies it made (released after the kernel). */
+typedef struct {
+    slot v[32];
+    i64 len[32];
+    PyObject *held[32];
+    int n_held;
+} call;
+
+static void release(call *k) {
+    for (int i = 0; i < k->n_held; i++) Py_DECREF(k->held[i]);
+    k->n_held = 0;
+}
+
+static const char *type_name(int t) {
+    switch (t) {
+    case NPY_BOOL: return "bool";
+    case NPY_FLOAT32: return "float32";
+    case NPY_FLOAT64: return "float64";
+    case NPY_COMPLEX64: return "complex64";
+    case NPY_COMPLEX128: return "complex128";
+    case NPY_INT64: return "int64";
+    case NPY_INT32: return "int32";
+    case NPY_UINT8: return "uint8";
+    default: return "another dtype";
+    }
+}
+
+/* The name of argument i of names ("a,b,c") into buf. */
+static const char *arg_name(const char *names, int i, char *buf, size_t size) {
+    const char *p = names;
+    for (int k = 0; k < i && p; k++) {
+        p = strchr(p, ',');
+        if (p) p++;
+    }
+    if (!p) return "?";
+    size_t len = strcspn(p, ",");
+    if (len >= size) len = size - 1;
+    memcpy(buf, p, len);
+    buf[len] = 0;
+    return buf;
+}
+
+/* Parse args by fmt, one character an argument:
+ *   f c k e  float32 / complex64 / int64 / float64 array read, as it is (else a TypeError
+ *            naming the argument: a copy there would be a caller's mistake)
+ *   g d q i  float32 / float64 / int64 / int32 array read, converted when need be (as
+ *            numpy.ascontiguousarray(a, dtype) does; to int32 only from values that fit)
+ *   F C D Q  float32 / complex64 / float64 / int64 array written: as it is, and writable
+ *   n x      an integer (int64) / a float (double)
+ * an array code followed by '?' may be None (a NULL pointer, length 0). Returns 0, or -1
+ * with the exception set and nothing held. */
+static int parse(const char *fn, const char *fmt, const char *names, PyObject *const *args,
+                 Py_ssize_t nargs, call *k) {
+    Py_ssize_t want = 0;
+    for (const char *c = fmt; *c; c++)
+        if (*c != '?') want++;
+    k->n_held = 0;
+    if (nargs != want || want > 32) {
+        PyErr_Format(PyExc_TypeError, "%s: %zd arguments, expected %zd", fn, nargs, want);
+        return -1;
+    }
+    char buf[64];
+    int i = 0;
+    for (const char *c = fmt; *c; c++) {
+        if (*c == '?') continue;
+        PyObject *o = args[i];
+        int t = -1, writes = 0, converts = 0;
+        switch (*c) {
+        case 'n': {
+            long long v = PyLong_AsLongLong(o);
+            if (v == -1 && PyErr_Occurred()) goto fail;
+            k->v[i++].n = (i64)v;
+            continue;
+        }
+        case 'x': {
+            double v = PyFloat_AsDouble(o);
+            if (v == -1.0 && PyErr_Occurred()) goto fail;
+            k->v[i++].x = v;
+            continue;
+        }
+        case 'f': t = NPY_FLOAT32; break;
+        case 'c': t = NPY_COMPLEX64; break;
+        case 'k': t = NPY_INT64; break;
+        case 'e': t = NPY_FLOAT64; break;
+        case 'g': t = NPY_FLOAT32; converts = 1; break;
+        case 'd': t = NPY_FLOAT64; converts = 1; break;
+        case 'q': t = NPY_INT64; converts = 1; break;
+        case 'i': t = NPY_INT32; converts = 1; break;
+        case 'F': t = NPY_FLOAT32; writes = 1; break;
+        case 'C': t = NPY_COMPLEX64; writes = 1; break;
+        case 'D': t = NPY_FLOAT64; writes = 1; break;
+        case 'Q': t = NPY_INT64; writes = 1; break;
+        default:
+            PyErr_Format(PyExc_SystemError, "%s: bad format %s", fn, fmt);
+            goto fail;
+        }
+        if (c[1] == '?' && o == Py_None) {
+            k->v[i].p = NULL;
+            k->len[i++] = 0;
+            continue;
+        }
+        if (PyArray_Check(o)) {
+            PyArrayObject *a = (PyArrayObject *)o;
+            const int fits = PyArray_EquivTypenums(PyArray_TYPE(a), t)
+                             && PyArray_IS_C_CONTIGUOUS(a) && PyArray_ISALIGNED(a)
+                             && PyArray_ISNOTSWAPPED(a);
+            if (fits && (!writes || PyArray_ISWRITEABLE(a))) {
+                k->v[i].p = PyArray_DATA(a);
+                k->len[i++] = (i64)PyArray_SIZE(a);
+                continue;
+            }
+            if (!converts) {
+                PyErr_Format(PyExc_TypeError,
+                             "%s: %s: expected a C-contiguous%s %s array, got %s%s%s", fn,
+                             arg_name(names, i, buf, sizeof buf), writes ? " writable" : "",
+                             type_name(t), type_name(PyArray_TYPE(a)),
+                             PyArray_IS_C_CONTIGUOUS(a) ? "" : " strided",
+                             PyArray_ISWRITEABLE(a) ? "" : " read-only");
+                goto fail;
+            }
+            if (t == NPY_INT32 && PyArray_ISINTEGER(a) && PyArray_ITEMSIZE(a) > 4) {
+                /* int64 CSR indices to int32: only values that fit (2**31 or more stored
+                 * entries are beyond the kernels) */
+                PyObject *lo = PyArray_Min(a, NPY_RAVEL_AXIS, NULL);
+                PyObject *hi = lo ? PyArray_Max(a, NPY_RAVEL_AXIS, NULL) : NULL;
+                long long l = lo && PyArray_SIZE(a) ? PyLong_AsLongLong(lo) : 0;
+                long long u = hi && PyArray_SIZE(a) ? PyLong_AsLongLong(hi) : 0;
+                Py_XDECREF(lo);
+                Py_XDECREF(hi);
+                if (PyErr_Occurred()) goto fail;
+                if (l < INT32_MIN || u > INT32_MAX) {
+                    PyErr_Format(PyExc_ValueError,
+                                 "%s: %s: values beyond int32 (a CSR matrix of 2**31 or more "
+                                 "stored entries is beyond the kernels)", fn,
+                                 arg_name(names, i, buf, sizeof buf));
+                    goto fail;
+                }
+            }
+        } else if (!converts) {
+            PyErr_Format(PyExc_TypeError, "%s: %s: expected a %s array, got %s", fn,
+                         arg_name(names, i, buf, sizeof buf), type_name(t),
+                         Py_TYPE(o)->tp_name);
+            goto fail;
+        }
+        PyObject *a = PyArray_FROM_OTF(o, t, NPY_ARRAY_IN_ARRAY | NPY_ARRAY_FORCECAST);
+        if (!a) goto fail;
+        k->held[k->n_held++] = a;
+        k->v[i].p = PyArray_DATA((PyArrayObject *)a);
+        k->len[i++] = (i64)PyArray_SIZE((PyArrayObject *)a);
+    }
+    return 0;
+fail:
+    release(k);
+    return -1;
+}
+
+/* The kernel's result as an int, after running it without the GIL. */
+#define RUN(expr)                                                           \
+    do {                                                                    \
+        i64 rc_;                                                            \
+        Py_BEGIN_ALLOW_THREADS rc_ = (i64)(expr);                           \
+        Py_END_ALLOW_THREADS release(&k);                                   \
+        return PyLong_FromLongLong((long long)rc_);                         \
+    } while (0)
+
+#define RUN_VOID(stmt)                                                      \
+    do {                                                                    \
+        Py_BEGIN_ALLOW_THREADS stmt;                                        \
+        Py_END_ALLOW_THREADS release(&k);                                   \
+        return PyLong_FromLong(0);                                          \
+    } while (0)
+
+#define FUNC(name) \
+    static PyObject *py_##name(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+
+#define PARSE(name, fmt, names) \
+    call k;                     \
+    if (parse(#name, fmt, names, args, nargs, &k)) return NULL
+
+#define A(i, type) ((type *)k.v[i].p)
+#define N(i) (k.v[i].n)
+#define X(i) (k.v[i].x)
+#define LEN(i) (k.len[i])
+
+/* a ValueError after the arguments are released */
+static PyObject *refuse(call *k, const char *text) {
+    release(k);
+    PyErr_SetString(PyExc_ValueError, text);
+    return NULL;
+}
+
+FUNC(cut_windowed) {
+    PARSE(cut_windowed, "fnnnqqnnfFF", "image,hi,wi,nc,cx,cy,n,w,hann,out,norms");
+    const i64 n = N(6), w = N(7), nc = N(3);
+    if (LEN(0) != N(1) * N(2) * nc || LEN(4) != n || LEN(5) != n || LEN(8) != w * w
+        || LEN(9) != n * nc * w * w || LEN(10) != n)
+        return refuse(&k, "cut_windowed: the image, centres, window and outputs disagree");
+    RUN(ct_cut_windowed(A(0, float), N(1), N(2), nc, A(4, i64), A(5, i64), n, w,
+                        A(8, float), A(9, float), A(10, float)));
+}
+
+FUNC(window_patches) {
+    PARSE(window_patches, "gnnnfFF", "patches,n,w,nc,hann,out,norms");
+    const i64 n = N(1), w = N(2), nc = N(3);
+    if (LEN(0) != n * w * w * nc || LEN(4) != w * w || LEN(5) != n * nc * w * w
+        || LEN(6) != n)
+        return refuse(&k, "window_patches: the patches, window and outputs disagree");
+    RUN(ct_window_patches(A(0, float), n, w, nc, A(4, float), A(5, float), A(6, float)));
+}
+
+FUNC(cross_power) {
+    PARSE(cross_power, "ccnnnC", "zf,xf,n,nc,m,out");
+    const i64 n = N(2), nc = N(3), m = N(4);
+    if (LEN(0) != n * nc * m || LEN(1) != n * nc * m || LEN(5) != n * m)
+        return refuse(&k, "cross_power: the spectra and the output disagree");
+    RUN_VOID(ct_cross_power(A(0, float), A(1, float), n, nc, m, A(5, float)));
+}
+
+FUNC(auto_power) {
+    PARSE(auto_power, "cnnnC", "zf,n,nc,m,out");
+    const i64 n = N(1), nc = N(2), m = N(3);
+    if (LEN(0) != n * nc * m || LEN(4) != n * m)
+        return refuse(&k, "auto_power: the spectra and the output disagree");
+    RUN_VOID(ct_auto_power(A(0, float), n, nc, m, A(4, float)));
+}
+
+FUNC(model_norms) {
+    PARSE(model_norms, "cnnnnfF", "xf,n,nc,w,h,parseval,out");
+    const i64 n = N(1), nc = N(2), w = N(3), h = N(4);
+    if (LEN(0) != n * nc * w * h || LEN(5) < h || LEN(6) != n)
+        return refuse(&k, "model_norms: the spectra, weights and output disagree");
+    RUN(ct_model_norms(A(0, float), n, nc, w, h, A(5, float), A(6, float)));
+}
+
+FUNC(blend_model) {
+    PARSE(blend_model, "CFFqnnnncfgfn",
+          "xfc,alphaf,xx,rows,k,nc,w,h,new_xf,new_alpha,rates,parseval,targets");
+    const i64 kk = N(4), nc = N(5), w = N(6), h = N(7), rows = N(12);
+    if (LEN(3) != kk || LEN(10) != kk || LEN(8) != kk * nc * w * h || LEN(9) != kk * w * h
+        || LEN(0) != rows * nc * w * h || LEN(1) != rows * w * h || LEN(2) != rows
+        || LEN(11) < h)
+        return refuse(&k, "blend_model: rows, rates and new models disagree in length");
+    const i64 *r = A(3, i64);
+    for (i64 q = 0; q < kk; q++)
+        if (r[q] < 0 || r[q] >= rows) {
+            release(&k);
+            PyErr_SetString(PyExc_IndexError, "blend_model: row out of range");
+            return NULL;
+        }
+    RUN(ct_blend_model(A(0, float), A(1, float), A(2, float), r, kk, nc, w, h, A(8, float),
+                       A(9, float), A(10, float), A(11, float)));
+}
+
+FUNC(gauss_arg) {
+    PARSE(gauss_arg, "Fggx", "xz,xx,zz,scale");
+    const i64 n = LEN(1);
+    if (LEN(2) != n || (n ? LEN(0) % n : LEN(0)) != 0)
+        return refuse(&k, "gauss_arg: norms and correlations differ in length");
+    RUN_VOID(ct_gauss_arg(A(0, float), A(1, float), A(2, float), n, n ? LEN(0) / n : 0,
+                          (float)X(3)));
+}
+
+FUNC(pair_rows) {
+    PARSE(pair_rows, "dqqqqqqddnxxxxnxxx",
+          "pos,starts,sizes,near_ptr,near,edge_ptr,edge_to,edge_len,anchor,prox,sigma,"
+          "cutoff,weight,keep_close,group,g_sigma,g_weight,keep_min");
+    const i64 n = LEN(2), m = LEN(0) / 2;
+    i64 total = 0;
+    const i64 *sizes = A(2, i64);
+    for (i64 q = 0; q < n; q++) total += sizes[q];
+    if (LEN(0) % 2 || LEN(1) != n || LEN(3) != n + 1 || LEN(5) != n + 1 || LEN(8) != 2 * n
+        || total != m)
+        return refuse(&k, "pair_rows: targets, candidates and neighbour lists disagree");
+    npy_intp dm = m + 1;
+    PyArrayObject *indptr = (PyArrayObject *)PyArray_ZEROS(1, &dm, NPY_INT64, 0);
+    i64 *cursor = malloc(sizeof(i64) * (size_t)(m > 0 ? m : 1));
+    double *box = malloc(sizeof(double) * (size_t)(4 * (n > 0 ? n : 1)));
+    PyArrayObject *indices = NULL, *data = NULL;
+    if (!indptr || !cursor || !box) goto nomem;
+    i64 *ip = (i64 *)PyArray_DATA(indptr);
+    if (n) {
+        Py_BEGIN_ALLOW_THREADS
+        ct_pair_rows(A(0, double), A(1, i64), sizes, n, A(3, i64), A(4, i64), A(5, i64),
+                     A(6, i64), A(7, double), A(8, double), (int)N(9), X(10), X(11), X(12),
+                     X(13), (int)N(14), X(15), X(16), X(17), ip, NULL, NULL, cursor, box);
+        for (i64 q = 0; q < m; q++) ip[q + 1] += ip[q];
+        Py_END_ALLOW_THREADS
+    }
+    npy_intp nnz = ip[m];
+    indices = (PyArrayObject *)PyArray_EMPTY(1, &nnz, NPY_INT64, 0);
+    data = (PyArrayObject *)PyArray_EMPTY(1, &nnz, NPY_FLOAT64, 0);
+    if (!indices || !data) goto nomem;
+    if (n) {
+        Py_BEGIN_ALLOW_THREADS
+        ct_pair_rows(A(0, double), A(1, i64), sizes, n, A(3, i64), A(4, i64), A(5, i64),
+                     A(6, i64), A(7, double), A(8, double), (int)N(9), X(10), X(11), X(12),
+                     X(13), (int)N(14), X(15), X(16), X(17), ip,
+                     (i64 *)PyArray_DATA(indices), (double *)PyArray_DATA(data), cursor, box);
+        Py_END_ALLOW_THREADS
+    }
+    free(cursor);
+    free(box);
+    release(&k);
+    return Py_BuildValue("(NNN)", indptr, indices, data);
+nomem:
+    free(cursor);
+    free(box);
+    Py_XDECREF(indptr);
+    Py_XDECREF(indices);
+    Py_XDECREF(data);
+    release(&k);
+    return PyErr_NoMemory();
+}
+
+FUNC(select_candidates) {
+    PARSE(select_candidates, "gnnddqnnQDDQ",
+          "response,n,w,rowcost,colcost,radius,extrema,step,rc,cost,score,sizes");
+    const i64 n = N(1), w = N(2), cap = n * 9 * N(6);
+    if (LEN(0) != n * w * w || LEN(3) != n * w || LEN(4) != n * w || LEN(5) != n
+        || LEN(8) < 2 * cap || LEN(9) < cap || LEN(10) < cap || LEN(11) != n)
+        return refuse(&k, "select_candidates: cost parts and radii disagree with the "
+                          "responses");
+    const i64 *r = A(5, i64);
+    for (i64 q = 0; q < n; q++)
+        if (r[q] < 1 || r[q] > w / 2 - 1) {
+            char text[96];
+            snprintf(text, sizeof text, "select_candidates: radius outside 1..%lld",
+                     (long long)(w / 2 - 1));
+            return refuse(&k, text);
+        }
+    RUN(ct_select_candidates(A(0, float), n, w, A(3, double), A(4, double), r, N(6), N(7),
+                             A(8, i64), A(9, double), A(10, double), A(11, i64)));
+}
+
+FUNC(block_graph) {
+    PARSE(block_graph, "iidqqqnQQQ",
+          "indptr,indices,data,block_of,starts,sizes,nb,gptr,gidx,stamp");
+    const i64 nb = N(6), rows = LEN(0) - 1;
+    const int32_t *ip = A(0, int32_t);
+    if (rows < 0 || LEN(3) != rows || LEN(4) != nb || LEN(5) != nb || LEN(7) != nb + 1
+        || LEN(9) < nb || (rows >= 0 && (ip[rows] > LEN(1) || ip[rows] > LEN(2)
+                                         || LEN(8) < ip[rows])))
+        return refuse(&k, "block_graph: CSR arrays disagree");
+    RUN(ct_block_graph(ip, A(1, int32_t), A(2, double), A(3, i64), A(4, i64), A(5, i64), nb,
+                       A(7, i64), A(8, i64), A(9, i64)));
+}
+
+FUNC(csr_matvec) {
+    PARSE(csr_matvec, "iiddD", "indptr,indices,data,x,y");
+    const i64 n = LEN(0) - 1;
+    if (n < 0) return refuse(&k, "csr_matvec: indptr is empty");
+    if (LEN(4) != n) return refuse(&k, "csr_matvec: y is not one entry a row");
+    const i64 nnz = LEN(1) < LEN(2) ? LEN(1) : LEN(2);
+    RUN(ct_csr_matvec(A(0, int32_t), A(1, int32_t), A(2, double), A(3, double), n, LEN(3), nnz,
+                      A(4, double)));
+}
+
+FUNC(pair_moves) {
+    PARSE(pair_moves, "iiddqqnqQQD", "indptr,indices,data,a,choice,top,k,edges,best_a,best_b,"
+                                     "gain");
+    const i64 kk = N(6), nb = LEN(4), ne = LEN(7) / 2, n = LEN(3);
+    if (LEN(0) != n + 1 || LEN(5) != nb * kk || LEN(7) % 2 || LEN(8) != ne || LEN(9) != ne
+        || LEN(10) != ne)
+        return refuse(&k, "pair_moves: blocks, labels and edges disagree");
+    const i64 *e = A(7, i64), *top = A(5, i64);
+    for (i64 q = 0; q < 2 * ne; q++)
+        if (e[q] < 0 || e[q] >= nb) return refuse(&k, "pair_moves: blocks, labels and edges "
+                                                       "disagree");
+    for (i64 q = 0; q < nb * kk; q++)
+        if (top[q] < 0 || top[q] >= n) {
+            release(&k);
+            PyErr_SetString(PyExc_IndexError, "pair_moves: label out of range");
+            return NULL;
+        }
+    RUN_VOID(ct_pair_moves(A(0, int32_t), A(1, int32_t), A(2, double), A(3, double),
+                           A(4, i64), top, kk, e, ne, A(8, i64), A(9, i64), A(10, double)));
+}
+
+FUNC(neighbour_motion) {
+    PARSE(neighbour_motion, "kkenddD", "i,j,w,k,pos,vel,out");
+    const i64 m = LEN(0), n = LEN(4) / 2;
+    if (LEN(1) != m || LEN(2) != m || LEN(4) % 2 || LEN(5) != LEN(4) || LEN(6) != LEN(4))
+        return refuse(&k, "neighbour_motion: entries, positions and velocities disagree");
+    const i64 take = N(3) < m ? N(3) : m;
+    i64 *order = malloc(sizeof(i64) * (size_t)(take > 0 ? take : 1));
+    if (!order) {
+        release(&k);
+        return PyErr_NoMemory();
+    }
+    i64 rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = ct_neighbour_motion(A(0, i64), A(1, i64), A(2, double), m, N(3), n, A(4, double),
+                             A(5, double), A(6, double), order);
+    Py_END_ALLOW_THREADS
+    free(order);
+    release(&k);
+    return PyLong_FromLongLong((long long)rc);
+}
+
+FUNC(local_search) {
+    PARSE(local_search, "iidi?i?d?ddkkkkqnnQ",
+          "indptr,indices,data,wptr,widx,wdata,c,diag,starts,sizes,gptr,gidx,edges,k,"
+          "max_rounds,choice");
+    const i64 n = LEN(0) - 1, nb = LEN(9);
+    const i64 *ch = A(15, i64), *st = A(8, i64);
+    int bad = n < 0 || LEN(6) != n || LEN(7) != n || LEN(15) != nb || LEN(8) != nb
+              || LEN(10) != nb + 1 || LEN(12) % 2 || (A(3, void) == NULL) != (A(4, void) == NULL)
+              || (A(3, void) == NULL) != (A(5, void) == NULL);
+    if (!bad && nb) {
+        i64 lo = st[0];
+        for (i64 b = 1; b < nb; b++) lo = st[b] < lo ? st[b] : lo;
+        for (i64 b = 0; b < nb && !bad; b++) bad = ch[b] < lo || ch[b] >= n;
+    }
+    if (bad) return refuse(&k, "local_search: Q, c, blocks and choice disagree");
+    i64 moves;
+    Py_BEGIN_ALLOW_THREADS
+    moves = ct_local_search(A(0, int32_t), A(1, int32_t), A(2, double), A(3, int32_t),
+                            A(4, int32_t), A(5, double), A(6, double), A(7, double), n, st,
+                            A(9, i64), nb, A(10, i64), A(11, i64), A(12, i64), LEN(12) / 2,
+                            N(13), N(14), A(15, i64));
+    Py_END_ALLOW_THREADS
+    release(&k);
+    if (moves == -2) return PyErr_NoMemory();
+    return PyLong_FromLongLong((long long)moves);
+}
+
+#define METHOD(name, doc) {#name, (PyCFunction)(void (*)(void))py_##name, METH_FASTCALL, doc}
+
+static PyMethodDef methods[] = {
+    METHOD(cut_windowed, "ct_cut_windowed on arrays (crowdtrack.native.cut_windowed)"),
+    METHOD(window_patches, "ct_window_patches on arrays"),
+    METHOD(cross_power, "ct_cross_power on arrays"),
+    METHOD(auto_power, "ct_auto_power on arrays"),
+    METHOD(model_norms, "ct_model_norms on arrays"),
+    METHOD(blend_model, "ct_blend_model on arrays, rows checked against the targets"),
+    METHOD(gauss_arg, "ct_gauss_arg on arrays"),
+    METHOD(pair_rows, "ct_pair_rows' two passes: (indptr, indices, data)"),
+    METHOD(select_candidates, "ct_select_candidates on arrays: the candidates found"),
+    METHOD(block_graph, "ct_block_graph on arrays: the entries inside one block"),
+    METHOD(csr_matvec, "ct_csr_matvec on arrays"),
+    METHOD(pair_moves, "ct_pair_moves on arrays"),
+    METHOD(neighbour_motion, "ct_neighbour_motion on arrays (its scratch made here)"),
+    METHOD(local_search, "ct_local_search on arrays: the moves made"),
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "crowdtrack._native",
+    "The tracker's compiled kernels on numpy arrays (wrapped by crowdtrack.native).", -1,
+    methods, NULL, NULL, NULL, NULL,
+};
+
+PyMODINIT_FUNC PyInit__native(void) {
+    import_array();
+    return PyModule_Create(&module);
 }

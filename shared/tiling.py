@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -210,17 +211,32 @@ class Grid:
 
     @property
     def x_edges(self) -> np.ndarray:
-        """``(cols + 1,)`` int64 column edges, px, from 0 to width."""
-        if self.xs:
-            return np.array([0, *self.xs, self.width], np.int64)
-        return np.arange(self.cols + 1, dtype=np.int64) * self.width // self.cols
+        """``(cols + 1,)`` int64 column edges, px, from 0 to width (read-only)."""
+        return self._edges[0]
 
     @property
     def y_edges(self) -> np.ndarray:
-        """``(rows + 1,)`` int64 row edges, px, from 0 to height."""
-        if self.ys:
-            return np.array([0, *self.ys, self.height], np.int64)
-        return np.arange(self.rows + 1, dtype=np.int64) * self.height // self.rows
+        """``(rows + 1,)`` int64 row edges, px, from 0 to height (read-only)."""
+        return self._edges[1]
+
+    @cached_property
+    def _edges(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The column and row edges, then the inner ones, made once (a frame asks for
+        them in every :meth:`rect` and :meth:`tile_of`)."""
+        xe = (np.array([0, *self.xs, self.width], np.int64) if self.xs else
+              np.arange(self.cols + 1, dtype=np.int64) * self.width // self.cols)
+        ye = (np.array([0, *self.ys, self.height], np.int64) if self.ys else
+              np.arange(self.rows + 1, dtype=np.int64) * self.height // self.rows)
+        out = (xe, ye, xe[1:-1], ye[1:-1])
+        for a in out:
+            a.flags.writeable = False
+        return out
+
+    @cached_property
+    def _rects(self) -> tuple[Rect, ...]:
+        xe, ye = self.x_edges.tolist(), self.y_edges.tolist()
+        return tuple((xe[t % self.cols], ye[t // self.cols], xe[t % self.cols + 1],
+                      ye[t // self.cols + 1]) for t in range(self.tiles))
 
     def _check(self, t: int) -> tuple[int, int]:
         if isinstance(t, bool) or not isinstance(t, int | np.integer) or not 0 <= t < self.tiles:
@@ -229,9 +245,10 @@ class Grid:
 
     def rect(self, t: int) -> Rect:
         """``(x0, y0, x1, y1)`` of tile ``t``, px, half-open."""
+        if type(t) is int and 0 <= t < self.rows * self.cols:  # the usual case: one lookup
+            return self._rects[t]
         r, c = self._check(t)
-        xe, ye = self.x_edges, self.y_edges
-        return int(xe[c]), int(ye[r]), int(xe[c + 1]), int(ye[r + 1])
+        return self._rects[r * self.cols + c]
 
     def crop(self, t: int, margin: int = 0) -> Rect:
         """Tile ``t`` grown by ``margin`` px on every side and clipped to the image."""
@@ -250,8 +267,9 @@ class Grid:
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
         if not np.isfinite(xy).all():
             raise ValueError("tile_of: coordinates must be finite")
-        c = self.x_edges[1:-1].searchsorted(xy[:, 0], side="right")
-        r = self.y_edges[1:-1].searchsorted(xy[:, 1], side="right")
+        _, _, xi, yi = self._edges
+        c = xi.searchsorted(xy[:, 0], side="right")
+        r = yi.searchsorted(xy[:, 1], side="right")
         return (r * self.cols + c).astype(np.int64)
 
     def neighbours(self, t: int) -> tuple[int, ...]:

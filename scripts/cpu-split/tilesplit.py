@@ -13,7 +13,7 @@ Usage:
 
     crowdtrack synth stadium --people 2700 --frames 40 --seed 0 --out st40
     OPENBLAS_NUM_THREADS=1 python scripts/cpu-split/tilesplit.py st40 2x4 [--split]
-        [--frames 40] [--even] [--look [--guess]] [--dump states.npz]
+        [--frames 40] [--even] [--look [--guess]] [--dump states.npz] [--profile out.prof]
     OPENBLAS_NUM_THREADS=1 python scripts/cpu-split/tilesplit.py st40 "1x1 2x4" --look
     python scripts/cpu-split/tilesplit.py --compare a.npz b.npz
 
@@ -99,9 +99,17 @@ def _run(args: argparse.Namespace) -> int:
         print("--dump takes one grid", file=sys.stderr)
         return 2
     runs = [_GridRun(spec, args, cfg, seeds, info, frames, size, halo, margin) for spec in specs]
+    prof = None
     for f in range(1, len(frames)):
+        if args.profile and f == 3:  # the steady state: after the first frames' set-up
+            import cProfile
+            prof = cProfile.Profile()
+            prof.enable()
         for r in runs:  # frame by frame, so that the machine's drift hits every grid alike
             r.step(f)
+    if prof is not None:
+        prof.disable()
+        prof.dump_stats(args.profile)
     n = len(frames) - 1
     for r in runs:
         r.report(n, len(seeds.ids), base=runs[0] if len(runs) > 1 else None)
@@ -274,6 +282,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--calls-by", type=int, default=0, metavar="N",
                    help="with --calls: each step's N project functions that make the most "
                    "calls (the nearest of crowdtrack's frames on the stack)")
+    p.add_argument("--profile", metavar="OUT", help="cProfile the frames from the third on "
+                   "into OUT (pstats; the clocks then measure the profiler too)")
     p.add_argument("--dump", help="write the merged positions of every frame here (.npz)")
     p.add_argument("--compare", nargs=2, metavar="NPZ", help="compare two --dump files")
     args = p.parse_args(argv)

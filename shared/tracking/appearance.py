@@ -205,7 +205,12 @@ def _check_rows(rows, n: int, what: str) -> np.ndarray | None:
     if rows is None:
         return None
     r = np.asarray(rows, np.int64).reshape(-1)
-    if r.size and (r.min() < 0 or r.max() >= n or np.unique(r).size != r.size):
+    if not r.size:
+        return r
+    if (r[1:] > r[:-1]).all():  # ascending (the usual case): distinct, r[0] the least
+        if r[0] < 0 or r[-1] >= n:
+            raise ValueError(f"{what}: rows must be distinct target indices in 0..{n - 1}")
+    elif r.min() < 0 or r.max() >= n or np.unique(r).size != r.size:
         raise ValueError(f"{what}: rows must be distinct target indices in 0..{n - 1}")
     return r
 
@@ -302,6 +307,9 @@ class _Batched:
             return
         size = min(max(_CHUNK_BYTES // max(per_target, 1), 16), 1024)
         k = _workers(self.workers)
+        if k == 1 and n <= size:  # one chunk on this thread (a tile's usual call)
+            job(slice(0, n))
+            return
         if k > 1:  # a multiple of the threads, about equal: none waits for the last one
             count = -(-n // size)
             count = -(-count // k) * k
