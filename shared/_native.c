@@ -1066,6 +1066,28 @@ FUNC(pair_rows) {
     free(cursor);
     free(box);
     release(&k);
+    if (m < INT32_MAX && nnz <= INT32_MAX) {
+        /* int32 indices, as scipy's csr_matrix would store them (its constructor then
+         * takes them as they are: half the calls of checking and casting int64 ones) */
+        npy_intp dp = m + 1;
+        PyArrayObject *p32 = (PyArrayObject *)PyArray_EMPTY(1, &dp, NPY_INT32, 0);
+        PyArrayObject *i32 = (PyArrayObject *)PyArray_EMPTY(1, &nnz, NPY_INT32, 0);
+        if (!p32 || !i32) {
+            Py_XDECREF(p32);
+            Py_XDECREF(i32);
+            Py_DECREF(indptr);
+            Py_DECREF(indices);
+            Py_DECREF(data);
+            return PyErr_NoMemory();
+        }
+        const i64 *src = (const i64 *)PyArray_DATA(indices);
+        int32_t *dst = (int32_t *)PyArray_DATA(i32), *pd = (int32_t *)PyArray_DATA(p32);
+        for (npy_intp q = 0; q < nnz; q++) dst[q] = (int32_t)src[q];
+        for (npy_intp q = 0; q <= m; q++) pd[q] = (int32_t)ip[q];
+        Py_DECREF(indptr);
+        Py_DECREF(indices);
+        return Py_BuildValue("(NNN)", p32, i32, data);
+    }
     return Py_BuildValue("(NNN)", indptr, indices, data);
 nomem:
     free(cursor);

@@ -141,7 +141,8 @@ def pair_rows(pos, starts, sizes, near_ptr, near, edge_ptr, edge_to, edge_len, a
               group: bool, g_sigma: float, g_weight: float, keep_min: float
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """CSR ``(indptr, indices, data)`` of the pair costs (``_native.c``'s ``ct_pair_rows``):
-    a counting pass, then the filling pass. ``near`` lists must be symmetric."""
+    a counting pass, then the filling pass. ``near`` lists must be symmetric. The index
+    arrays are int32 (int64 from 2**31 stored entries on), as scipy stores them."""
     return _c.pair_rows(pos, starts, sizes, near_ptr, near, edge_ptr, edge_to, edge_len,
                         anchor, int(prox), sigma, cutoff, weight, keep_close, int(group),
                         g_sigma, g_weight, keep_min)
