@@ -313,3 +313,60 @@ def test_compiled_local_search_makes_the_numpy_rounds_moves_bit_for_bit():
         assert np.array_equal(start, before)  # the caller's choice is left as it was
         reference, moves_ref = rounding._improve_rounds(search, start, 50)
         assert np.array_equal(compiled, reference) and moves == moves_ref
+
+
+def test_the_kernels_refuse_arrays_that_would_corrupt_memory_naming_the_argument():
+    """The extension checks what it hands to C: a strict input of another dtype, an output
+    that cannot be written, lengths that disagree, rows or labels out of range, CSR
+    indices that do not fit int32 — each a clear error, never a write out of bounds."""
+    from crowdtrack.native import blend_model, csr_matvec, gauss_arg, local_search
+
+    rng = np.random.default_rng(5)
+    image = rng.random((40, 50, 3)).astype(np.float32)
+    hann = np.ones((8, 8), np.float32)
+    centres = np.array([10, 20])
+    out, norms = cut_windowed(image, centres, centres, hann)  # ints of any kind converted
+    assert out.shape == (2, 3, 8, 8) and norms.dtype == np.float32
+    with pytest.raises(TypeError, match="cut_windowed: image: expected a C-contiguous "
+                                        "float32 array, got float64"):
+        cut_windowed(image.astype(np.float64), centres, centres, hann)
+    with pytest.raises(TypeError, match="hann: .* strided"):
+        cut_windowed(image, centres, centres, np.ones((8, 16), np.float32)[:, ::2])
+    with pytest.raises(ValueError, match="disagree"):  # one centre short
+        cut_windowed(image, centres, centres[:1], hann)
+    xz = np.zeros((2, 9), np.float32)
+    xz.flags.writeable = False
+    with pytest.raises(TypeError, match="gauss_arg: xz: .*writable.* read-only"):
+        gauss_arg(xz, np.ones(2), np.ones(2), 0.5)
+    n, nc, w, h = 3, 2, 4, 3
+    xfc = np.zeros((n, nc, w, h), np.complex64)
+    alphaf, xx = np.zeros((n, w, h), np.float32), np.zeros(n, np.float32)
+    new_xf, new_alpha = np.ones((1, nc, w, h), np.complex64), np.ones((1, w, h), np.float32)
+    blend_model(xfc, alphaf, xx, [2], new_xf, new_alpha, [0.5], np.ones(h, np.float32))
+    assert np.all(xfc[2] == 0.5) and np.all(xfc[:2] == 0)
+    assert xx[2] > 0 and xx[0] == 0
+    with pytest.raises(IndexError, match="row out of range"):
+        blend_model(xfc, alphaf, xx, [3], new_xf, new_alpha, [0.5], np.ones(h, np.float32))
+    with pytest.raises(ValueError, match="disagree in length"):
+        blend_model(xfc, alphaf, xx, [0, 1], new_xf, new_alpha, [0.5], np.ones(h, np.float32))
+    A = sp.random(6, 6, density=0.5, random_state=1, format="csr")
+    wide = A.indices.astype(np.int64)
+    assert np.array_equal(csr_matvec(A.indptr.astype(np.int64), wide, A.data, np.ones(6)),
+                          np.asarray(A @ np.ones(6)).ravel())
+    wide[0] = 2**31  # cast to int32 it would wrap to a valid-looking column
+    with pytest.raises(ValueError, match="indices: values beyond int32"):
+        csr_matvec(A.indptr, wide, A.data, np.ones(6))
+    with pytest.raises(ValueError, match="local_search: Q, c, blocks and choice disagree"):
+        local_search(A.indptr, A.indices, A.data, None, np.zeros(6), np.zeros(6),
+                     np.array([0, 3]), np.array([3, 3]), np.array([0, 0, 0]),
+                     np.zeros(0, np.int64), np.zeros((0, 2)), 2, 3, np.array([0, 6]))
+
+
+def test_pair_rows_gives_scipy_s_own_index_dtype():
+    """The pair matrix's index arrays come back as int32, which scipy's csr_matrix keeps
+    as they are (int64 ones it checks and casts, in twice the calls)."""
+    rng = np.random.default_rng(2)
+    origin, sizes, pos = _crowd(rng, n=60)
+    Q = candidate_pairs(pos, sizes, origin, 60.0, proximity=(8.0, 3.0, 1.0, None, 0.0),
+                        group=None)
+    assert Q.indices.dtype == np.int32 and Q.indptr.dtype == np.int32 and Q.nnz > 0
