@@ -591,6 +591,22 @@ int ct_neighbour_motion(const i64 *i, const i64 *j, const double *w, i64 m, i64 
     return 0;
 }
 
+/* y (n,) = the diagonal of the CSR matrix (n rows, columns at least n): each row's
+ * stored entries in column i summed in storage order (scipy's csr_diagonal). Returns 0,
+ * or 1 when the CSR arrays disagree. */
+int ct_csr_diagonal(const int32_t *indptr, const int32_t *indices, const double *data, i64 n,
+                    i64 nnz, double *y) {
+    if (n > 0 && (indptr[0] < 0 || indptr[n] > nnz)) return 1;
+    for (i64 i = 0; i < n; i++) {
+        if (indptr[i + 1] < indptr[i]) return 1;
+        double d = 0.0;
+        for (i64 q = indptr[i]; q < indptr[i + 1]; q++)
+            if (indices[q] == i) d += data[q];
+        y[i] = d;
+    }
+    return 0;
+}
+
 /* ------------------------------------------------------------------ local search */
 
 typedef struct {
@@ -1142,6 +1158,15 @@ FUNC(csr_matvec) {
                       A(4, double)));
 }
 
+FUNC(csr_diagonal) {
+    PARSE(csr_diagonal, "iidD", "indptr,indices,data,y");
+    const i64 n = LEN(0) - 1;
+    if (n < 0) return refuse(&k, "csr_diagonal: indptr is empty");
+    if (LEN(3) != n) return refuse(&k, "csr_diagonal: y is not one entry a row");
+    const i64 nnz = LEN(1) < LEN(2) ? LEN(1) : LEN(2);
+    RUN(ct_csr_diagonal(A(0, int32_t), A(1, int32_t), A(2, double), n, nnz, A(3, double)));
+}
+
 FUNC(pair_moves) {
     PARSE(pair_moves, "iiddqqnqQQD", "indptr,indices,data,a,choice,top,k,edges,best_a,best_b,"
                                      "gain");
@@ -1225,6 +1250,7 @@ static PyMethodDef methods[] = {
     METHOD(select_candidates, "ct_select_candidates on arrays: the candidates found"),
     METHOD(block_graph, "ct_block_graph on arrays: the entries inside one block"),
     METHOD(csr_matvec, "ct_csr_matvec on arrays"),
+    METHOD(csr_diagonal, "ct_csr_diagonal on arrays"),
     METHOD(pair_moves, "ct_pair_moves on arrays"),
     METHOD(neighbour_motion, "ct_neighbour_motion on arrays (its scratch made here)"),
     METHOD(local_search, "ct_local_search on arrays: the moves made"),

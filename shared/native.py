@@ -23,6 +23,7 @@ __all__ = [
     "blend_model",
     "block_graph",
     "cross_power",
+    "csr_diagonal",
     "csr_matvec",
     "cut_windowed",
     "gauss_arg",
@@ -196,6 +197,16 @@ def csr_matvec(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, x: np.
     if _c.csr_matvec(indptr, indices, data, x, y):
         raise ValueError(f"csr_matvec: the CSR arrays disagree, or a column index is "
                          f"beyond x's {len(x)} entries")
+    return y
+
+
+def csr_diagonal(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray) -> np.ndarray:
+    """The diagonal ``(n,)`` float64 of the square CSR matrix of ``n = indptr.size - 1``
+    rows: scipy's ``diagonal()``, bit for bit (duplicates summed in storage order),
+    without its dispatch."""
+    y = np.empty(max(len(indptr) - 1, 0), _F64)
+    if _c.csr_diagonal(indptr, indices, data, y):
+        raise ValueError("csr_diagonal: the CSR arrays disagree")
     return y
 
 

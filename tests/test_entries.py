@@ -301,3 +301,22 @@ def test_a_tentative_target_still_on_someone_s_motion_waits_for_them():
         dyn.age[:] = age
         got = confirm(dyn, config.detector, W, H, moving=np.array([moving]))
         assert got.tolist() == [dropped], (age, moving)
+
+
+def test_the_motion_around_a_pixel_is_the_largest_of_the_eight_points_one_shift_away():
+    """MotionPeaks._around (one dilation by eight points) equals the maximum of the eight
+    copies of the energy shifted by a box (axes and diagonals), zero beyond the image."""
+    rng = np.random.default_rng(7)
+    for size in (5.0, 12.0, 23.0):
+        mp = MotionPeaks(DetectorConfig(), size, (300, 200))
+        k = mp.shift
+        d = int(round(k / np.sqrt(2.0)))
+        for shape in ((1, 1), (7, 300), (90, 60)):
+            energy = (rng.standard_normal(shape) * 50).astype(np.float32)
+            pad = np.zeros((shape[0] + 2 * k, shape[1] + 2 * k), np.float32)
+            pad[k:k + shape[0], k:k + shape[1]] = energy
+            want = np.full(shape, -np.inf, np.float32)
+            for dx, dy in ((k, 0), (-k, 0), (0, k), (0, -k), (d, d), (d, -d), (-d, d),
+                           (-d, -d)):
+                want = np.maximum(want, pad[k + dy:k + dy + shape[0], k + dx:k + dx + shape[1]])
+            assert np.array_equal(mp._around(energy), want)

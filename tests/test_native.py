@@ -370,3 +370,23 @@ def test_pair_rows_gives_scipy_s_own_index_dtype():
     Q = candidate_pairs(pos, sizes, origin, 60.0, proximity=(8.0, 3.0, 1.0, None, 0.0),
                         group=None)
     assert Q.indices.dtype == np.int32 and Q.indptr.dtype == np.int32 and Q.nnz > 0
+
+
+def test_csr_diagonal_is_scipy_s_bit_for_bit_duplicates_summed_in_storage_order():
+    from crowdtrack.native import csr_diagonal
+
+    rng = np.random.default_rng(4)
+    for trial in range(40):
+        n = int(rng.integers(1, 120))
+        A = sp.random(n, n, density=float(rng.random()) * 0.3, random_state=trial,
+                      format="csr")
+        A.data = rng.standard_normal(A.nnz)
+        assert np.array_equal(csr_diagonal(A.indptr, A.indices, A.data), A.diagonal())
+    # not canonical: row 0 holds (0, 0) three times, unsorted, in an order where the sum
+    # depends on it (1e16 + 1 - 1e16 is 0 in that order, 1 in another)
+    A = sp.csr_matrix((np.array([1e16, 5.0, 1.0, -1e16]), np.array([0, 1, 0, 0]),
+                       np.array([0, 4, 4])), shape=(2, 2))
+    assert not A.has_canonical_format
+    assert np.array_equal(csr_diagonal(A.indptr, A.indices, A.data), A.diagonal())
+    with pytest.raises(ValueError, match="disagree"):
+        csr_diagonal(np.array([0, 5, 4]), A.indices, A.data)

@@ -17,6 +17,7 @@ from crowdtrack.bqp._problem import Problem, validate
 from crowdtrack.bqp.exact import solve_exact
 from crowdtrack.bqp.frank_wolfe import METHODS, STEP_RULES, frank_wolfe
 from crowdtrack.bqp.rounding import LocalSearch, kick, round_blocks
+from crowdtrack.native import csr_diagonal
 
 __all__ = ["BQPResult", "solve_bqp"]
 
@@ -91,6 +92,8 @@ def _convexified(problem: Problem) -> Problem:
 
 
 def _diagonal(Q) -> np.ndarray:
+    if type(Q) is sp.csr_matrix and Q.dtype == np.float64 and Q.shape[0] == Q.shape[1]:
+        return csr_diagonal(Q.indptr, Q.indices, Q.data)  # scipy's bits, one call
     return Q.diagonal() if sp.issparse(Q) else np.diag(Q).copy()
 
 

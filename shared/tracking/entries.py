@@ -173,6 +173,11 @@ class MotionPeaks:
         # a square neighbourhood: separable, so the maximum filter is cheap
         self.kernel = cv2.getStructuringElement(cv2.MORPH_RECT,
                                                 (2 * self.radius + 1, 2 * self.radius + 1))
+        # the eight points one shift away, on the axes and the diagonals (_around)
+        k, d = self.shift, int(round(self.shift / np.sqrt(2.0)))
+        self._ring = np.zeros((2 * k + 1, 2 * k + 1), np.uint8)
+        for dx, dy in ((k, 0), (-k, 0), (0, k), (0, -k), (d, d), (d, -d), (-d, d), (-d, -d)):
+            self._ring[k + dy, k + dx] = 1
         self.rects = [r for r in (_intersect(z, self.area)
                                   for z in entry_rects(config, size, self.width, self.height))
                       if r is not None]
@@ -188,16 +193,11 @@ class MotionPeaks:
     def _around(self, energy: np.ndarray) -> np.ndarray:
         """Per pixel the largest of ``energy`` at the eight points ``shift`` px away
         (axes and diagonals; nothing moves beyond the image: 0 there — the computed
-        area reaches that far beyond the zones everywhere else)."""
+        area reaches that far beyond the zones everywhere else): one dilation by the
+        eight points (:attr:`_ring`), the maximum of the eight shifted copies exactly."""
         k = self.shift
-        d = int(round(k / np.sqrt(2.0)))
-        pad = cv2.copyMakeBorder(energy.astype(np.float32), k, k, k, k, cv2.BORDER_CONSTANT,
-                                 value=0)
-        h, w = energy.shape
-        out = np.full(energy.shape, -np.inf, np.float32)
-        for dx, dy in ((k, 0), (-k, 0), (0, k), (0, -k), (d, d), (d, -d), (-d, d), (-d, -d)):
-            np.maximum(out, pad[k + dy:k + dy + h, k + dx:k + dx + w], out=out)
-        return out
+        return cv2.dilate(energy.astype(np.float32), self._ring, anchor=(k, k),
+                          borderType=cv2.BORDER_CONSTANT, borderValue=0)
 
     def __call__(self, frame_bgr: np.ndarray, origin: tuple[int, int] = (0, 0),
                  targets: np.ndarray | None = None, young: np.ndarray | None = None) -> Peaks:

@@ -195,32 +195,29 @@ class _Guess:
 def _joined(a: Search, b: Search) -> Search:
     """The Search of the targets of ``a`` and ``b`` (disjoint rows), in row order."""
     rows = np.concatenate([a.rows, b.rows])
-    order = rows.argsort(kind="stable")
+    order = rows.argsort(kind="stable")  # row j of the join is target order[j] of [a, b]
     sizes = np.concatenate([a.cand.sizes, b.cand.sizes])
     starts = sizes.cumsum() - sizes
     k = sizes[order]
-    # where each of a's then b's targets, and candidates, goes: one copy, not two
-    target_at = np.empty(order.size, np.int64)
-    target_at[order] = np.arange(order.size)
-    cand_at = (((k.cumsum() - k)[target_at] - starts).repeat(sizes)
-               + np.arange(int(sizes.sum()))).astype(np.int64)
+    # candidate q of the join is candidate cand_from[q] of [a's, b's]: each target's
+    # block, in the join's order
+    cand_from = (starts[order].repeat(k)
+                 + np.arange(int(k.sum())) - (k.cumsum() - k).repeat(k)).astype(np.int64)
 
-    def cat(x: np.ndarray, y: np.ndarray, to: np.ndarray) -> np.ndarray:
-        out = np.empty((len(x) + len(y), *x.shape[1:]), x.dtype)
-        out[to[:len(x)]], out[to[len(x):]] = x, y
-        return out
+    def cat(x: np.ndarray, y: np.ndarray, src: np.ndarray) -> np.ndarray:
+        return np.concatenate((x, y))[src]
 
-    cand = Candidates(offset=cat(a.cand.offset, b.cand.offset, cand_at).reshape(-1, 2),
-                      pos=cat(a.cand.pos, b.cand.pos, cand_at).reshape(-1, 2),
-                      cost=cat(a.cand.cost, b.cand.cost, cand_at),
-                      score=cat(a.cand.score, b.cand.score, cand_at), sizes=k)
+    cand = Candidates(offset=cat(a.cand.offset, b.cand.offset, cand_from).reshape(-1, 2),
+                      pos=cat(a.cand.pos, b.cand.pos, cand_from).reshape(-1, 2),
+                      cost=cat(a.cand.cost, b.cand.cost, cand_from),
+                      score=cat(a.cand.score, b.cand.score, cand_from), sizes=k)
     return Search(rows=rows[order], all=False, cand=cand,
-                  response=cat(a.response, b.response, target_at),
-                  origin=cat(a.origin, b.origin, target_at).reshape(-1, 2),
-                  predicted=cat(a.predicted, b.predicted, target_at).reshape(-1, 2),
+                  response=cat(a.response, b.response, order),
+                  origin=cat(a.origin, b.origin, order).reshape(-1, 2),
+                  predicted=cat(a.predicted, b.predicted, order).reshape(-1, 2),
                   step=a.step,
                   # both parts hold targets: the static test gave both arrays, or neither
-                  static=None if a.static is None else cat(a.static, b.static, cand_at),
+                  static=None if a.static is None else cat(a.static, b.static, cand_from),
                   moving=None if a.moving is None else a.moving | b.moving)
 
 
