@@ -1148,22 +1148,30 @@ FUNC(block_graph) {
                        A(7, i64), A(8, i64), A(9, i64)));
 }
 
+/* The rows n and stored entries nnz of a call's CSR arrays (arguments 0-2: indptr,
+ * indices, data), whose output (argument iy) has one entry a row; -1 when refused. */
+static int csr_shape(call *k, const char *fn, int iy, i64 *n, i64 *nnz) {
+    *n = k->len[0] - 1;
+    *nnz = k->len[1] < k->len[2] ? k->len[1] : k->len[2];
+    if (*n >= 0 && k->len[iy] == *n) return 0;
+    release(k);
+    PyErr_Format(PyExc_ValueError, "%s: %s", fn,
+                 *n < 0 ? "indptr is empty" : "y is not one entry a row");
+    return -1;
+}
+
 FUNC(csr_matvec) {
     PARSE(csr_matvec, "iiddD", "indptr,indices,data,x,y");
-    const i64 n = LEN(0) - 1;
-    if (n < 0) return refuse(&k, "csr_matvec: indptr is empty");
-    if (LEN(4) != n) return refuse(&k, "csr_matvec: y is not one entry a row");
-    const i64 nnz = LEN(1) < LEN(2) ? LEN(1) : LEN(2);
+    i64 n, nnz;
+    if (csr_shape(&k, "csr_matvec", 4, &n, &nnz)) return NULL;
     RUN(ct_csr_matvec(A(0, int32_t), A(1, int32_t), A(2, double), A(3, double), n, LEN(3), nnz,
                       A(4, double)));
 }
 
 FUNC(csr_diagonal) {
     PARSE(csr_diagonal, "iidD", "indptr,indices,data,y");
-    const i64 n = LEN(0) - 1;
-    if (n < 0) return refuse(&k, "csr_diagonal: indptr is empty");
-    if (LEN(3) != n) return refuse(&k, "csr_diagonal: y is not one entry a row");
-    const i64 nnz = LEN(1) < LEN(2) ? LEN(1) : LEN(2);
+    i64 n, nnz;
+    if (csr_shape(&k, "csr_diagonal", 3, &n, &nnz)) return NULL;
     RUN(ct_csr_diagonal(A(0, int32_t), A(1, int32_t), A(2, double), n, nnz, A(3, double)));
 }
 
