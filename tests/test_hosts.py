@@ -99,10 +99,14 @@ def test_cpu_quota_is_set_and_use_is_read_back():
 
 
 def test_a_weighted_host_runs_first_when_hosts_compete_for_a_core():
-    # both busy for 1.5 s of wall time on the same one core: the host of weight 10 gets
-    # about 10/11 of it, the other about 1/11 (bench scale's services against workers)
+    # both busy over the same 1.5 s of wall time on the same one core: the host of weight
+    # 10 gets about 10/11 of it, the other about 1/11 (bench scale's services against
+    # workers). The window is one for both (CLOCK_MONOTONIC is the machine's, in every
+    # namespace), so a process that starts late gets no time of its own at the end
     with EmulatedHosts(["heavy", "light"], weight={"heavy": 10.0}) as h:
-        busy = ("import os, time\nos.sched_setaffinity(0, {0})\nt = time.monotonic()\n"
+        start = time.monotonic() + 1.0  # after both interpreters are up, on a busy machine
+        busy = ("import os, time\nos.sched_setaffinity(0, {0})\n"
+                f"t = {start!r}\ntime.sleep(max(t - time.monotonic(), 0))\n"
                 "while time.monotonic() - t < 1.5: pass")
         procs = [h.popen(n, [sys.executable, "-c", busy]) for n in ("heavy", "light")]
         assert [p.wait(120) for p in procs] == [0, 0]
