@@ -390,3 +390,25 @@ def test_csr_diagonal_is_scipy_s_bit_for_bit_duplicates_summed_in_storage_order(
     assert np.array_equal(csr_diagonal(A.indptr, A.indices, A.data), A.diagonal())
     with pytest.raises(ValueError, match="disagree"):
         csr_diagonal(np.array([0, 5, 4]), A.indices, A.data)
+
+
+def test_both_ways_rows_are_lexsort_s_with_repeated_and_distinct_pairs():
+    """The undirected pairs' CSR rows come in lexsort's order (by row, then the other
+    end, equal pairs as given) whether the pairs are distinct (one vectorised sort of one
+    key) or repeat (a stable sort)."""
+    from crowdtrack.tracking.pairwise import _both_ways
+
+    rng = np.random.default_rng(6)
+    for trial in range(60):
+        n = int(rng.integers(1, 200))
+        pairs = rng.integers(0, n, (int(rng.integers(0, 400)), 2))
+        if trial % 2:
+            pairs = np.unique(np.sort(pairs, axis=1), axis=0)
+        values = rng.standard_normal(len(pairs))
+        a = np.concatenate([pairs[:, 0], pairs[:, 1]])
+        b = np.concatenate([pairs[:, 1], pairs[:, 0]])
+        order = np.lexsort((b, a))
+        ptr, other, vals = _both_ways(pairs, n, values)
+        assert np.array_equal(other, b[order])
+        assert np.array_equal(vals, np.concatenate([values, values])[order])
+        assert np.array_equal(ptr, np.concatenate([[0], np.bincount(a, minlength=n).cumsum()]))

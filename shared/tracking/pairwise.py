@@ -95,7 +95,13 @@ def _both_ways(pairs: np.ndarray, n: int, values: np.ndarray | None = None):
     in the same order when given."""
     a = np.concatenate([pairs[:, 0], pairs[:, 1]]).astype(np.int64)
     b = np.concatenate([pairs[:, 1], pairs[:, 0]]).astype(np.int64)
-    order = np.lexsort((b, a))
+    # lexsort((b, a))'s order from one key: distinct pairs (the usual case) have distinct
+    # keys, whose order any sort gives (numpy's vectorised one is ~8x faster than two
+    # stable passes); equal pairs keep theirs by the stable sort
+    key = a * max(n, 1) + b
+    order = key.argsort()
+    if order.size > 1 and (key[order[1:]] == key[order[:-1]]).any():
+        order = key.argsort(kind="stable")
     ptr = np.zeros(n + 1, np.int64)
     np.bincount(a, minlength=n).cumsum(out=ptr[1:])
     if values is None:
