@@ -1033,12 +1033,12 @@ FUNC(blend_model) {
 }
 
 FUNC(gauss_arg) {
-    PARSE(gauss_arg, "Fggx", "xz,xx,zz,scale");
-    const i64 n = LEN(1);
-    if (LEN(2) != n || (n ? LEN(0) % n : LEN(0)) != 0)
+    PARSE(gauss_arg, "Fggnx", "xz,xx,zz,n,scale");
+    const i64 n = N(3);
+    if (LEN(1) != n || LEN(2) != n || (n ? LEN(0) % n : LEN(0)) != 0)
         return refuse(&k, "gauss_arg: norms and correlations differ in length");
     RUN_VOID(ct_gauss_arg(A(0, float), A(1, float), A(2, float), n, n ? LEN(0) / n : 0,
-                          (float)X(3)));
+                          (float)X(4)));
 }
 
 FUNC(pair_rows) {

@@ -132,9 +132,7 @@ def blend_model(xfc: np.ndarray, alphaf: np.ndarray, xx: np.ndarray, rows: np.nd
 def gauss_arg(xz: np.ndarray, xx: np.ndarray, zz: np.ndarray, scale: float) -> None:
     """In place on ``xz`` ``(N, ...)`` float32: ``clip(2 scale xz - scale (xx + zz),
     -80, 0)`` with ``xx``, ``zz`` ``(N,)`` (the Gaussian kernel's exponent)."""
-    if len(xx) != xz.shape[0]:
-        raise ValueError("gauss_arg: norms and correlations differ in length")
-    _c.gauss_arg(xz, xx, zz, scale)
+    _c.gauss_arg(xz, xx, zz, xz.shape[0], scale)
 
 
 def pair_rows(pos, starts, sizes, near_ptr, near, edge_ptr, edge_to, edge_len, anchor, *,
@@ -157,9 +155,9 @@ def neighbour_motion(i: np.ndarray, j: np.ndarray, w: np.ndarray, k: int, pos: n
     ``pos + sum_j w_ij vel_j`` for a row with entries, ``pos + vel`` otherwise (``pos``,
     ``vel`` ``(N, 2)`` float64)."""
     n = len(pos)
-    out = np.empty((n, 2), _F64)
     if np.shape(pos) != (n, 2):
         raise ValueError("neighbour_motion: entries, positions and velocities disagree")
+    out = np.empty((n, 2), _F64)
     if _c.neighbour_motion(i, j, w, k, pos, vel, out):
         raise ValueError("neighbour_motion: entries not sorted by row, or an index beyond "
                          f"the {n} targets")

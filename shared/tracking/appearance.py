@@ -207,10 +207,9 @@ def _check_rows(rows, n: int, what: str) -> np.ndarray | None:
     r = np.asarray(rows, np.int64).reshape(-1)
     if not r.size:
         return r
-    if (r[1:] > r[:-1]).all():  # ascending (the usual case): distinct, r[0] the least
-        if r[0] < 0 or r[-1] >= n:
-            raise ValueError(f"{what}: rows must be distinct target indices in 0..{n - 1}")
-    elif r.min() < 0 or r.max() >= n or np.unique(r).size != r.size:
+    ascending = (r[1:] > r[:-1]).all()  # the usual case: distinct, r[0] the least
+    lo, hi = (r[0], r[-1]) if ascending else (r.min(), r.max())
+    if lo < 0 or hi >= n or (not ascending and np.unique(r).size != r.size):
         raise ValueError(f"{what}: rows must be distinct target indices in 0..{n - 1}")
     return r
 

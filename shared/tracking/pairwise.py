@@ -98,7 +98,7 @@ def _both_ways(pairs: np.ndarray, n: int, values: np.ndarray | None = None):
     # lexsort((b, a))'s order from one key: distinct pairs (the usual case) have distinct
     # keys, whose order any sort gives (numpy's vectorised one is ~8x faster than two
     # stable passes); equal pairs keep theirs by the stable sort
-    key = a * max(n, 1) + b
+    key = a * n + b
     order = key.argsort()
     if order.size > 1 and (key[order[1:]] == key[order[:-1]]).any():
         order = key.argsort(kind="stable")
