@@ -22,7 +22,9 @@ run in one process, frame by frame in turn, so that the machine's drift (a fifth
 two runs a minute apart) hits them alike: each prints its CPU against the first's, and
 its tiles' CPU with their owned and replica targets.
 
-``--look``: each tile looks at its next crop (its pixel work) before the state is
+``--cold MB``: every step of every tile starts with the caches wiped (MB written first, not
+clocked), as a worker's step in the bench starts after other hosts ran (docs/PIPELINE.md,
+"Session 28"). ``--look``: each tile looks at its next crop (its pixel work) before the state is
 applied, as a worker with one thread does while the state comes in; ``--guess``: it
 also responds on it ahead of the state (:meth:`TileTracker.respond_ahead`). ``--split``: the
 exclusive thread CPU of the library's functions (a function's time less that of the
@@ -144,6 +146,10 @@ class _GridRun:
         self.calls_by: dict[str, Counter] = defaultdict(Counter)  # --calls-by: step -> maker
         self.total = 0.0
         self.merged = []
+        # --cold: a buffer written before each step (larger than the caches), and the
+        # CPU that took, left out of the totals
+        self.wipe = np.zeros(int(args.cold * (1 << 20)) // 8) if args.cold else None
+        self.wiped = 0.0
 
     def crop(self, img, t):  # one array for each crop, contiguous, as a worker's inbox holds it
         cut = self.cut
@@ -156,6 +162,10 @@ class _GridRun:
         return cut[id(img), t]
 
     def clock(self, name, fn, *a, **k):
+        if self.args.cold:  # every step starts with the caches wiped (not clocked)
+            t = time.thread_time()
+            np.add(self.wipe, 1.0, out=self.wipe)
+            self.wiped += time.thread_time() - t
         if self.args.calls:  # every Python and C function the step calls, counted
             n = [0]
             by = self.calls_by[name] if self.args.calls_by else None
@@ -192,7 +202,7 @@ class _GridRun:
 
         args, frames, tiles, clock, crop = self.args, self.frames, self.tiles, self.clock, self.crop
         cpu0, calls0 = Counter(cpusplit.CPU), Counter(cpusplit.CALLS)
-        start = time.thread_time()
+        start, wiped = time.thread_time(), self.wiped
         sent = []  # the ghosts every tile sent, as the neighbours receive them
         for tt in tiles:
             clock("prepare", tt.prepare, *crop(frames[f], tt.tile), f, on_ghosts=sent.append)
@@ -213,7 +223,7 @@ class _GridRun:
                   for tt in tiles]
         for tt in tiles:
             clock("admit", tt.admit, parts[tt.tile], offers)
-        self.total += time.thread_time() - start
+        self.total += time.thread_time() - start - (self.wiped - wiped)
         self.split.update(Counter(cpusplit.CPU) - cpu0)
         self.calls.update(Counter(cpusplit.CALLS) - calls0)
 
@@ -284,6 +294,10 @@ def main(argv: list[str]) -> int:
                    "calls (the nearest of crowdtrack's frames on the stack)")
     p.add_argument("--profile", metavar="OUT", help="cProfile the frames from the third on "
                    "into OUT (pstats; the clocks then measure the profiler too)")
+    p.add_argument("--cold", type=float, default=0.0, metavar="MB",
+                   help="write MB of memory before every step of every tile (not clocked): "
+                   "each step starts with the caches wiped, as a worker's does in the bench "
+                   "when other hosts ran in between (64 is twice this machine's L3)")
     p.add_argument("--dump", help="write the merged positions of every frame here (.npz)")
     p.add_argument("--compare", nargs=2, metavar="NPZ", help="compare two --dump files")
     args = p.parse_args(argv)
