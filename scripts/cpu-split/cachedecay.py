@@ -120,11 +120,23 @@ def main(argv: list[str]) -> int:
     if cc is None or shutil.which("taskset") is None:
         print("cachedecay: needs a C compiler (cc) and taskset", file=sys.stderr)
         return 2
+    if args.kb < 4 or args.reps < 1:
+        print(f"cachedecay: --kb {args.kb} --reps {args.reps}: give at least 4 KB and 1 "
+              "repeat", file=sys.stderr)
+        return 2
+    if args.load and len(os.sched_getaffinity(0)) < 2:
+        print("cachedecay: --load needs cores 0 and 1", file=sys.stderr)
+        return 2
     load = None
     with tempfile.TemporaryDirectory() as tmp:
         src, binary = Path(tmp) / "chase.c", Path(tmp) / "chase"
         src.write_text(_C)
-        subprocess.run([cc, "-O2", "-o", str(binary), str(src)], check=True)
+        built = subprocess.run([cc, "-O2", "-o", str(binary), str(src)],
+                               capture_output=True, text=True)
+        if built.returncode != 0:  # the probe reads the TSC: x86-64 only
+            print(f"cachedecay: the chase did not compile (x86-64 and a C compiler "
+                  f"needed):\n{built.stderr.strip()}", file=sys.stderr)
+            return 2
         if args.load:
             load = subprocess.Popen(["taskset", "-c", "1", sys.executable, "-c",
                                      "import numpy as np\na = np.ones(1 << 22)\n"

@@ -301,6 +301,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--dump", help="write the merged positions of every frame here (.npz)")
     p.add_argument("--compare", nargs=2, metavar="NPZ", help="compare two --dump files")
     args = p.parse_args(argv)
+    if args.cold < 0:
+        p.error(f"--cold {args.cold:g}: give the MB to write before each step (0: none)")
     if args.compare:
         return _compare(*args.compare)
     if not args.scene or not args.tiles:
